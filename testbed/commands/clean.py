@@ -1,0 +1,15 @@
+"""``testbed clean``: not built yet."""
+
+from __future__ import annotations
+
+import argparse
+
+from testbed.errors import InputError
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("rest", nargs="*")
+
+
+def run(args: argparse.Namespace) -> int:
+    raise InputError("testbed clean is not built yet")

@@ -1,0 +1,88 @@
+"""The control channel between the harness and its broker and node processes.
+
+Out of the emulated air: a Unix stream socket (one end of a ``socketpair`` that the child
+inherits as a file descriptor, so it works across network namespaces without any path).
+Messages are JSON objects, one per line, each with an ``op`` key. It carries only ticks,
+faults, a UAV's own position, its chosen move, configuration and statistics: never mission
+data (design.md, "Time").
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import socket
+from typing import Any
+
+MAX_LINE = 16 * 1024 * 1024  # a plan or a statistics report fits easily
+
+
+class ControlClosed(Exception):
+    """The other end went away."""
+
+
+class AsyncControl:
+    """Child side: newline-delimited JSON over an inherited socket, for asyncio code."""
+
+    def __init__(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        self._reader, self._writer = reader, writer
+
+    @classmethod
+    async def from_fd(cls, fd: int) -> "AsyncControl":
+        sock = socket.socket(fileno=fd)
+        reader, writer = await asyncio.open_unix_connection(sock=sock, limit=MAX_LINE)
+        return cls(reader, writer)
+
+    async def recv(self) -> dict[str, Any]:
+        line = await self._reader.readline()
+        if not line:
+            raise ControlClosed("control channel closed")
+        return json.loads(line)
+
+    async def send(self, message: dict[str, Any]) -> None:
+        self._writer.write(json.dumps(message, separators=(",", ":")).encode() + b"\n")
+        await self._writer.drain()
+
+    def close(self) -> None:
+        self._writer.close()
+
+
+class SyncControl:
+    """Harness side: blocking newline-delimited JSON with timeouts."""
+
+    def __init__(self, sock: socket.socket, peer: str) -> None:
+        self.sock, self.peer = sock, peer
+        self._buf = b""
+
+    def send(self, message: dict[str, Any]) -> None:
+        try:
+            self.sock.sendall(json.dumps(message, separators=(",", ":")).encode() + b"\n")
+        except OSError as err:
+            raise ControlClosed(f"{self.peer}: {err.strerror or err}") from None
+
+    def recv(self, timeout: float | None = None) -> dict[str, Any]:
+        self.sock.settimeout(timeout)
+        while b"\n" not in self._buf:
+            try:
+                chunk = self.sock.recv(1 << 16)
+            except TimeoutError:
+                raise TimeoutError(f"{self.peer} did not answer within {timeout} s") from None
+            except OSError as err:
+                raise ControlClosed(f"{self.peer}: {err.strerror or err}") from None
+            if not chunk:
+                raise ControlClosed(f"{self.peer} closed its control channel")
+            self._buf += chunk
+            if len(self._buf) > MAX_LINE:
+                raise ControlClosed(f"{self.peer} sent an oversized control message")
+        line, self._buf = self._buf.split(b"\n", 1)
+        return json.loads(line)
+
+    def request(self, message: dict[str, Any], timeout: float | None = None) -> dict[str, Any]:
+        self.send(message)
+        return self.recv(timeout)
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def close(self) -> None:
+        self.sock.close()

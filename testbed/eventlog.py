@@ -1,0 +1,85 @@
+"""Per-node event logs: JSON lines, one object per event, a fixed documented set of names.
+
+Every line has ``t`` (emulated seconds), ``step``, ``node`` and ``event``. Each line is one
+``write`` on a file opened for appending, so a crash can cut only the last line; the reader
+skips a truncated last line and says so.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any, Iterator
+
+EVENTS: dict[str, str] = {
+    "start": "the node process started (fields: role, isolation, addr)",
+    "stop": "the node process is shutting down",
+    "link_up": "a neighbour became symmetric (field: neighbour)",
+    "link_down": "a neighbour's entry expired (field: neighbour)",
+    "route_change": "the routing table changed (fields: routes {dest: next_hop})",
+    "mpr": "this node's MPR set changed (field: mprs)",
+    "picture_taken": "a UAV photographed a target (fields: target, sha256, bytes)",
+    "chunk_sent": "a picture chunk left this node (fields: target, peer, chunk, retransmit)",
+    "picture_stored": "a verified picture was stored here (fields: target, peer)",
+    "picture_rejected": "a reassembled picture failed its SHA-256 check (fields: target, peer)",
+    "picture_received": "home holds a verified picture (fields: target, received_step)",
+    "traffic": "background flow counters for the step (fields: flow, sent, received)",
+    "fault": "a fault was applied to this node (field: kind: fail|recover|abort|divert)",
+    "position": "this UAV's position for the step (field: pos)",
+    "plan_received": "this UAV received the mission plan (field: steps)",
+    "obs": "observations the agent recorded (field: obs, a list of ASP atoms)",
+    "unexpected": "observations that contradict the expectation (field: atoms)",
+    "diagnosis": "explanation of unexpected observations (fields: explanation, seconds)",
+    "plan": "a new plan (fields: plan, seconds, optimal)",
+    "action": "the action the agent chose (field: action)",
+    "goal": "the agent believes the goal achieved",
+    "solver": "one reasoning call (fields: call, ground_seconds, solve_seconds)",
+    "error": "a recoverable error inside the node (field: message)",
+}
+
+
+class EventLog:
+    """Appends events of one node to ``path``."""
+
+    def __init__(self, path: str | Path, node: str) -> None:
+        self.path, self.node = Path(path), node
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+
+    def emit(self, event: str, *, t: float, step: int, **fields: Any) -> None:
+        if event not in EVENTS:
+            raise ValueError(f"undocumented log event {event!r}")
+        record = {"t": round(t, 4), "step": step, "node": self.node, "event": event, **fields}
+        os.write(self._fd, (json.dumps(record, separators=(",", ":"), default=str) + "\n").encode())
+
+    def close(self) -> None:
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1
+
+    def __enter__(self) -> "EventLog":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def read(path: str | Path) -> Iterator[dict[str, Any]]:
+    """Yield the events of one log; raise ValueError naming the line that is not an event."""
+    path = Path(path)
+    with path.open("rb") as fh:
+        lines = fh.read().split(b"\n")
+    last = len(lines) - 1
+    for number, raw in enumerate(lines, 1):
+        if not raw.strip():
+            continue
+        try:
+            record = json.loads(raw)
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            if number == last + 1 or (number == last and not lines[-1]):
+                return  # a crash cut the final line: everything before it stands
+            raise ValueError(f"{path}:{number}: not a JSON object") from None
+        if not isinstance(record, dict) or not {"t", "step", "node", "event"} <= record.keys():
+            raise ValueError(f"{path}:{number}: not a testbed event (needs t, step, node, event)")
+        yield record
