@@ -14,14 +14,17 @@ from typing import Annotated, Any, Literal
 
 import yaml
 from pydantic import (
+    AfterValidator,
     BaseModel,
     ConfigDict,
     Field,
+    StrictBool,
     StrictFloat,
     StrictInt,
     StrictStr,
     ValidationError,
 )
+from pydantic_core import PydanticCustomError
 
 from testbed.errors import TopologyError
 
@@ -32,7 +35,16 @@ MAX_STEPS = 1000
 
 Name = Annotated[StrictStr, Field(pattern=NAME_PATTERN)]
 Pos = tuple[StrictInt, StrictInt]
-Number = StrictFloat  # accepts ints too, never strings or booleans
+Number = Annotated[StrictFloat, Field(allow_inf_nan=False)]  # ints too; never strings, booleans, inf, nan
+
+
+def _four_or_eight(value: int) -> int:
+    if value not in (4, 8):
+        raise PydanticCustomError("literal_error", "Input should be 4 or 8")
+    return value
+
+
+Moves = Annotated[StrictInt, AfterValidator(_four_or_eight)]  # a Literal would accept 4.0
 
 
 class _Model(BaseModel):
@@ -43,7 +55,7 @@ class MapSpec(_Model):
     width: Annotated[StrictInt, Field(ge=1, le=10_000)]
     height: Annotated[StrictInt, Field(ge=1, le=10_000)]
     spacing: Annotated[StrictInt, Field(ge=1, le=10_000)] = 1
-    moves: Literal[4, 8] = 4
+    moves: Moves = 4
     blocked: tuple[Pos, ...] = ()
 
 
@@ -126,11 +138,11 @@ class TrafficSpec(_Model):
     start_step: Annotated[StrictInt, Field(ge=0, le=MAX_STEPS)] = 0
     stop_step: Annotated[StrictInt, Field(ge=0, le=MAX_STEPS)] | None = None
 
-    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+    model_config = ConfigDict(extra="forbid", frozen=True)  # no populate_by_name: `from_` is a typo
 
 
 class MiddlewareSpec(_Model):
-    mission_aware: bool = True
+    mission_aware: StrictBool = True
 
 
 class PlannerSpec(_Model):
@@ -198,16 +210,50 @@ def load(path: str | Path) -> Topology:
         text = Path(path).read_text(encoding="utf-8")
     except FileNotFoundError:
         raise TopologyError(file, "", file, "an existing topology file") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise TopologyError(file, "", file, f"a readable UTF-8 file ({err.__class__.__name__})") from None
+    except UnicodeDecodeError as err:
+        byte = err.object[err.start]
+        raise TopologyError(file, "", f"byte 0x{byte:02x} at offset {err.start}", "a UTF-8 text file") from None
+    except OSError as err:
+        raise TopologyError(file, "", file, f"a readable file ({err.strerror or err.__class__.__name__})") from None
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_SafeLoader)  # noqa: S506 - a SafeLoader subclass
+    except yaml.reader.ReaderError as err:
+        raise TopologyError(
+            file, f"position {err.position}", f"character #x{err.character:04x}", "printable text (well-formed YAML)"
+        ) from None
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f"line {mark.line + 1}" if mark is not None else "document"
         problem = getattr(err, "problem", None) or "syntax error"
+        tag = _UNSAFE_TAG.search(problem)
+        if tag:
+            shown = f"tag !!{tag.group(1)}" if tag.group(1) is not None else f"tag !{tag.group(2)}"
+            raise TopologyError(file, where, shown, "plain YAML data (no tags that build objects)") from None
         raise TopologyError(file, where, problem, "well-formed YAML") from None
+    except ValueError:  # int() refuses literals of more than sys.get_int_max_str_digits() digits
+        raise TopologyError(file, "document", "an integer literal with thousands of digits", "numbers within bounds") from None
+    except RecursionError:
+        raise TopologyError(file, "document", "nesting too deep to read", "a scenario nested a few levels deep") from None
     return parse(data, file)
+
+
+_UNSAFE_TAG = re.compile(r"tag 'tag:yaml\.org,2002:([^']*)'|tag '!([^']*)'")
+
+
+class _SafeLoader(yaml.SafeLoader):
+    """The safe loader, plus: a key given twice in one mapping is an error (usually a typo)."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+        seen: set[object] = set()
+        for key_node, _ in node.value:
+            if isinstance(key_node, yaml.ScalarNode) and key_node.tag != "tag:yaml.org,2002:merge":
+                key = self.construct_object(key_node)
+                if key in seen:
+                    raise yaml.constructor.ConstructorError(
+                        None, None, f"duplicate key {key!r}", key_node.start_mark
+                    )
+                seen.add(key)
+        return super().construct_mapping(node, deep=deep)
 
 
 def parse(data: object, file: str = "<topology>") -> Topology:
@@ -235,7 +281,7 @@ def _parse_event(file: str, index: int, raw: object) -> Event:
         raise TopologyError(file, key, raw, "a mapping with step and one of fail/recover/abort/divert")
     kinds = [k for k in _EVENT_KINDS if k in raw]
     if len(kinds) != 1:
-        raise TopologyError(file, key, sorted(raw), "exactly one of fail, recover, abort, divert")
+        raise TopologyError(file, key, sorted(map(str, raw)), "exactly one of fail, recover, abort, divert")
     try:
         return _EVENT_KINDS[kinds[0]].model_validate(raw)  # type: ignore[return-value]
     except ValidationError as err:
@@ -244,16 +290,29 @@ def _parse_event(file: str, index: int, raw: object) -> Event:
 
 def _topology_error(file: str, err: ValidationError, prefix: str = "") -> TopologyError:
     first = err.errors()[0]
-    loc = [str(p) for p in first["loc"]]
-    # Unions (e.g. ``int | None``) add the member type to the location; drop it.
-    loc = [p for p in loc if p not in {"int", "float", "str", "none", "tuple[int,int]"}]
-    key = prefix
-    for part in loc:
-        if part.isdigit():
-            key += f"[{part}]"
-        else:
-            key += ("." if key else "") + ("from" if part == "from_" else part)
     kind = first["type"]
+    loc = list(first["loc"])
+    # Unions (e.g. ``int | None``) add the member type to the location; drop it.
+    if len(loc) > 1 and loc[-1] in _UNION_MEMBERS:
+        loc.pop()
+    loc = [p for p in loc if p not in _UNION_MEMBERS]
+    key = prefix
+    for i, part in enumerate(loc):
+        if isinstance(part, int) and not (kind == "invalid_key" and i == len(loc) - 1):
+            key += f"[{part}]"  # a list index (a mapping key that is a number is not one)
+        else:
+            key += ("." if key else "") + ("from" if part == "from_" else str(part))
+    ctx = first.get("ctx") or {}
+    if kind == "invalid_key":
+        return TopologyError(file, key, loc[-1] if loc else None, "a key that is a string")
+    if kind in {"tuple_type", "list_type"}:
+        return TopologyError(file, key, first["input"], "a list")
+    if kind in {"model_type", "model_attributes_type", "dict_type"}:
+        return TopologyError(file, key, first["input"], "a mapping")
+    if kind == "too_short":
+        return TopologyError(file, key, first["input"], f"a list of at least {ctx.get('min_length')} items")
+    if kind == "too_long":
+        return TopologyError(file, key, first["input"], f"a list of at most {ctx.get('max_length')} items")
     if kind == "missing":
         return TopologyError(file, key, None, "this required key to be present")
     if kind == "extra_forbidden":
@@ -261,6 +320,9 @@ def _topology_error(file: str, err: ValidationError, prefix: str = "") -> Topolo
     if kind == "string_pattern_mismatch":
         return TopologyError(file, key, first["input"], f"a name matching {NAME_PATTERN}")
     return TopologyError(file, key, first["input"], _expected(first["msg"]))
+
+
+_UNION_MEMBERS = {"int", "float", "str", "none", "tuple[int,int]", "tuple[int, int]", "constrained-int"}
 
 
 def _expected(msg: str) -> str:
@@ -352,4 +414,4 @@ def _check_semantics(file: str, topo: Topology) -> None:
 
 def is_valid_name(name: str) -> bool:
     """True when ``name`` may become a file name or an ASP constant."""
-    return bool(_NAME_RE.match(name))
+    return bool(_NAME_RE.fullmatch(name))  # match() would accept a trailing newline
