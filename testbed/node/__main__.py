@@ -1,0 +1,50 @@
+"""Entry point of a node process: read the config from the control channel, then serve."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import signal
+import sys
+
+from testbed.control import AsyncControl, ControlClosed
+from testbed.procutil import die_with_parent
+
+
+async def _main(fd: int) -> int:
+    from testbed.node.runtime import Node, NodeConfig
+
+    control = await AsyncControl.from_fd(fd)
+    try:
+        msg = await control.recv()
+    except ControlClosed:
+        return 1
+    if msg.get("op") != "config":
+        await control.send({"op": "error", "message": f"expected config, got {msg.get('op')!r}"})
+        return 1
+    try:
+        node = Node(NodeConfig.from_message(msg), control)
+    except Exception as err:  # tell the harness why, in one line, rather than vanish
+        await control.send({"op": "error", "message": f"{type(err).__name__}: {err}"})
+        raise
+    loop = asyncio.get_running_loop()
+    loop.add_signal_handler(signal.SIGTERM, lambda: [t.cancel() for t in asyncio.all_tasks(loop)])
+    try:
+        await node.serve()
+    except asyncio.CancelledError:
+        pass
+    return 0
+
+
+def main() -> int:
+    die_with_parent()
+    parser = argparse.ArgumentParser(prog="testbed.node")
+    parser.add_argument("--control-fd", type=int, required=True)
+    args = parser.parse_args()
+    logging.basicConfig(level=logging.WARNING, stream=sys.stderr, format="%(name)s: %(message)s")
+    return asyncio.run(_main(args.control_fd))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
