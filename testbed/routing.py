@@ -320,6 +320,8 @@ class OlsrState:
         self._mpr_version = -1
         self._routes_version = -1
         self._routes: dict[str, str] = {}
+        self._hops_version = -1
+        self._hops: dict[str, int] = {}
         self._reported_routes: dict[str, str] = {}
         self._changes: list[Change] = []
         self._msg_seq = 0
@@ -452,6 +454,16 @@ class OlsrState:
             self._routes = self._compute_routes()
             self._routes_version = self._graph_version
         return dict(self._routes)
+
+    def hop_counts(self, now: float) -> dict[str, int]:
+        """Destination -> number of hops of its route (same destinations as :meth:`routes`)."""
+        now = self._advance(now)
+        if self._hops_version != self._graph_version:
+            graph = self._build_graph()
+            self._hops = {n: d for n, d in nx.single_source_shortest_path_length(graph, self.me).items()
+                          if n != self.me}
+            self._hops_version = self._graph_version
+        return dict(self._hops)
 
     def pop_changes(self, now: float) -> list[Change]:
         """Events since the last call: link_up / link_down / mpr, and route_change if the table moved."""

@@ -120,6 +120,8 @@ def test_converged_routes_are_true_shortest_paths_and_mprs_cover(graph: nx.Graph
     for me in graph:
         state = sim.states[me]
         assert state.routes(now) == expected_routes(graph, me), me
+        assert state.hop_counts(now) == {n: d for n, d in nx.single_source_shortest_path_length(graph, me).items()
+                                         if n != me}
         true_two_hop = {x for x, d in nx.single_source_shortest_path_length(graph, me, cutoff=2).items() if d == 2}
         assert state.two_hop(now) == true_two_hop
         mprs = state.mprs(now)
