@@ -310,7 +310,8 @@ def _topology_error(file: str, err: ValidationError, prefix: str = "") -> Topolo
     if kind in {"model_type", "model_attributes_type", "dict_type"}:
         return TopologyError(file, key, first["input"], "a mapping")
     if kind == "too_short":
-        return TopologyError(file, key, first["input"], f"a list of at least {ctx.get('min_length')} items")
+        least = ctx.get("min_length")
+        return TopologyError(file, key, first["input"], "a non-empty list" if least == 1 else f"a list of at least {least} items")
     if kind == "too_long":
         return TopologyError(file, key, first["input"], f"a list of at most {ctx.get('max_length')} items")
     if kind == "missing":

@@ -1,0 +1,2 @@
+- name: corpus
+- map: {width: 10, height: 10}

@@ -1,0 +1,1 @@
+!!python/object:collections.OrderedDict {}
