@@ -1,0 +1,434 @@
+#!/usr/bin/env python3
+"""Benchmarks of the broker (the emulated air); prints a table, or one JSON object with --json.
+
+Figures (issue 2, "Benchmarks"):
+
+* ``broker_vs_raw``: frames per second the broker forwards under saturation, divided by the
+  frames per second a bare Python UDP relay (a blocking ``recvfrom``/``sendto`` loop in its
+  own process) forwards, measured in the same run with the same sender and frames. Goal >= 0.5.
+* ``bandwidth_error_pct``: worst relative error of the goodput a saturating sender gets
+  through the broker at 64, 512 and 2048 kbit/s, in emulated time, from the broker's
+  counters (whole frame bytes, which is what the broker's rate limit counts). Goal <= 3 %.
+  ``bandwidth_wall_error_pct`` is the same measured at the receiving socket with the wall
+  clock (first to last delivery, times ``time_scale``), which also catches scheduling lag.
+* ``tc_tbf_error_pct`` (root with ``tc`` only): the same measured for ``tc tbf`` on a veth
+  pair between two network namespaces created here (``tb-bench-*``) and deleted in
+  ``finally``; goodput in the bytes tbf shapes (Ethernet frames: UDP payload + 42), in wall
+  time, from the second to the last packet (so tbf's initial burst does not count).
+* ``nodes_100``: start-up time, routing convergence and RSS per node for 100 radios; only
+  when :func:`measure_nodes_100` can measure it (the node process is someone else's part).
+
+Traffic goes only to loopback and to the namespaces this script creates.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import socket
+import statistics
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from testbed.control import SyncControl  # noqa: E402
+from testbed.frames import BROADCAST, MAX_PAYLOAD, Frame, Kind, encode  # noqa: E402
+
+RATES_KBPS = (64, 512, 2048)
+WAIT_S = 30.0
+
+
+# -- a broker subprocess with two radios a -> b ----------------------------------------------
+class Broker:
+    def __init__(self, *, bandwidth_kbps: float, time_scale: float, queue_kb: float = 256.0, delay_ms: float = 5.0):
+        self.keys = {"a": os.urandom(32), "b": os.urandom(32)}
+        self.socks = {}
+        parent, child = socket.socketpair()
+        env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+        try:
+            self.proc = subprocess.Popen(
+                [sys.executable, "-m", "testbed.broker", "--control-fd", str(child.fileno())],
+                pass_fds=[child.fileno()], cwd=ROOT, env=env,
+            )  # fmt: skip
+        finally:
+            child.close()
+        self.ctl = SyncControl(parent, "broker")
+        self.time_scale, self.t, self.seq = time_scale, 0.0, 0
+        try:
+            for n in ("a", "b"):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+                s.bind(("127.0.0.1", 0))
+                self.socks[n] = s
+            reply = self.ctl.request(
+                {
+                    "op": "config", "bind": ["127.0.0.1", 0],
+                    "radios": {n: {"id": i, "key": self.keys[n].hex(), "addr": list(self.socks[n].getsockname())}
+                               for i, n in enumerate(("a", "b"))},
+                    "range": 10.0, "bandwidth_kbps": bandwidth_kbps, "delay_ms": delay_ms, "loss": 0.0,
+                    "loss_edge": 0.0, "queue_kb": queue_kb, "seed": 0, "time_scale": time_scale,
+                },
+                WAIT_S,
+            )  # fmt: skip
+            if reply.get("op") != "ready":
+                raise RuntimeError(f"broker config failed: {reply}")
+            self.addr = tuple(reply["addr"])
+            self.ctl.send({"op": "state", "step": 0, "positions": {"a": [0, 0], "b": [1, 0]}, "up": {}})
+        except BaseException:
+            self.close()
+            raise
+
+    def frames(self, count: int, payload: bytes, dst: int = 1) -> list[bytes]:
+        out = []
+        key = self.keys["a"]
+        for _ in range(count):
+            self.seq += 1
+            out.append(encode(Frame(Kind.DATA, 0, dst, self.seq, payload), key))
+        return out
+
+    def stats(self) -> dict:
+        return self.ctl.request({"op": "stats"}, WAIT_S)
+
+    def run(self, dt: float) -> float:
+        t0, self.t = self.t, self.t + dt
+        self.ctl.send({"op": "run", "step": 0, "t0": t0, "t1": self.t})
+        return self.t
+
+    def close(self) -> None:
+        try:
+            if self.proc.poll() is None:
+                try:
+                    self.ctl.send({"op": "stop"})
+                    self.proc.wait(5)
+                except Exception:
+                    self.proc.terminate()
+                    try:
+                        self.proc.wait(3)
+                    except subprocess.TimeoutExpired:
+                        self.proc.kill()
+                        self.proc.wait(3)
+        finally:
+            self.ctl.close()
+            for s in self.socks.values():
+                s.close()
+
+
+# -- broker_vs_raw ------------------------------------------------------------------------------
+RAW_RELAY = r"""
+import socket, sys, time
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+s.bind(("127.0.0.1", 0))
+sink = ("127.0.0.1", int(sys.argv[1]))
+print(s.getsockname()[1], flush=True)
+recv, send, clock = s.recvfrom, s.sendto, time.monotonic
+n = 0
+marks = []
+while True:
+    data, addr = recv(2048)
+    if data == b"MARK":
+        marks.append((clock(), n))
+        if len(marks) == 2:
+            break
+        continue
+    send(data, sink)
+    n += 1
+(t1, n1), (t2, n2) = marks
+print((n2 - n1) / (t2 - t1), flush=True)
+"""
+
+
+def _blast(sock: socket.socket, dst, frames: list[bytes], seconds: float) -> int:
+    """Send frames as fast as possible for ``seconds``; returns how many were sent."""
+    send, end, i = sock.sendto, time.monotonic() + seconds, 0
+    n = len(frames)
+    while i < n:
+        for d in frames[i : i + 256]:
+            try:
+                send(d, dst)
+            except OSError:
+                pass
+        i += 256
+        if time.monotonic() >= end:
+            break
+    return i
+
+
+def measure_raw_relay(frames: list[bytes], warm_s: float, measure_s: float) -> float:
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink.bind(("127.0.0.1", 0))
+    src = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    proc = subprocess.Popen([sys.executable, "-c", RAW_RELAY, str(sink.getsockname()[1])], stdout=subprocess.PIPE, text=True)
+    try:
+        dst = ("127.0.0.1", int(proc.stdout.readline()))
+        sent = _blast(src, dst, frames, warm_s)
+        src.sendto(b"MARK", dst)
+        _blast(src, dst, frames[sent:], measure_s)
+        for _ in range(50):  # the second mark may be lost in a full buffer: repeat it
+            src.sendto(b"MARK", dst)
+            time.sleep(0.01)
+            if proc.poll() is not None:
+                break
+        out, _ = proc.communicate(timeout=WAIT_S)
+        return float(out.strip())
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(5)
+        sink.close()
+        src.close()
+
+
+def measure_broker_forwarding(frames: list[bytes], broker: Broker, warm_s: float, measure_s: float) -> float:
+    src = broker.socks["a"]
+    sent = _blast(src, broker.addr, frames, warm_s)
+    w1, f1 = time.monotonic(), broker.stats()["radios"]["a"]["forwarded_frames"]
+    _blast(src, broker.addr, frames[sent:], measure_s)
+    w2, f2 = time.monotonic(), broker.stats()["radios"]["a"]["forwarded_frames"]
+    return (f2 - f1) / (w2 - w1)
+
+
+def broker_vs_raw(rounds: int = 3, payload: int = 200, warm_s: float = 0.3, measure_s: float = 1.0) -> dict:
+    raw_rates, broker_rates = [], []
+    per_round = 400_000
+    for _ in range(rounds):
+        broker = Broker(bandwidth_kbps=10_000_000, time_scale=10.0, queue_kb=100_000)
+        try:
+            broker.run(1e9)  # a clock that runs for the whole measurement
+            frames = broker.frames(per_round, b"r" * payload)
+            raw_rates.append(measure_raw_relay(frames, warm_s, measure_s))  # fresh frames for the broker:
+            broker_rates.append(measure_broker_forwarding(frames, broker, warm_s, measure_s))  # not replays
+        finally:
+            broker.close()
+    raw, brk = max(raw_rates), max(broker_rates)
+    return {
+        "broker_fps": round(brk),
+        "raw_fps": round(raw),
+        "broker_vs_raw": round(brk / raw, 3),
+        "raw_fps_rounds": [round(r) for r in raw_rates],
+        "broker_fps_rounds": [round(r) for r in broker_rates],
+        "frame_bytes": len(frames[0]),
+    }
+
+
+# -- bandwidth --------------------------------------------------------------------------------
+def broker_goodput(kbps: float, window_s: float, time_scale: float = 10.0) -> dict:
+    broker = Broker(bandwidth_kbps=kbps, time_scale=time_scale)
+    arrivals: list[tuple[float, int]] = []
+    stop = threading.Event()
+    rx = broker.socks["b"]
+    rx.settimeout(0.2)
+
+    def receive():
+        while not stop.is_set():
+            try:
+                data = rx.recv(2048)
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            arrivals.append((time.monotonic(), len(data)))
+
+    th = threading.Thread(target=receive, daemon=True)
+    th.start()
+    try:
+        payload = b"g" * MAX_PAYLOAD
+        frame_bytes = len(broker.frames(1, payload)[0])
+        src = broker.socks["a"]
+        for d in broker.frames(200, payload):  # fill the queue while the clock is frozen
+            src.sendto(d, broker.addr)
+        time.sleep(0.1)
+        t1 = broker.run(window_s)
+        wall_rate = kbps * 1000 / 8 * time_scale / frame_bytes  # frames per wall second
+        deadline = time.monotonic() + window_s / time_scale + WAIT_S
+        last_check = 0.0
+        while True:  # keep the queue full: offer about twice the rate, in small bursts
+            for d in broker.frames(max(1, int(wall_rate * 0.02)), payload):
+                src.sendto(d, broker.addr)
+            time.sleep(0.01)
+            now = time.monotonic()
+            if now - last_check > 0.1:
+                last_check = now
+                st = broker.stats()
+                if st["t"] >= t1:
+                    break
+                if now > deadline:
+                    raise RuntimeError("broker clock did not reach the end of the window")
+        time.sleep(0.3)
+        stop.set()
+        th.join(2)
+        got = st["radios"]["b"]["delivered_bytes"]
+        rate = got * 8 / 1000 / window_s
+        wall = None
+        if len(arrivals) > 2:
+            (ta, _), (tb, _) = arrivals[0], arrivals[-1]
+            body = sum(n for _, n in arrivals[1:])
+            wall = body * 8 / 1000 / ((tb - ta) * time_scale)
+        return {
+            "kbps": kbps,
+            "goodput_kbps": round(rate, 3),
+            "error_pct": round(abs(rate - kbps) / kbps * 100, 3),
+            "wall_goodput_kbps": None if wall is None else round(wall, 3),
+            "wall_error_pct": None if wall is None else round(abs(wall - kbps) / kbps * 100, 3),
+            "queue_drops": st["radios"]["a"]["dropped"]["queue"],
+        }
+    finally:
+        stop.set()
+        broker.close()
+
+
+# -- tc tbf on a veth pair between two namespaces made here -------------------------------------
+TC_SENDER = r"""
+import socket, sys, time
+rate, seconds, payload = float(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3])
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+data = b"t" * payload
+pps = rate * 1000 / 8 / (payload + 42) * 1.5   # offer 1.5 times the shaped rate
+end, sent, t0 = time.monotonic() + seconds, 0, time.monotonic()
+while time.monotonic() < end:
+    due = int((time.monotonic() - t0) * pps) + 4
+    while sent < due:
+        try:
+            s.sendto(data, (sys.argv[4], 5001))
+        except OSError:
+            pass
+        sent += 1
+    time.sleep(0.002)
+"""
+
+TC_RECEIVER = r"""
+import socket, sys, time
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+s.bind((sys.argv[1], 5001))
+s.settimeout(float(sys.argv[2]))
+print("ready", flush=True)
+times = []
+try:
+    while True:
+        n = len(s.recv(4096))
+        times.append((time.monotonic(), n))
+except (TimeoutError, socket.timeout):
+    pass
+if len(times) < 3:
+    print("nan")
+else:
+    l2 = sum(n + 42 for _, n in times[1:])
+    print(l2 * 8 / 1000 / (times[-1][0] - times[0][0]))
+"""
+
+
+def _run(*cmd: str) -> None:
+    subprocess.run(cmd, check=True, capture_output=True, text=True, timeout=30)
+
+
+def tc_available() -> bool:
+    return os.geteuid() == 0 and shutil.which("tc") is not None and shutil.which("ip") is not None
+
+
+def measure_tc_tbf(rates=RATES_KBPS, seconds: float = 4.0) -> dict:
+    tag = f"{os.getpid() & 0xFFFFF:05x}"
+    ns_a, ns_b = f"tb-bench-{tag}-a", f"tb-bench-{tag}-b"
+    veth_a, veth_b = f"tbb{tag}a", f"tbb{tag}b"  # <= 15 characters
+    addr_a, addr_b = "10.254.77.1", "10.254.77.2"  # exist only inside the two namespaces
+    created: list[str] = []
+    results = []
+    try:
+        for ns in (ns_a, ns_b):
+            _run("ip", "netns", "add", ns)
+            created.append(ns)
+        _run("ip", "link", "add", veth_a, "netns", ns_a, "type", "veth", "peer", "name", veth_b, "netns", ns_b)
+        for ns, dev, addr in ((ns_a, veth_a, addr_a), (ns_b, veth_b, addr_b)):
+            _run("ip", "-n", ns, "addr", "add", f"{addr}/30", "dev", dev)
+            _run("ip", "-n", ns, "link", "set", dev, "up")
+            _run("ip", "-n", ns, "link", "set", "lo", "up")
+        for kbps in rates:
+            # burst: one MTU-sized packet (the smallest tbf accepts here); latency bounds the queue
+            _run("tc", "-n", ns_a, "qdisc", "replace", "dev", veth_a, "root", "tbf",
+                 "rate", f"{kbps}kbit", "burst", "1600", "latency", "100ms")  # fmt: skip
+            rx = subprocess.Popen(["ip", "netns", "exec", ns_b, sys.executable, "-c", TC_RECEIVER, addr_b, "1.0"],
+                                  stdout=subprocess.PIPE, text=True)  # fmt: skip
+            try:
+                rx.stdout.readline()
+                subprocess.run(["ip", "netns", "exec", ns_a, sys.executable, "-c", TC_SENDER, str(kbps), str(seconds),
+                                str(MAX_PAYLOAD), addr_b], check=True, timeout=seconds + WAIT_S)  # fmt: skip
+                out, _ = rx.communicate(timeout=WAIT_S)
+            finally:
+                if rx.poll() is None:
+                    rx.kill()
+                    rx.wait(5)
+            rate = float(out.strip())
+            results.append({"kbps": kbps, "goodput_kbps": round(rate, 3), "error_pct": round(abs(rate - kbps) / kbps * 100, 3)})
+    finally:
+        for ns in reversed(created):  # deleting a namespace deletes the veth end in it, and its peer
+            subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=30)
+    return {"tc_tbf_error_pct": max(r["error_pct"] for r in results), "tc_tbf": results}
+
+
+# -- nodes_100 ----------------------------------------------------------------------------------
+def measure_nodes_100() -> dict | None:
+    """Start-up time, time to routing convergence and RSS per node for a 100-radio scenario.
+
+    This is where that measurement belongs. The node process and the harness are another
+    engineer's parts and have no interface for it yet, so this returns None, and the
+    ``nodes_100`` key is left out rather than filled with made-up figures.
+    """
+    return None
+
+
+# -- main -------------------------------------------------------------------------------------
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--window", type=float, default=30.0, help="emulated seconds per bandwidth measurement")
+    p.add_argument("--no-tc", action="store_true", help="skip the tc tbf comparison")
+    args = p.parse_args(argv)
+
+    out: dict = {}
+    fw = broker_vs_raw()
+    out["broker_vs_raw"] = fw.pop("broker_vs_raw")
+    out["forwarding"] = fw
+    bw = [broker_goodput(k, args.window) for k in RATES_KBPS]
+    out["bandwidth_error_pct"] = max(r["error_pct"] for r in bw)
+    walls = [r["wall_error_pct"] for r in bw if r["wall_error_pct"] is not None]
+    out["bandwidth_wall_error_pct"] = max(walls) if walls else None
+    out["bandwidth"] = bw
+    if not args.no_tc and tc_available():
+        try:
+            out.update(measure_tc_tbf())
+        except (subprocess.SubprocessError, OSError, ValueError) as err:
+            out["tc_tbf_error"] = f"{err.__class__.__name__}: {err}"
+    nodes = measure_nodes_100()
+    if nodes is not None:
+        out["nodes_100"] = nodes
+
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    print(f"{'figure':34} {'value':>12}  goal")
+    print(f"{'broker_vs_raw':34} {out['broker_vs_raw']:>12}  >= 0.5")
+    print(f"{'  broker frames/s':34} {fw['broker_fps']:>12}")
+    print(f"{'  raw relay frames/s':34} {fw['raw_fps']:>12}   ({fw['frame_bytes']}-byte frames, best of {len(fw['raw_fps_rounds'])})")
+    print(f"{'bandwidth_error_pct':34} {out['bandwidth_error_pct']:>12}  <= 3")
+    print(f"{'bandwidth_wall_error_pct':34} {str(out['bandwidth_wall_error_pct']):>12}")
+    for r in bw:
+        print(f"{'  broker ' + str(r['kbps']) + ' kbit/s':34} {r['goodput_kbps']:>12}  (wall {r['wall_goodput_kbps']})")
+    if "tc_tbf_error_pct" in out:
+        print(f"{'tc_tbf_error_pct':34} {out['tc_tbf_error_pct']:>12}")
+        for r in out["tc_tbf"]:
+            print(f"{'  tc tbf ' + str(r['kbps']) + ' kbit/s':34} {r['goodput_kbps']:>12}")
+    elif "tc_tbf_error" in out:
+        print(f"{'tc_tbf':34} {'failed':>12}  {out['tc_tbf_error']}")
+    if "nodes_100" not in out:
+        print(f"{'nodes_100':34} {'n/a':>12}  (node process not measurable yet)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
