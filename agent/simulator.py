@@ -7,11 +7,13 @@ state, exactly as ``topology-format.md`` ("Semantics") describes:
 - a step's links join two working radios within ``radio.range``; contact is connectivity;
 - a UAV at a target's position takes its picture in that step;
 - pictures are shared instantly among radio nodes in contact (relays store and forward);
-- an event with ``step: k`` takes effect at step k, i.e. it happens between k-1 and k
-  (the reasoner writes it ``hpd(break(r5), k-1)``): a failed radio does not work at k;
-  an aborted UAV makes no move into k and hovers from then on; a diverted UAV's move into
-  k is the first of a shortest path (``testbed.geometry.shortest_path``) to its point,
-  where it then hovers. Aborted and diverted UAVs no longer follow their agents.
+- events are applied at the start of their step k, as the emulator's ``testbed.faults``
+  does: a radio that fails at k does not work at k (the reasoner writes that
+  ``hpd(break(r5), k-1)``); an aborted UAV is where it was at k and makes no more moves
+  (``hpd(aborted(u1), k)``); a diverted UAV's move from k to k+1 is the first of a shortest
+  path (``testbed.geometry.shortest_path``) to its point, where it then hovers. Aborted
+  and diverted UAVs no longer follow their agents, and a UAV whose radio is down is not
+  asked (it hovers), as in the emulator.
 
 ``simulate`` runs the agents of a mission (the paper's control loop) in this world; the
 emulator uses it as the reference for what a run should produce.
@@ -62,7 +64,7 @@ class Simulation:
         self.taken: dict[str, tuple[int, str]] = {}
         self.received: dict[str, int] = {}
         self.stopped: set[str] = set()  # aborted or diverted: their agents no longer fly them
-        self._route: dict[str, list[Pos]] = {}  # diverted UAVs: the rest of their path
+        self._divert: dict[str, Pos] = {}  # diverted UAVs: where they fly to
         self.paths: dict[str, list[Pos]] = {u: [self.pos[u]] for u in topo.uav_names}
         self._apply_events(0)
         self._settle()
@@ -118,11 +120,10 @@ class Simulation:
                 self.up.update({r: True for r in ev.recover})
             elif isinstance(ev, AbortEvent):
                 self.stopped.add(ev.abort)
-                self._route[ev.abort] = []
+                self._divert.pop(ev.abort, None)
             elif isinstance(ev, DivertEvent):
                 self.stopped.add(ev.divert)
-                # the position before this step's move: the path starts where the UAV is
-                self._route[ev.divert] = shortest_path(self.topo.map, self.pos[ev.divert], tuple(ev.to))[1:]
+                self._divert[ev.divert] = (int(ev.to[0]), int(ev.to[1]))
 
     def observe(self, uav: str) -> Observation:
         comp = self.component(uav)
@@ -137,17 +138,22 @@ class Simulation:
             home_received=frozenset(self.has[home]) if home in comp else None,
         )
 
+    def controlled(self, uav: str) -> bool:
+        """True when the UAV's own agent decides its next move."""
+        return uav not in self.stopped and self.up[uav]
+
     def advance(self, moves: Mapping[str, Pos | None]) -> None:
-        """Go to the next step: apply its events, then the UAVs' moves, then pictures."""
+        """Go to the next step: the UAVs' moves, then its events, then its pictures."""
         nxt = self.step + 1
-        self._apply_events(nxt)
         nbrs = neighbours(self.topo.map)
         for u in self.topo.uav_names:
-            if u in self.stopped:
-                route = self._route.get(u, [])
-                target = route.pop(0) if route else None
-            else:
+            if u in self._divert:
+                path = shortest_path(self.topo.map, self.pos[u], self._divert[u])
+                target = path[1] if len(path) > 1 else None
+            elif self.controlled(u):
                 target = moves.get(u)
+            else:
+                target = None
             if target is not None:
                 target = (int(target[0]), int(target[1]))
                 if target != self.pos[u] and target not in nbrs[self.pos[u]]:
@@ -155,6 +161,7 @@ class Simulation:
                 self.pos[u] = target
             self.paths[u].append(self.pos[u])
         self.step = nxt
+        self._apply_events(nxt)
         self._settle()
 
     def complete(self) -> bool:
@@ -224,6 +231,6 @@ def simulate(
     }
     limit = topo.clock.max_steps if max_steps is None else max_steps
     while not sim.complete() and sim.step < limit:
-        moves = {u: a.decide(sim.observe(u)) for u, a in agents.items() if u not in sim.stopped}
+        moves = {u: a.decide(sim.observe(u)) for u, a in agents.items() if sim.controlled(u)}
         sim.advance(moves)
     return outcome(topo, sim, strategy, logs.events, plan)

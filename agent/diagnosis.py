@@ -1,0 +1,174 @@
+"""Execution monitoring and diagnosis: Goal_Achieved, Unexpected_Observations and
+Explain_Observations, each one clingo call over the agent's whole history.
+
+``monitor`` runs every step: the history, its current explanation and "everyone else
+follows the mission plan" determine one course of events; the observations it contradicts
+are unexpected. ``explain`` finds the simplest exogenous actions that make the *whole*
+history consistent again, so a hypothesis contradicted by later observations is withdrawn
+simply because the new minimal explanation no longer contains it.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import clingo
+
+from agent import facts as F
+from agent.history import History
+from agent.solver import Outcome, Solver
+from agent.world import Pos
+from testbed.topology import Topology
+
+logger = logging.getLogger(__name__)
+
+WORLD = ("domain.lp", "observable.lp", "behaviour.lp", "goal.lp")
+MONITOR = (*WORLD, "monitor.lp")
+DIAGNOSIS = (*WORLD, "reality_check.lp", "diagnosis.lp")
+
+
+@dataclass(frozen=True)
+class Timing:
+    ground_seconds: float
+    solve_seconds: float
+
+    @classmethod
+    def of(cls, solver: Solver, out: Outcome) -> "Timing":
+        return cls(solver.ground_seconds, out.solve_seconds)
+
+    @property
+    def seconds(self) -> float:
+        return self.ground_seconds + self.solve_seconds
+
+
+@dataclass(frozen=True)
+class Check:
+    """Unexpected_Observations and Goal_Achieved for the current history."""
+
+    unexpected: tuple[str, ...]  # obs/3 atoms the expected course of events contradicts
+    goal_achieved: bool
+    timing: Timing
+
+
+@dataclass(frozen=True)
+class State:
+    """The world at the current step, as the explanation has it."""
+
+    positions: Mapping[str, Pos]
+    down: frozenset[str]
+    has: Mapping[str, frozenset[str]]
+
+
+@dataclass(frozen=True)
+class Explanation:
+    """Explain_Observations: the exogenous actions (and inferred moves) of a history."""
+
+    exogenous: tuple[str, ...]  # e.g. ("hpd(break(r5),5)",), sorted
+    moves: tuple[str, ...]  # moves of unpredictable UAVs, hpd(move(U,L),S)
+    state: State
+    goal_achieved: bool
+    optimal: bool
+    timing: Timing
+    off_plan: frozenset[str] = field(default=frozenset())  # UAVs that left the mission plan
+
+    @property
+    def atoms(self) -> list[str]:
+        return [*self.exogenous, *self.moves]
+
+
+# --- facts ----------------------------------------------------------------------------------
+@lru_cache(maxsize=16)
+def _static(topo: Topology, me: str) -> tuple[str, ...]:
+    return tuple(sorted([*F.static_facts(topo), *F.initial_facts(topo), f"me({F.term(me)})"]))
+
+
+@lru_cache(maxsize=64)
+def _planned(topo: Topology, me: str, paths: tuple[tuple[str, tuple[Pos, ...]], ...]) -> tuple[str, ...]:
+    """M's moves of the other UAVs: planned(move(U,L),S) when U's position changes."""
+    out = []
+    for u, path in paths:
+        if u == me:
+            continue
+        for s in range(len(path) - 1):
+            if path[s + 1] != path[s]:
+                out.append(f"planned(move({F.term(u)},{F.loc(path[s + 1])}),{s})")
+    return tuple(sorted(out))
+
+
+def plan_paths(plan) -> tuple[tuple[str, tuple[Pos, ...]], ...]:
+    """A MissionPlan's paths as a hashable value."""
+    return tuple(sorted((u, tuple((int(p[0]), int(p[1])) for p in path)) for u, path in plan.paths.items()))
+
+
+def _history_facts(topo: Topology, me: str, paths, h: History, with_explanation: bool) -> list[str]:
+    dynamic = [*F.step_facts(h.step), f"now({h.step})", *_planned(topo, me, paths), *h.facts(with_explanation)]
+    return [*_static(topo, me), *sorted(dynamic)]
+
+
+# --- the reasoning calls ----------------------------------------------------------------------
+def monitor(topo: Topology, me: str, paths, h: History, deterministic: bool = True) -> Check:
+    """Unexpected_Observations(H) and Goal_Achieved(H, G) in one call."""
+    solver = Solver(MONITOR, _history_facts(topo, me, paths, h, True), deterministic=deterministic)
+    out = solver.solve()
+    if not out.has_model:  # the domain's move constraints only; a malformed history
+        return Check(("inconsistent",), False, Timing.of(solver, out))
+    unexpected = tuple(sorted(_obs_text(s) for s in out.symbols if s.name == "unexpected"))
+    goal = any(s.name == "goal_achieved" for s in out.symbols)
+    return Check(unexpected, goal, Timing.of(solver, out))
+
+
+def _obs_text(s: clingo.Symbol) -> str:
+    f, v, step = s.arguments
+    return f"obs({f},{v},{step})"
+
+
+def explain(
+    topo: Topology,
+    me: str,
+    paths,
+    h: History,
+    deterministic: bool = True,
+    time_limit_s: float | None = None,
+) -> Explanation | None:
+    """Explain_Observations(H): a minimal explanation of the whole history, or None."""
+    solver = Solver(DIAGNOSIS, _history_facts(topo, me, paths, h, False), deterministic=deterministic)
+    out = solver.solve(time_limit_s)
+    if not out.has_model:
+        return None
+    exo, moves, off = [], [], set()
+    positions: dict[str, Pos] = {}
+    down: set[str] = set()
+    has: dict[str, set[str]] = {r: set() for r in topo.radios}
+    goal = False
+    for s in out.symbols:
+        if s.name == "hpd":
+            action = s.arguments[0]
+            if action.name == "move":
+                moves.append(str(s))
+            else:
+                exo.append(str(s))
+                if action.name in ("aborted", "unpredictable"):
+                    off.add(F.name_of(action.arguments[0]))
+        elif s.name == "h":
+            fl = s.arguments[0]
+            if fl.name == "at":
+                positions[F.name_of(fl.arguments[0])] = F.pos_of(fl.arguments[1])
+            elif fl.name == "down":
+                down.add(F.name_of(fl.arguments[0]))
+            elif fl.name == "has":
+                has[F.name_of(fl.arguments[0])].add(F.name_of(fl.arguments[1]))
+        elif s.name == "goal_achieved":
+            goal = True
+    state = State(positions, frozenset(down), {k: frozenset(v) for k, v in has.items()})
+    return Explanation(
+        tuple(sorted(exo)),
+        tuple(sorted(moves)),
+        state,
+        goal,
+        out.status == "optimal",
+        Timing.of(solver, out),
+        frozenset(off),
+    )

@@ -1,0 +1,96 @@
+"""The history H of one agent: what it observed, what it did, and how it explains it.
+
+H is local to each agent (the paper's ``H``): ``obs(F, true|false, S)`` for every
+observation, ``hpd(move(U, L), S)`` for the agent's own actions, and the current
+explanation, a list of ``hpd(A, S)`` atoms for exogenous actions (and the inferred moves
+of unpredictable UAVs). Explain_Observations replaces the explanation as a whole: every
+diagnosis explains the whole history again, so a withdrawn hypothesis simply disappears.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from agent.facts import loc, term
+from agent.world import Observation, Pos
+from testbed.topology import Topology
+
+
+def obs_atoms(topo: Topology, me: str, o: Observation) -> list[str]:
+    """The observations of one step as ``obs/3`` atoms, sorted.
+
+    Partial on purpose: contact with every radio (true or false), UAVs heard directly
+    (only their presence: not hearing one says nothing), own pictures, and home's list
+    only when home is reachable.
+    """
+    s, m = o.step, term(me)
+    atoms = [f"obs(at({m},{loc(o.pos)}),true,{s})"]
+    for r in topo.radios:
+        if r != me:
+            atoms.append(f"obs(in_contact({m},{term(r)}),{_tv(r in o.reachable)},{s})")
+    for v, p in o.uav_positions.items():
+        if v != me:
+            atoms.append(f"obs(at({term(v)},{loc(p)}),true,{s})")
+    targets = sorted(topo.target_positions)
+    for t in targets:
+        atoms.append(f"obs(has({m},{term(t)}),{_tv(t in o.own_pictures)},{s})")
+    if o.home_received is not None:
+        home = term(topo.home.name)
+        for t in targets:
+            atoms.append(f"obs(has({home},{term(t)}),{_tv(t in o.home_received)},{s})")
+    return sorted(atoms)
+
+
+def _tv(value: bool) -> str:
+    return "true" if value else "false"
+
+
+@dataclass
+class History:
+    """H for agent ``me``; ``step`` is the last observed step (-1 before any)."""
+
+    topo: Topology
+    me: str
+    step: int = -1
+    observations: list[str] = field(default_factory=list)
+    moves: dict[int, Pos] = field(default_factory=dict)  # own moves: step -> waypoint
+    explanation: list[str] = field(default_factory=list)
+    positions: dict[int, Pos] = field(default_factory=dict)  # own observed positions
+
+    def record_observation(self, o: Observation) -> list[str]:
+        if o.step <= self.step:
+            raise ValueError(f"{self.me}: observation of step {o.step} after step {self.step}")
+        atoms = obs_atoms(self.topo, self.me, o)
+        self.observations.extend(atoms)
+        pos = (int(o.pos[0]), int(o.pos[1]))
+        prev = self.positions.get(o.step - 1)
+        # The world may not have executed the chosen move (an override, a lost command):
+        # H records what happened, as the own position shows it.
+        if prev is not None:
+            if pos == prev:
+                self.moves.pop(o.step - 1, None)
+            else:
+                self.moves[o.step - 1] = pos
+        self.positions[o.step] = pos
+        self.step = o.step
+        return atoms
+
+    def record_action(self, move: Pos | None, step: int) -> str | None:
+        """Record_Execution: the own move chosen at ``step`` (arriving at step+1)."""
+        if move is None:
+            self.moves.pop(step, None)
+            return None
+        self.moves[step] = (int(move[0]), int(move[1]))
+        return self.action_atom(step)
+
+    def action_atom(self, step: int) -> str:
+        return f"hpd(move({term(self.me)},{loc(self.moves[step])}),{step})"
+
+    @property
+    def actions(self) -> list[str]:
+        return [self.action_atom(s) for s in sorted(self.moves)]
+
+    def facts(self, with_explanation: bool = True) -> list[str]:
+        """H as ASP facts (atoms without the final dot, as agent.facts.program takes them)."""
+        atoms = self.observations + self.actions + (self.explanation if with_explanation else [])
+        return sorted(atoms)

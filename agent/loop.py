@@ -1,0 +1,123 @@
+"""The agent control loop of the paper, one UAV:
+
+    P := M;  H := observations
+    while not Goal_Achieved(H, G):
+        if Unexpected_Observations(H):
+            H := Explain_Observations(H)
+            P := Compute_Plan(G, H, P)
+        execute the next action of P;  record it and the new observations in H
+
+Goal_Achieved, Unexpected_Observations, Explain_Observations and Compute_Plan are ASP
+(:mod:`agent.diagnosis`, :mod:`agent.replan`); New_Observations, Next_Action, Tail, Execute
+and Record_Execution are the Python below. ``decide`` is one iteration, for a world that
+hands the loop one observation per step (the emulator's node); ``run`` is the whole loop
+over a :class:`~agent.world.World`. The history is this agent's alone.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from typing import Any
+
+from agent.diagnosis import Explanation, Timing, explain, monitor, plan_paths
+from agent.errors import NoPlanError
+from agent.history import History
+from agent.replan import OwnPlan, compute_plan
+from agent.world import Observation, Pos, World
+from testbed.topology import Topology
+
+logger = logging.getLogger(__name__)
+
+DIAGNOSIS_LIMIT_S = 5.0  # a diagnosis cut short still yields its best explanation so far
+REPLAN_LIMIT_S = 10.0  # the same for the optimisation of a new plan
+
+
+class Agent:
+    """One UAV's observe-explain-replan loop; ``log(event, **fields)`` receives its events."""
+
+    def __init__(
+        self,
+        topo: Topology,
+        name: str,
+        plan: Any,
+        log: Callable[..., None] | None = None,
+        deterministic: bool = False,
+    ) -> None:
+        if name not in topo.uav_names:
+            raise ValueError(f"{name!r} is not a UAV of {topo.name}")
+        self.topo, self.name, self.mission = topo, name, plan
+        self.deterministic = deterministic
+        self.history = History(topo, name)
+        self._paths = plan_paths(plan)
+        own = tuple((int(x), int(y)) for x, y in plan.paths[name])
+        self.plan = OwnPlan(name, 0, own, {}, bool(plan.optimal), Timing(0.0, 0.0))  # P := M
+        self.explanation: Explanation | None = None
+        self._log = log if log is not None else (lambda event, **fields: None)
+        self._goal = False
+
+    @property
+    def goal_achieved(self) -> bool:
+        return self._goal
+
+    # -- one iteration -----------------------------------------------------------------------
+    def decide(self, obs: Observation) -> Pos | None:
+        """Record the observations of ``obs.step`` and choose the move for that step."""
+        self._log("obs", obs=self.history.record_observation(obs))  # New_Observations
+        check = monitor(self.topo, self.name, self._paths, self.history, self.deterministic)
+        self._solver("monitor", check.timing)
+        goal = check.goal_achieved and not check.unexpected
+        if check.unexpected:
+            self._log("unexpected", atoms=list(check.unexpected))
+            goal = self._explain_and_replan(obs.step)
+        if goal and not self._goal:
+            self._log("goal")
+        self._goal = goal
+        move = None if goal else self.plan.next_waypoint(obs.step)  # Next_Action
+        self.history.record_action(move, obs.step)  # Record_Execution
+        self._log("action", action=self.history.action_atom(obs.step) if move is not None else None)
+        return move
+
+    def run(self, world: World) -> None:
+        """The whole loop: until the goal is achieved, or the mission's last step."""
+        while True:
+            obs = world.observe()
+            move = self.decide(obs)
+            if self._goal or obs.step >= self.topo.clock.max_steps:
+                return
+            world.execute(move)  # Execute
+
+    # -- the reasoning calls -----------------------------------------------------------------
+    def _explain_and_replan(self, step: int) -> bool:
+        """H := Explain_Observations(H); P := Compute_Plan(G, H, P). Returns Goal_Achieved."""
+        e = explain(self.topo, self.name, self._paths, self.history, self.deterministic, DIAGNOSIS_LIMIT_S)
+        if e is None:
+            # Nothing the model can assume explains H (e.g. a relay that came back): keep the
+            # last explanation and plan, and try again with the next observations.
+            self._log("diagnosis", explanation=None, seconds=0.0, consistent=False)
+            return False
+        self._solver("diagnosis", e.timing)
+        self.explanation = e
+        self.history.explanation = e.atoms
+        self._log(
+            "diagnosis", explanation=list(e.exogenous), moves=list(e.moves), seconds=round(e.timing.seconds, 4),
+            optimal=e.optimal,
+        )
+        if e.goal_achieved:
+            return True
+        try:
+            p = compute_plan(
+                self.topo, self.name, self.mission, e.state, step, e.off_plan, self.deterministic, REPLAN_LIMIT_S
+            )
+        except NoPlanError as err:
+            # No way to the goal from here: hover (an empty plan) rather than fly the old one.
+            self.plan = OwnPlan(self.name, step, (e.state.positions[self.name],), {}, False, Timing(0.0, 0.0))
+            self._log("plan", plan=[], seconds=0.0, optimal=False, reason=str(err))
+            return False
+        self._solver("replan", p.timing)
+        self.plan = p
+        self._log("plan", plan=p.atoms(), seconds=round(p.timing.seconds, 4), optimal=p.optimal)
+        return False
+
+    def _solver(self, call: str, t: Timing) -> None:
+        self._log("solver", call=call, ground_seconds=round(t.ground_seconds, 4), solve_seconds=round(t.solve_seconds, 4))

@@ -1,0 +1,150 @@
+"""Compute_Plan(G, H, P): this UAV's moves from the explained state, in one clingo call.
+
+The program starts at the current step (relative step 0, the explained state as init/1),
+so its grounding covers only the future. The other UAVs follow the mission plan, shifted to
+the same time origin, except those the explanation says left it (aborted: they stay;
+unpredictable: assumed to stay where last explained). Same objective as the planner:
+mission length first, then total staleness.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from functools import lru_cache
+
+from agent import facts as F
+from agent.diagnosis import State, Timing, plan_paths
+from agent.errors import NoPlanError
+from agent.solver import Outcome, Solver
+from agent.world import Pos
+from testbed.topology import Topology
+
+logger = logging.getLogger(__name__)
+
+ENCODINGS = ("domain.lp", "behaviour.lp", "replan.lp")
+
+
+@dataclass(frozen=True)
+class OwnPlan:
+    """This UAV's plan from step ``start``: its position at start, start+1, ..."""
+
+    me: str
+    start: int
+    path: tuple[Pos, ...]
+    received: dict[str, int]  # predicted received steps (absolute) of pictures still missing
+    optimal: bool
+    timing: Timing
+
+    def next_waypoint(self, step: int) -> Pos | None:
+        """Next_Action: the waypoint to move to at ``step`` (None: stay)."""
+        i = step - self.start
+        if i < 0 or i + 1 >= len(self.path) or self.path[i + 1] == self.path[i]:
+            return None
+        return self.path[i + 1]
+
+    def atoms(self) -> list[str]:
+        return [
+            f"o(move({F.term(self.me)},{F.loc(self.path[i + 1])}),{self.start + i})"
+            for i in range(len(self.path) - 1)
+            if self.path[i + 1] != self.path[i]
+        ]
+
+
+def _init_facts(topo: Topology, state: State) -> list[str]:
+    out = [f"init(at({F.term(u)},{F.loc(p)}))" for u, p in state.positions.items()]
+    out += [f"init(down({F.term(r)}))" for r in state.down]
+    out += [f"init(has({F.term(n)},{F.term(t)}))" for n, ts in state.has.items() for t in ts]
+    return out
+
+
+def _shifted_plan(me: str, paths, now: int, off_plan: frozenset[str]) -> list[str]:
+    out = []
+    for u, path in paths:
+        if u == me or u in off_plan:
+            continue
+        for s in range(max(now, 0), len(path) - 1):
+            if path[s + 1] != path[s]:
+                out.append(f"planned(move({F.term(u)},{F.loc(path[s + 1])}),{s - now})")
+    return out
+
+
+def compute_plan(
+    topo: Topology,
+    me: str,
+    plan,
+    state: State,
+    now: int,
+    off_plan: frozenset[str] = frozenset(),
+    deterministic: bool = True,
+    time_limit_s: float | None = None,
+    horizon: int | None = None,
+) -> OwnPlan:
+    """The best own plan from ``state`` at step ``now``; raise NoPlanError if there is none.
+
+    Like the mission planner, the shortest feasible horizon is the minimal mission length:
+    it is found by doubling then bisecting the horizon with feasibility-only solves
+    (feasibility is monotone, a UAV can always hover), and only that horizon is optimised.
+    """
+    remaining = (topo.horizon if horizon is None else horizon) - now
+    if remaining < 1:
+        raise NoPlanError(f"{me}: no steps left at step {now} (horizon {topo.horizon})")
+    paths = plan_paths(plan)
+    ground_s = solve_s = 0.0
+
+    def solver(k: int, args: tuple[str, ...] = ()) -> Solver:
+        return Solver(ENCODINGS, _facts(topo, me, paths, state, now, off_plan, k), deterministic=deterministic, args=args)
+
+    def feasible(k: int) -> bool:
+        nonlocal ground_s, solve_s
+        s = solver(k, ("--opt-mode=ignore",))
+        out = s.solve()
+        ground_s += s.ground_seconds
+        solve_s += out.solve_seconds
+        return out.has_model
+
+    low, k = 0, 1  # low: a horizon known to be infeasible (0: nothing is done now)
+    while not feasible(k):
+        if k == remaining:
+            raise NoPlanError(f"{me}: no plan delivers every picture by step {now + remaining}")
+        low, k = k, min(2 * k, remaining)
+    while k - low > 1:
+        mid = (low + k) // 2
+        low, k = (low, mid) if feasible(mid) else (mid, k)
+    final = solver(k)
+    out = final.solve(time_limit_s)
+    ground_s += final.ground_seconds
+    solve_s += out.solve_seconds
+    if not out.has_model:
+        raise NoPlanError(f"{me}: no plan found within {time_limit_s} s")
+    return _own_plan(me, now, state.positions[me], out, out.status == "optimal", Timing(ground_s, solve_s))
+
+
+def _facts(topo: Topology, me: str, paths, state: State, now: int, off_plan: frozenset[str], k: int) -> list[str]:
+    dynamic = [
+        *F.step_facts(k),
+        f"me({F.term(me)})",
+        *_init_facts(topo, state),
+        *F.reach_facts(topo, k, {me: state.positions[me]}),
+        *_shifted_plan(me, paths, now, off_plan),
+    ]
+    return [*_static(topo), *sorted(dynamic)]
+
+
+@lru_cache(maxsize=16)
+def _static(topo: Topology) -> tuple[str, ...]:
+    return tuple(F.static_facts(topo))
+
+
+def _own_plan(me: str, now: int, pos: Pos, out: Outcome, optimal: bool, timing: Timing) -> OwnPlan:
+    moves: dict[int, Pos] = {}
+    received: dict[str, int] = {}
+    for s in out.symbols:
+        if s.name == "o":
+            moves[s.arguments[1].number] = F.pos_of(s.arguments[0].arguments[1])
+        elif s.name == "received_step" and s.arguments[1].number > 0:
+            received[F.name_of(s.arguments[0])] = now + s.arguments[1].number
+    path = [pos]
+    for i in range(max(moves, default=-1) + 1):
+        path.append(moves.get(i, path[-1]))
+    return OwnPlan(me, now, tuple(path), received, optimal, timing)

@@ -1,0 +1,31 @@
+% ==========================================================================================
+% replan.lp -- Compute_Plan(G,H,P): this UAV's moves from the explained state, with the
+% objective of the mission planner (shortest mission first, then least total staleness).
+%
+% Time is relative: step 0 is the agent's current step, and init/1 is the state there as
+% the diagnosis explains it. The other UAVs go on with the mission plan (planned/2, shifted
+% by the caller) unless the history says otherwise: the caller gives no planned moves for an
+% aborted or unpredictable UAV, which then stays where it was last explained to be.
+%
+% Expects: init/1, step/1 (0..H), me(U), reach(U,L,D) for this UAV (agent.facts), planned/2,
+%          and domain.lp, behaviour.lp (agent.replan loads them)
+% Defines: undone(S)  some picture is not at home at S;  done(S) every picture is
+% Shows:   o(move(U,L),S) this UAV's moves;  received_step(T,S) predicted arrivals
+% ==========================================================================================
+
+cand(U,L,S) :- me(U), reach(U,L,D), step(S), D <= S.
+{ o(move(U,L),S) : cand(U,L,S+1) } 1 :- me(U), step(S), step(S+1).
+
+undone(S) :- target(T), home(B), step(S), not h(has(B,T),S).
+done(S) :- step(S), not undone(S).
+:- undone(S), step(S), not step(S+1).
+:- o(move(U,L),S), me(U), done(S).
+
+#minimize { 1@2,S : undone(S) }.
+#minimize { 1@1,T,S : h(taken(T),S), home(B), not h(has(B,T),S) }.
+
+received_step(T,S) :- home(B), h(has(B,T),S), target(T), not h(has(B,T),S-1).
+
+#show.
+#show o(move(U,L),S) : o(move(U,L),S), me(U).
+#show received_step/2.
