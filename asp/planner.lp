@@ -7,12 +7,17 @@
 %
 % Expects: step/1, uav/1, home/1, target/1, h/2 (from the domain), and
 %   reach(U,L,D)   U cannot be at L before step D (lattice distance from its start)
+%   twin(U1,U2)    optional: U1, U2 are interchangeable (same start, same state), U1 first
+%   first_target(T) optional: the target whose taker breaks the symmetry between twins
 % Defines:
 %   o(move(U,L),S)         the plan (choice)
 %   undone(S)  done(S)     some picture is / every picture is at home at step S
 %   taken_step(T,S)  received_step(T,S)  taken_by(U,T)   the predicted metrics
 % Shows: o/2 moves, h(at(U,L),S), taken_step/2, received_step/2, taken_by/2.
 % ==========================================================================================
+
+#defined twin/2.
+#defined first_target/1.
 
 % A UAV may be at L at step S only if L is within S moves of its start.
 cand(U,L,S) :- reach(U,L,D), step(S), D <= S.
@@ -21,6 +26,10 @@ cand(U,L,S) :- reach(U,L,D), step(S), D <= S.
 undone(S) :- target(T), home(B), step(S), not h(has(B,T),S).
 done(S) :- step(S), not undone(S).
 :- undone(S), step(S), not step(S+1).
+
+% Swapping twins maps a plan to one of equal cost: keep only the plans in which the first
+% twin is among the takers of the first target whenever the second one is.
+:- twin(U1,U2), first_target(T), taken_by(U2,T), not taken_by(U1,T).
 
 % Nothing the UAVs do after the last picture arrives changes a metric: forbid it.
 :- o(move(U,L),S), done(S).

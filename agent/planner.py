@@ -1,0 +1,253 @@
+"""The mission planner: a topology in, the optimal plan of every UAV out.
+
+Strategies (see shared/design.md): ``aware`` plans with the radio network (asp/domain.lp),
+``unaware`` counts a picture only when its UAV is home (asp/unaware.lp), ``optimistic``
+assumes every radio is always in contact (asp/optimistic.lp). Predicted metrics always
+follow the strategy's own model.
+
+How it searches. Mission length is the first objective, so the planner grounds the
+horizon k = LB, LB+1, ... (LB: no picture can be taken before its nearest UAV gets there)
+and the first k with any plan is the minimal mission length, proven by the failures below
+it. At that k it optimises staleness (the length objective is then constant). A fresh
+grounding per k is cheap next to the search, and a short horizon keeps both the grounding
+and every proof small; one grounding at the full horizon proved much slower (measured on
+exp2: the optimum is at 18, the default horizon 40). When the budget runs out before any
+plan, the planner falls back to one anytime solve at a horizon a simple tour is known to
+meet, and reports its best plan as not proven optimal.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from agent import facts
+from agent.errors import NoPlanError
+from agent.solver import Outcome, Solver
+from testbed.topology import Pos, Topology
+
+logger = logging.getLogger(__name__)
+
+STRATEGIES = ("aware", "unaware", "optimistic")
+_ENCODINGS = {
+    "aware": (("domain.lp", "planner.lp"), "geometry"),
+    "unaware": (("domain.lp", "unaware.lp", "planner.lp"), "none"),
+    "optimistic": (("domain.lp", "optimistic.lp", "planner.lp"), "none"),
+    # the benchmark's deliberately naive encoding of the aware model
+    "naive": (("naive_domain.lp", "planner.lp"), "naive"),
+}
+_SEARCH_SHARE = 0.6  # of the budget spent looking for the minimal length before falling back
+
+
+@dataclass(frozen=True)
+class TargetPrediction:
+    taken_step: int
+    received_step: int
+    taken_by: str
+
+
+@dataclass(frozen=True)
+class MissionPlan:
+    scenario: str
+    strategy: str
+    optimal: bool
+    mission_length: int
+    total_staleness: int
+    targets: Mapping[str, TargetPrediction]
+    paths: Mapping[str, list[Pos]]
+    ground_seconds: float
+    solve_seconds: float
+    stats: Mapping[str, Any] = field(default_factory=dict, compare=False)
+
+    def moves(self, uav: str) -> list[Pos | None]:
+        """The move of ``uav`` during each step 0..mission_length-1 (None: stays)."""
+        path = self.paths[uav]
+        return [b if b != a else None for a, b in zip(path, path[1:])]
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "scenario": self.scenario,
+            "strategy": self.strategy,
+            "optimal": self.optimal,
+            "mission_length": self.mission_length,
+            "total_staleness": self.total_staleness,
+            "targets": {
+                t: {"taken_step": p.taken_step, "received_step": p.received_step, "taken_by": p.taken_by}
+                for t, p in self.targets.items()
+            },
+            "paths": {u: [list(p) for p in path] for u, path in self.paths.items()},
+            "ground_seconds": round(self.ground_seconds, 4),
+            "solve_seconds": round(self.solve_seconds, 4),
+        }
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> MissionPlan:
+        return cls(
+            scenario=data["scenario"],
+            strategy=data["strategy"],
+            optimal=bool(data["optimal"]),
+            mission_length=int(data["mission_length"]),
+            total_staleness=int(data["total_staleness"]),
+            targets={t: TargetPrediction(int(p["taken_step"]), int(p["received_step"]), p["taken_by"])
+                     for t, p in data["targets"].items()},
+            paths={u: [(int(x), int(y)) for x, y in path] for u, path in data["paths"].items()},
+            ground_seconds=float(data["ground_seconds"]),
+            solve_seconds=float(data["solve_seconds"]),
+        )
+
+
+def plan_mission(
+    topo: Topology,
+    strategy: str = "aware",
+    time_limit_s: float | None = None,
+    deterministic: bool = False,
+) -> MissionPlan:
+    """The optimal plan for ``topo`` under ``strategy``; raises NoPlanError if there is none.
+
+    ``time_limit_s`` defaults to the scenario's ``planner.time_limit_s``. When it cuts the
+    search short the best plan found is returned with ``optimal=False``.
+    """
+    if strategy not in _ENCODINGS:
+        raise ValueError(f"strategy must be one of {STRATEGIES}, got {strategy!r}")
+    limit = topo.planner.time_limit_s if time_limit_s is None else time_limit_s
+    lower, upper = bounds(topo, strategy)
+    horizon = topo.horizon
+    if lower > horizon:
+        raise NoPlanError(f"{topo.name}: a target needs {lower} steps to reach, beyond the horizon of {horizon}")
+    t_start = time.perf_counter()
+    ground_s = solve_s = 0.0
+    stats: dict[str, Any] = {"lengths_refuted": []}
+
+    def elapsed() -> float:
+        return time.perf_counter() - t_start
+
+    k = lower
+    while k <= horizon:
+        solver = _solver(topo, strategy, k, deterministic)
+        ground_s += solver.ground()
+        search_left = limit * _SEARCH_SHARE - elapsed()
+        if search_left <= 0:
+            break
+        out = solver.solve(limit - elapsed(), first_model_limit_s=search_left)
+        solve_s += out.solve_seconds
+        if out.status == "unsat":
+            stats["lengths_refuted"].append(k)
+            k += 1
+            continue
+        if out.has_model:
+            return _plan(topo, strategy, out, ground_s, solve_s, optimal=out.status == "optimal", stats=stats)
+        break  # unknown: the budget for the exact search is spent
+    else:
+        raise NoPlanError(f"{topo.name}: no plan brings every picture home within the horizon of {horizon} steps")
+
+    # Fallback: one anytime solve at a horizon that a single-UAV tour is known to meet.
+    fallback = min(horizon, max(upper, k))
+    logger.info("%s: no plan at length %d within %.1fs; anytime search at horizon %d", topo.name, k, limit, fallback)
+    solver = _solver(topo, strategy, fallback, deterministic)
+    ground_s += solver.ground()
+    out = solver.solve(max(limit - elapsed(), 0.0))
+    solve_s += out.solve_seconds
+    if not out.has_model:
+        if out.status == "unsat" and fallback == horizon:
+            raise NoPlanError(f"{topo.name}: no plan brings every picture home within the horizon of {horizon} steps")
+        raise NoPlanError(f"{topo.name}: no plan found within the time limit of {limit:g} s")
+    stats["fallback_horizon"] = fallback
+    return _plan(topo, strategy, out, ground_s, solve_s, optimal=False, stats=stats)
+
+
+def bounds(topo: Topology, strategy: str = "aware") -> tuple[int, int]:
+    """(lower, upper) bounds on the mission length, from lattice distances alone.
+
+    lower: the farthest target from its nearest UAV (for ``unaware``, plus the way back
+    home, since its pictures travel only on their UAV). upper: one UAV visits every target
+    (nearest first) and flies home -- a plan under every strategy. Raises NoPlanError if a
+    target cannot be reached at all.
+    """
+    starts = topo.uav_starts
+    dist = {u: facts.lattice_distances(topo, p) for u, p in starts.items()}
+    targets = topo.target_positions
+    home = topo.home.pos
+    back = facts.lattice_distances(topo, home)  # moves are reversible: to home = from home
+    lower = 0
+    for t, p in targets.items():
+        extra = back.get(p, 0) if strategy == "unaware" else 0
+        reachable = [d[p] + extra for d in dist.values() if p in d]
+        if not reachable:
+            raise NoPlanError(f"{topo.name}: no UAV can reach target {t} at {list(p)}")
+        lower = max(lower, min(reachable))
+    upper = None
+    for u, start in starts.items():
+        total, here, todo = 0, start, dict(targets)
+        ok = True
+        while todo:
+            d = facts.lattice_distances(topo, here)
+            t = min(todo, key=lambda name: (d.get(todo[name], 1 << 30), name))
+            if todo[t] not in d:
+                ok = False
+                break
+            total += d[todo.pop(t)]
+            here = targets[t]
+        back = facts.lattice_distances(topo, here).get(home)
+        if ok and back is not None:
+            upper = total + back if upper is None else min(upper, total + back)
+    return lower, upper if upper is not None else topo.horizon
+
+
+def _solver(topo: Topology, strategy: str, horizon: int, deterministic: bool) -> Solver:
+    encodings, network = _ENCODINGS[strategy]
+    program = facts.mission_facts(topo, horizon, network) + symmetry_facts(topo)
+    return Solver(encodings, sorted(program), deterministic=deterministic)
+
+
+def symmetry_facts(topo: Topology) -> list[str]:
+    """twin/2 for UAVs with the same start (interchangeable), first_target/1."""
+    by_start: dict[Pos, list[str]] = {}
+    for u, p in topo.uav_starts.items():
+        by_start.setdefault(tuple(p), []).append(u)
+    out = [f"first_target({facts.term(topo.targets[0].name)})"]
+    for group in by_start.values():
+        group.sort()
+        out += [f"twin({facts.term(a)},{facts.term(b)})" for i, a in enumerate(group) for b in group[i + 1:]]
+    return out
+
+
+def _plan(
+    topo: Topology, strategy: str, out: Outcome, ground_s: float, solve_s: float, *, optimal: bool,
+    stats: dict[str, Any],
+) -> MissionPlan:
+    taken: dict[str, int] = {}
+    received: dict[str, int] = {}
+    takers: dict[str, list[str]] = {}
+    at: dict[str, dict[int, Pos]] = {u: {} for u in topo.uav_names}
+    for sym in out.symbols:
+        args = sym.arguments
+        if sym.name == "taken_step":
+            taken[facts.name_of(args[0])] = args[1].number
+        elif sym.name == "received_step":
+            received[facts.name_of(args[0])] = args[1].number
+        elif sym.name == "taken_by":
+            takers.setdefault(facts.name_of(args[1]), []).append(facts.name_of(args[0]))
+        elif sym.name == "h" and args[0].name == "at":
+            u, p = args[0].arguments
+            at[facts.name_of(u)][args[1].number] = facts.pos_of(p)
+    length = max(received.values())
+    targets = {
+        t: TargetPrediction(taken[t], received[t], sorted(takers[t])[0]) for t in topo.target_positions
+    }
+    paths = {u: [at[u][s] for s in range(length + 1)] for u in topo.uav_names}
+    stats = {**stats, **out.stats, "cost": list(out.cost), "horizon": max(max(a) for a in at.values())}
+    return MissionPlan(
+        scenario=topo.name,
+        strategy=strategy,
+        optimal=optimal,
+        mission_length=length,
+        total_staleness=sum(received[t] - taken[t] for t in targets),
+        targets=targets,
+        paths=paths,
+        ground_seconds=ground_s,
+        solve_seconds=solve_s,
+        stats=stats,
+    )

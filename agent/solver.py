@@ -1,0 +1,144 @@
+"""One small wrapper over clingo's Python API: load encodings, add facts, ground, solve.
+
+Solving is asynchronous so that a wall-clock budget can cancel it; the best model found so
+far is kept and reported as not proven optimal. ``deterministic=True`` means one solver
+thread (``-t1``) and the caller's facts in sorted order, so the same input gives the same
+answer on every machine.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import clingo
+
+import asp
+from agent.facts import program
+
+logger = logging.getLogger(__name__)
+
+DEFAULT_THREADS = 2  # this project's machines have two cores
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """The result of one solve call.
+
+    ``status``: ``optimal`` (the search finished; for optimisation, the model is proven
+    optimal), ``sat`` (a model, but the budget ran out first), ``unsat``, or ``unknown`` (the
+    budget ran out before any model).
+    """
+
+    status: str
+    symbols: tuple[clingo.Symbol, ...] = ()
+    cost: tuple[int, ...] = ()
+    models: int = 0
+    solve_seconds: float = 0.0
+    stats: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def has_model(self) -> bool:
+        return self.status in ("optimal", "sat")
+
+
+class Solver:
+    """A grounded program. ``Solver(["domain.lp", "planner.lp"], facts).solve(2.0)``."""
+
+    def __init__(
+        self,
+        encodings: Sequence[str | Path],
+        facts: Iterable[str] = (),
+        *,
+        deterministic: bool = False,
+        threads: int | None = None,
+        args: Sequence[str] = (),
+    ) -> None:
+        n = 1 if deterministic else (threads or DEFAULT_THREADS)
+        self.control = clingo.Control([f"-t{n}", *args], logger=_clingo_log)
+        for enc in encodings:
+            self.control.load(str(enc if isinstance(enc, Path) else asp.path(enc)))
+        self.control.add("base", [], program(facts))
+        self.ground_seconds = 0.0
+        self._grounded = False
+
+    def ground(self) -> float:
+        """Ground the base program once; returns (and records) the seconds it took."""
+        if not self._grounded:
+            t0 = time.perf_counter()
+            self.control.ground([("base", [])])
+            self.ground_seconds = time.perf_counter() - t0
+            self._grounded = True
+        return self.ground_seconds
+
+    def solve(
+        self,
+        time_limit_s: float | None = None,
+        *,
+        first_model_limit_s: float | None = None,
+        assumptions: Sequence[tuple[clingo.Symbol, bool]] = (),
+    ) -> Outcome:
+        """Solve (optimising if the program has #minimize) within ``time_limit_s`` seconds.
+
+        ``first_model_limit_s``: give up earlier when no model at all has been found by then
+        (the caller has a better use for the rest of the budget).
+        """
+        self.ground()
+        best: list[tuple[tuple[clingo.Symbol, ...], tuple[int, ...]]] = []
+        count = [0]
+
+        def on_model(model: clingo.Model) -> None:
+            count[0] += 1
+            best[:] = [(tuple(model.symbols(shown=True)), tuple(model.cost))]
+
+        t0 = time.perf_counter()
+        with self.control.solve(on_model=on_model, async_=True, assumptions=list(assumptions)) as handle:
+            finished = _wait(handle, t0, time_limit_s, first_model_limit_s, lambda: count[0] > 0)
+            if not finished:
+                handle.cancel()
+            result = handle.get()
+        seconds = time.perf_counter() - t0
+        if finished and result.unsatisfiable:
+            status = "unsat"
+        elif not best:
+            status = "unknown"
+        else:
+            status = "optimal" if finished and result.exhausted else "sat"
+        symbols, cost = best[0] if best else ((), ())
+        logger.debug("solve: %s cost=%s models=%d in %.3fs", status, cost, count[0], seconds)
+        return Outcome(status, symbols, cost, count[0], seconds, self.statistics())
+
+    def statistics(self) -> dict[str, float]:
+        s = self.control.statistics
+        try:
+            return {
+                "atoms": s["problem"]["lp"]["atoms"],
+                "rules": s["problem"]["lp"]["rules"],
+                "choices": s["solving"]["solvers"]["choices"],
+                "conflicts": s["solving"]["solvers"]["conflicts"],
+            }
+        except (KeyError, RuntimeError):
+            return {}
+
+
+def _wait(handle: clingo.SolveHandle, t0: float, limit: float | None, first: float | None, found) -> bool:
+    """Wait until the search ends or a budget expires; True when it ended by itself."""
+    if limit is None and first is None:
+        handle.wait()
+        return True
+    while True:
+        elapsed = time.perf_counter() - t0
+        deadlines = [d for d in (limit, None if found() else first) if d is not None]
+        remaining = min(deadlines) - elapsed if deadlines else 0.5
+        if remaining <= 0:
+            return handle.wait(0)
+        # Wake up now and then: a model may arrive and lift the first-model deadline.
+        if handle.wait(min(remaining, 0.05) if first is not None and not found() else remaining):
+            return True
+
+
+def _clingo_log(code: clingo.MessageCode, message: str) -> None:
+    logger.debug("clingo: %s", message.strip().replace("\n", " "))
