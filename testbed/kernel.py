@@ -306,8 +306,14 @@ def spawn(
     stderr: FileArg = None,
     env: Mapping[str, str] | None = None,
     cwd: str | os.PathLike[str] | None = None,
+    text: bool = False,
+    start_new_session: bool = False,
 ) -> subprocess.Popen:
-    """Start ``argv`` (a list, no shell) inside the named network namespace."""
+    """Start ``argv`` (a list, no shell) inside the named network namespace.
+
+    The keyword arguments are those of ``subprocess.Popen``; ``close_fds`` is always on, so
+    the child inherits only ``pass_fds`` and its standard streams.
+    """
     from pyroute2 import netns
 
     if isinstance(argv, (str, bytes)) or not argv:
@@ -323,7 +329,7 @@ def spawn(
     try:
         return subprocess.Popen(list(argv), pass_fds=tuple(pass_fds), preexec_fn=enter, stdin=stdin,
                                 stdout=stdout, stderr=stderr, env=dict(env) if env is not None else None,
-                                cwd=cwd, close_fds=True)
+                                cwd=cwd, close_fds=True, text=text, start_new_session=start_new_session)
     except subprocess.SubprocessError as err:
         raise KernelError(f"enter namespace {namespace}", str(err)) from None
     except OSError as err:
