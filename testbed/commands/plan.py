@@ -1,15 +1,65 @@
-"""``testbed plan``: not built yet."""
+"""``testbed plan TOPOLOGY [--strategy S] [--json]``: run only the mission planner.
+
+Prints the plan, its predicted metrics, whether clingo proved it optimal, and the times.
+With ``--json`` exactly one JSON object (``MissionPlan.to_json()``) goes to stdout. No plan
+within the horizon: one line on stderr and exit status 1.
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
+import sys
 
-from testbed.errors import InputError
+from agent.errors import NoPlanError
+from agent.planner import STRATEGIES, MissionPlan, plan_mission
+from testbed import topology
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("rest", nargs="*")
+    p.add_argument("topology", metavar="TOPOLOGY", help="scenario YAML file")
+    p.add_argument("--strategy", choices=STRATEGIES, default="aware", help="planning strategy (default aware)")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
+    p.add_argument("--time-limit", type=float, metavar="SECONDS", default=None,
+                   help="solver budget (default: the scenario's planner.time_limit_s)")
+    p.add_argument("--deterministic", action="store_true", help="one solver thread: the same plan on every run")
 
 
 def run(args: argparse.Namespace) -> int:
-    raise InputError("testbed plan is not built yet")
+    topo = topology.load(args.topology)
+    try:
+        plan = plan_mission(topo, args.strategy, time_limit_s=args.time_limit, deterministic=args.deterministic)
+    except NoPlanError as err:
+        print(f"testbed plan: {err}", file=sys.stderr)
+        return 1
+    if args.json:
+        print(json.dumps(plan.to_json()))
+    else:
+        _print_tables(plan)
+    return 0
+
+
+def _print_tables(plan: MissionPlan) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console()
+    proof = "proven optimal" if plan.optimal else "NOT proven optimal (time limit)"
+    console.print(
+        f"[bold]{plan.scenario}[/bold] ({plan.strategy}): mission length {plan.mission_length}, "
+        f"total staleness {plan.total_staleness}, {proof}; "
+        f"ground {plan.ground_seconds:.3f} s, solve {plan.solve_seconds:.3f} s"
+    )
+    targets = Table(title="predicted pictures")
+    for col in ("target", "taken by", "taken", "received", "staleness"):
+        targets.add_column(col, justify="left" if col in ("target", "taken by") else "right")
+    for name, t in plan.targets.items():
+        targets.add_row(name, t.taken_by, str(t.taken_step), str(t.received_step), str(t.received_step - t.taken_step))
+    console.print(targets)
+    paths = Table(title="positions per step")
+    paths.add_column("step", justify="right")
+    for uav in plan.paths:
+        paths.add_column(uav)
+    for step in range(plan.mission_length + 1):
+        paths.add_row(str(step), *(f"{p[step][0]},{p[step][1]}" for p in plan.paths.values()))
+    console.print(paths)
