@@ -1,15 +1,37 @@
-"""``testbed render``: not built yet."""
+"""``testbed render RUN_DIR [--step N] [--out FILE.png] [--gif]``: draw the scenario of a run.
+
+With ``--step N``: one PNG of that step (default RUN_DIR/render-stepN.png). Without: every
+step as a strip of small panels (default RUN_DIR/render-strip.png) and, with ``--gif``, an
+animation beside it (RUN_DIR/render.gif, or FILE.gif next to --out FILE.png).
+"""
 
 from __future__ import annotations
 
 import argparse
 
-from testbed.errors import InputError
+from testbed import render
+
+
+def _step(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a step number >= 0") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a step number >= 0")
+    return value
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("rest", nargs="*")
+    p.add_argument("run_dir", metavar="RUN_DIR", help="a run directory written by `testbed up` or `testbed batch`")
+    p.add_argument("--step", type=_step, metavar="N", help="draw only this step (default: every step as a strip)")
+    p.add_argument("--out", metavar="FILE.png", help="output PNG (default inside RUN_DIR)")
+    p.add_argument("--gif", action="store_true", help="also write an animated GIF of every step")
 
 
 def run(args: argparse.Namespace) -> int:
-    raise InputError("testbed render is not built yet")
+    done = render.render(args.run_dir, step=args.step, out=args.out, gif=args.gif)
+    print(done["png"])
+    if done["gif"] is not None:
+        print(done["gif"])
+    return 0
