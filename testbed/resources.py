@@ -277,7 +277,7 @@ class Registry:
         with self._lock:
             for i, p in enumerate(self.record.pids):
                 if p.pid == pid and not p.removed and p.create_time == create_time:
-                    if label and not p.label:
+                    if label and label != p.label:  # the same process again: keep the newer label
                         self.record.pids[i] = PidEntry(pid, create_time, label)
                         self._save()
                     return
