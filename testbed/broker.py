@@ -52,10 +52,11 @@ import hmac
 import os
 import random
 import socket
+import struct
 import sys
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, Sequence
 
 from testbed import frames
 from testbed.control import AsyncControl, ControlClosed
@@ -67,7 +68,9 @@ RECV_BUF = 4 << 20  # socket receive buffer we ask for (bursts of HELLO/TC from 
 RECV_BATCH = 512  # datagrams read per readiness callback
 _BCAST = frames.BROADCAST
 _MIN, _MAX, _MAC, _HDR = frames.MIN_FRAME, frames.MAX_FRAME, frames.MAC_LEN, frames.HEADER_LEN
-_TX, _RX = 0, 1
+_unpack = struct.Struct(">BBBHHIH").unpack_from
+_KINDS = frozenset(int(k) for k in frames.Kind)
+_digest, _compare, _push = hmac.digest, hmac.compare_digest, heapq.heappush
 
 
 @dataclass(frozen=True)
@@ -94,7 +97,7 @@ class Radio:
     __slots__ = (
         "name", "id", "key", "addr", "up", "pos", "last_seq", "busy_until", "backlog",
         "sent_frames", "sent_bytes", "tx_frames", "tx_bytes", "forwarded_frames", "forwarded_bytes",
-        "delivered_frames", "delivered_bytes", "dropped", "nbrs", "nbr_loss",
+        "delivered_frames", "delivered_bytes", "dropped", "nbrs", "nbr_loss", "receivers", "lossy",
     )  # fmt: skip
 
     def __init__(self, name: str, rid: int, key: bytes, addr: tuple[str, int] | None) -> None:
@@ -108,6 +111,8 @@ class Radio:
         self.dropped: Counter[str] = Counter()
         self.nbrs: list[tuple[Radio, float]] = []  # (receiver, loss) for this step
         self.nbr_loss: dict[int, tuple[Radio, float]] = {}
+        self.receivers: tuple[Radio, ...] = ()  # the same radios, for loss-free broadcasts
+        self.lossy = False
 
     def counters(self) -> dict[str, Any]:
         return {
@@ -162,10 +167,12 @@ class Air:
         self._sec_per_byte = 8.0 / (1000.0 * params.bandwidth_kbps)
         self._queue_bytes = int(params.queue_kb * 1000)
         self._delay = params.delay_ms / 1000.0
-        self._heap: list[tuple[float, int, int, Radio, bytes, Any]] = []
+        self.datagrams = 0
+        self._heap: list[tuple[float, int, Radio, bytes, int]] = []  # transmissions, by finish time
+        self._rx: deque[tuple[float, Radio, bytes, Sequence[Radio]]] = deque()  # deliveries, in time order
         self._n = 0
         self._timer: asyncio.TimerHandle | None = None
-        self._timer_when: float | None = None
+        self._timer_t = 0.0  # the emulated time the timer is for
         clock.add_listener(self._on_clock)
 
     # -- control -----------------------------------------------------------------------------
@@ -198,6 +205,8 @@ class Air:
                 nbrs = []
             r.nbrs = nbrs
             r.nbr_loss = {rcv.id: (rcv, loss) for rcv, loss in nbrs}
+            r.receivers = tuple(rcv for rcv, _ in nbrs)
+            r.lossy = any(loss for _, loss in nbrs)
 
     def stats(self) -> dict[str, Any]:
         return {
@@ -205,7 +214,7 @@ class Air:
             "t": self.clock.now(),
             "step": self.step,
             "radios": {name: r.counters() for name, r in self.by_name.items()},
-            "global": dict(self.glob),
+            "global": {"datagrams": self.datagrams, **self.glob},
         }
 
     def close(self) -> None:
@@ -213,33 +222,31 @@ class Air:
             self._timer.cancel()
         self.clock.remove_listener(self._on_clock)
 
-    # -- the datagram path -------------------------------------------------------------------
+    # -- the datagram path (hot: keep it flat) -----------------------------------------------
     def datagram(self, data: bytes, addr: tuple[str, int]) -> None:
         """One datagram arrived at the broker's socket."""
-        glob = self.glob
-        glob["datagrams"] += 1
+        self.datagrams += 1
         n = len(data)
-        if n < _MIN or n > _MAX or data[0] != 0x7B or data[1] != 1:
+        if n < _MIN or n > _MAX:
             self._malformed(data, addr)
             return
-        try:
-            kind, src, dst, seq, length = frames.peek_header(data)
-        except frames.FrameError:
+        magic, version, kind, src, dst, seq, length = _unpack(data)
+        if magic != 0x7B or version != 1 or length != n - _MIN or kind not in _KINDS:
             self._malformed(data, addr)
             return
         r = self.by_id.get(src)
         if r is None or r.addr is None:
-            glob["unknown_source"] += 1
+            self.glob["unknown_source"] += 1
             a = self.by_addr.get(addr)
             if a is not None:
                 a.dropped["unknown_source"] += 1
             return
-        if not hmac.compare_digest(hmac.digest(r.key, data[:-_MAC], "sha256")[:_MAC], data[-_MAC:]):
-            glob["unauthenticated"] += 1
+        if not _compare(_digest(r.key, data[:-_MAC], "sha256")[:_MAC], data[-_MAC:]):
+            self.glob["unauthenticated"] += 1
             r.dropped["unauthenticated"] += 1
             return
         if seq <= r.last_seq:
-            glob["replay"] += 1
+            self.glob["replay"] += 1
             r.dropped["replay"] += 1
             return
         r.last_seq = seq
@@ -250,8 +257,8 @@ class Air:
             return
         now = self.clock.now()
         heap = self._heap
-        if heap and heap[0][0] <= now:
-            self._process(now)
+        if (heap and heap[0][0] <= now) or (self._rx and self._rx[0][0] <= now):
+            self._process(now)  # frees queue space that is due, before the drop-tail test
         if r.backlog + n > self._queue_bytes:
             r.dropped["queue"] += 1
             return
@@ -259,8 +266,8 @@ class Air:
         start = r.busy_until if r.busy_until > now else now
         r.busy_until = finish = start + n * self._sec_per_byte
         self._n += 1
-        heapq.heappush(heap, (finish, self._n, _TX, r, data, dst))
-        if heap[0][1] == self._n:
+        _push(heap, (finish, self._n, r, data, dst))
+        if self._timer is None or heap[0][1] == self._n:
             self._arm()
 
     def _malformed(self, data: bytes, addr: tuple[str, int]) -> None:
@@ -274,33 +281,53 @@ class Air:
             a.dropped["malformed"] += 1
 
     # -- scheduling in emulated time ---------------------------------------------------------
+    # Transmissions finish in a heap (senders interleave); deliveries come out of finished
+    # transmissions in time order and all wait the same delay, so they form a FIFO.
     def _on_clock(self) -> None:
+        # The clock started or froze: wall deadlines changed, so start over with the timer.
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
         self._process(self.clock.now())
 
     def _fire(self) -> None:
-        self._timer = self._timer_when = None
+        self._timer = None
         self._process(self.clock.now())
 
+    def _next_event(self) -> float | None:
+        t_tx = self._heap[0][0] if self._heap else None
+        t_rx = self._rx[0][0] if self._rx else None
+        if t_tx is None:
+            return t_rx
+        return t_tx if t_rx is None or t_tx <= t_rx else t_rx
+
     def _arm(self) -> None:
-        """One timer, for the earliest event, in wall time; none while frozen."""
-        when = self.clock.wall_deadline(self._heap[0][0]) if self._heap else None
-        if when == self._timer_when and self._timer is not None:
+        """Keep one wall-clock timer no later than the earliest event (none while frozen).
+
+        A timer is never postponed, only brought forward: one that fires early just finds
+        nothing due and re-arms, which is cheaper than re-arming on every frame."""
+        t = self._next_event()
+        if t is None or (self._timer is not None and self._timer_t <= t):
             return
+        when = self.clock.wall_deadline(t)
+        if when is None:
+            return  # frozen before t: the clock listener re-arms when it runs again
         if self._timer is not None:
             self._timer.cancel()
-            self._timer = self._timer_when = None
-        if when is not None:
-            self._timer = asyncio.get_running_loop().call_at(when, self._fire)
-            self._timer_when = when
+        self._timer = asyncio.get_running_loop().call_at(when, self._fire)
+        self._timer_t = t
 
     def _process(self, now: float) -> None:
-        heap, pop = self._heap, heapq.heappop
-        while heap and heap[0][0] <= now:
-            t, _, typ, r, data, arg = pop(heap)
-            if typ == _TX:
-                self._tx_done(t, r, data, arg)
+        heap, rx, pop, popleft = self._heap, self._rx, heapq.heappop, self._rx.popleft
+        while True:
+            if heap and heap[0][0] <= now and (not rx or heap[0][0] <= rx[0][0]):
+                t, _, r, data, dst = pop(heap)
+                self._tx_done(t, r, data, dst)
+            elif rx and rx[0][0] <= now:
+                _, r, data, receivers = popleft()
+                self._deliver(r, data, receivers)
             else:
-                self._deliver(r, data, arg)
+                break
         self._arm()
 
     def _tx_done(self, t: float, r: Radio, data: bytes, dst: int) -> None:
@@ -311,14 +338,17 @@ class Air:
             return
         r.tx_frames += 1
         r.tx_bytes += n
-        rand = self.rng.random
         if dst == _BCAST:
-            receivers = []
-            for rcv, loss in r.nbrs:
-                if loss and rand() < loss:
-                    r.dropped["loss"] += 1
-                else:
-                    receivers.append(rcv)
+            if r.lossy:
+                rand = self.rng.random
+                receivers = []
+                for rcv, loss in r.nbrs:
+                    if loss and rand() < loss:
+                        r.dropped["loss"] += 1
+                    else:
+                        receivers.append(rcv)
+            else:
+                receivers = r.receivers
             if not receivers:
                 return
         else:
@@ -327,17 +357,16 @@ class Air:
                 r.dropped["out_of_range"] += 1
                 return
             rcv, loss = hit
-            if loss and rand() < loss:
+            if loss and self.rng.random() < loss:
                 r.dropped["loss"] += 1
                 return
-            receivers = [rcv]
+            receivers = (rcv,)
         if self._delay:
-            self._n += 1
-            heapq.heappush(self._heap, (t + self._delay, self._n, _RX, r, data, receivers))
+            self._rx.append((t + self._delay, r, data, receivers))
         else:
             self._deliver(r, data, receivers)
 
-    def _deliver(self, r: Radio, data: bytes, receivers: list[Radio]) -> None:
+    def _deliver(self, r: Radio, data: bytes, receivers: Sequence[Radio]) -> None:
         n = len(data)
         send = self._send
         for rcv in receivers:
@@ -400,8 +429,7 @@ class Broker:
 
     @staticmethod
     def _sendto(sock: socket.socket) -> Callable[[bytes, tuple[str, int]], None]:
-        sendto = sock.sendto
-        return lambda data, addr: sendto(data, addr)
+        return sock.sendto
 
     def _readable(self) -> None:
         recv, air = self.sock.recvfrom, self.air  # type: ignore[union-attr]
