@@ -11,7 +11,7 @@ simply because the new minimal explanation no longer contains it.
 from __future__ import annotations
 
 import logging
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -132,9 +132,15 @@ def explain(
     h: History,
     deterministic: bool = True,
     time_limit_s: float | None = None,
+    extra: Sequence[str] = (),
 ) -> Explanation | None:
-    """Explain_Observations(H): a minimal explanation of the whole history, or None."""
-    solver = Solver(DIAGNOSIS, _history_facts(topo, me, paths, h, False), deterministic=deterministic)
+    """Explain_Observations(H): a minimal explanation of the whole history, or None.
+
+    ``extra``: further rules (without the final dot), e.g. a constraint a test uses to ask
+    for the best explanation of another kind.
+    """
+    program = [*_history_facts(topo, me, paths, h, False), *extra]
+    solver = Solver(DIAGNOSIS, program, deterministic=deterministic)
     out = solver.solve(time_limit_s)
     if not out.has_model:
         return None

@@ -19,15 +19,19 @@ from testbed.topology import Topology
 def obs_atoms(topo: Topology, me: str, o: Observation) -> list[str]:
     """The observations of one step as ``obs/3`` atoms, sorted.
 
-    Partial on purpose: contact with every radio (true or false), UAVs heard directly
-    (only their presence: not hearing one says nothing), own pictures, and home's list
-    only when home is reachable.
+    Partial on purpose: contact with every radio (true or false), which UAVs are heard
+    directly and where they are, own pictures, and home's list only when home is
+    reachable. Never whether a relay works.
     """
     s, m = o.step, term(me)
     atoms = [f"obs(at({m},{loc(o.pos)}),true,{s})"]
     for r in topo.radios:
         if r != me:
             atoms.append(f"obs(in_contact({m},{term(r)}),{_tv(r in o.reachable)},{s})")
+    for v in topo.uav_names:
+        if v != me:
+            # Heard directly or not: a UAV within range is heard, so silence says something.
+            atoms.append(f"obs(linked({m},{term(v)}),{_tv(v in o.uav_positions)},{s})")
     for v, p in o.uav_positions.items():
         if v != me:
             atoms.append(f"obs(at({term(v)},{loc(p)}),true,{s})")

@@ -234,3 +234,50 @@ def simulate(
         moves = {u: a.decide(sim.observe(u)) for u, a in agents.items() if sim.controlled(u)}
         sim.advance(moves)
     return outcome(topo, sim, strategy, logs.events, plan)
+
+
+def scripted_history(topo: Topology, paths: Mapping[str, list[Pos]], me: str, until: int):
+    """The history ``me`` records when every UAV flies ``paths`` (events still apply).
+
+    No reasoning: tests and benchmarks use it to give the diagnosis real observations.
+    """
+    from agent.history import History
+
+    sim, h = Simulation(topo), History(topo, me)
+    while True:
+        h.record_observation(sim.observe(me))
+        if sim.step >= until:
+            return h
+        s = sim.step
+        moves = {u: tuple(p[s + 1]) if s + 1 < len(p) else None for u, p in paths.items()}
+        h.record_action(moves[me] if sim.controlled(me) else None, s)
+        sim.advance(moves)
+
+
+def plan_from_paths(topo: Topology, paths: Mapping[str, list[Pos]], strategy: str = "scripted"):
+    """A MissionPlan for given paths, its predictions taken from a fault-free simulation.
+
+    Lets tests and the emulator's scripted runs use hand-made plans; raises ValueError when
+    the paths do not bring every picture home.
+    """
+    from agent.planner import MissionPlan, TargetPrediction
+
+    sim = Simulation(topo.model_copy(update={"events": ()}))
+    length = max(len(p) for p in paths.values()) - 1
+    for s in range(length):
+        sim.advance({u: tuple(p[s + 1]) if s + 1 < len(p) else None for u, p in paths.items()})
+    if not sim.complete():
+        raise ValueError(f"{topo.name}: these paths do not bring every picture home")
+    targets = {t: TargetPrediction(sim.taken[t][0], sim.received[t], sim.taken[t][1]) for t in sorted(sim.received)}
+    full = {u: [tuple(p) for p in sim.paths[u]] for u in topo.uav_names}
+    return MissionPlan(
+        scenario=topo.name,
+        strategy=strategy,
+        optimal=False,
+        mission_length=max(sim.received.values()),
+        total_staleness=sum(p.received_step - p.taken_step for p in targets.values()),
+        targets=targets,
+        paths=full,
+        ground_seconds=0.0,
+        solve_seconds=0.0,
+    )

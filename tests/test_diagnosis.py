@@ -1,0 +1,150 @@
+"""Unexpected_Observations and Explain_Observations on a small corridor, with real observations.
+
+The corridor: home, relays r1 and r2 on the bottom row (range 4), u1 flies along the bottom
+to t1, u2 along the top row over t3 to t2. A hand-made mission plan (so that no planner
+tie-break can change the expectations) is flown in the simulator with a fault, and u1's
+recorded history is diagnosed.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from agent.diagnosis import explain, monitor, plan_paths
+from agent.replan import compute_plan
+from agent.simulator import plan_from_paths, scripted_history
+from testbed.topology import parse
+
+PATHS = {
+    "u1": [(0, 0), (2, 0), (4, 0), (6, 0), (8, 0), (10, 0), (12, 0)],
+    "u2": [(0, 0), (0, 2), (2, 2), (4, 2), (4, 4), (6, 4), (8, 4), (10, 4), (12, 4)],
+}
+
+
+def corridor(*events: dict):
+    return parse(
+        {
+            "name": "corridor",
+            "map": {"width": 12, "height": 4, "spacing": 2},
+            "radio": {"range": 4.0},
+            "home": {"name": "base", "pos": [0, 0]},
+            "relays": [{"name": "r1", "pos": [4, 0]}, {"name": "r2", "pos": [8, 0]}],
+            "uavs": [{"name": "u1"}, {"name": "u2"}],
+            "targets": [
+                {"name": "t1", "pos": [12, 0]},
+                {"name": "t2", "pos": [12, 4]},
+                {"name": "t3", "pos": [6, 4]},
+            ],
+            "clock": {"max_steps": 20},
+            "events": list(events),
+        }
+    )
+
+
+PLAN = plan_from_paths(corridor(), PATHS)
+
+
+def history(topo, until: int, me: str = "u1"):
+    return scripted_history(topo, PATHS, me, until)
+
+
+def check(topo, until: int):
+    return monitor(topo, "u1", plan_paths(PLAN), history(topo, until))
+
+
+def diagnose(topo, until: int, *extra: str):
+    return explain(topo, "u1", plan_paths(PLAN), history(topo, until), extra=extra)
+
+
+def test_the_plan_predicts_what_the_corridor_needs():
+    assert PLAN.mission_length == 8
+    assert {t: p.taken_by for t, p in PLAN.targets.items()} == {"t1": "u1", "t2": "u2", "t3": "u2"}
+
+
+def test_expected_observations_are_not_unexpected():
+    topo = corridor()
+    for step in range(PLAN.mission_length + 1):
+        c = check(topo, step)
+        assert c.unexpected == ()
+        assert c.goal_achieved == (step == PLAN.mission_length)
+
+
+def test_a_lost_relay_is_unexpected_from_the_step_it_fails():
+    topo = corridor({"step": 4, "fail": ["r2"]})
+    assert check(topo, 3).unexpected == ()
+    assert check(topo, 4).unexpected == ("obs(in_contact(u1,r2),false,4)",)
+
+
+def test_break_is_the_simplest_explanation_of_a_lost_relay():
+    e = diagnose(corridor({"step": 4, "fail": ["r2"]}), 4)
+    assert e.exogenous == ("hpd(break(r2),3)",)
+    assert e.state.down == {"r2"}
+    assert e.optimal
+
+
+def test_explanations_are_cardinality_minimal():
+    # u1 at (8,0) loses r1 and r2 and, behind them, base and u2: two breaks explain it all.
+    e = diagnose(corridor({"step": 4, "fail": ["r1", "r2"]}), 4)
+    assert e.exogenous == ("hpd(break(r1),3)", "hpd(break(r2),3)")
+
+
+def test_a_missing_uav_is_explained_by_abort_and_it_stayed_where_it_was():
+    topo = corridor({"step": 5, "abort": "u2"})
+    unexpected = check(topo, 6).unexpected
+    assert "obs(in_contact(u1,u2),false,6)" in unexpected
+    e = diagnose(topo, 6)
+    assert e.exogenous == ("hpd(aborted(u2),5)",)
+    assert e.moves == ()
+    assert e.state.positions["u2"] == (6, 4)
+    assert e.off_plan == {"u2"}
+
+
+def test_aborted_and_stayed_is_preferred_to_unpredictable():
+    topo = corridor({"step": 5, "abort": "u2"})
+    # Unpredictable explains it with as few exogenous actions ...
+    other = diagnose(topo, 6, ":- o(aborted(U),S)")
+    assert len(other.exogenous) == 1 and other.exogenous[0].startswith("hpd(unpredictable(u2),")
+    # ... but the minimal explanation is the abort.
+    assert diagnose(topo, 6).exogenous == ("hpd(aborted(u2),5)",)
+
+
+def test_a_uav_seen_off_its_plan_is_unpredictable_with_its_inferred_moves():
+    topo = corridor({"step": 3, "divert": "u2", "to": [10, 2]})
+    assert set(check(topo, 4).unexpected) == {"obs(at(u2,(6,2)),true,4)", "obs(linked(u1,u2),true,4)"}
+    e = diagnose(topo, 4)
+    assert e.exogenous == ("hpd(unpredictable(u2),3)",)
+    assert e.moves == ("hpd(move(u2,(6,2)),3)",)
+    # nothing else explains it (an aborted UAV stays where it was; relays cannot move it)
+    assert diagnose(topo, 4, ":- o(unpredictable(U),S)") is None
+
+
+def test_a_hypothesis_is_withdrawn_when_later_observations_contradict_it():
+    topo = corridor({"step": 1, "divert": "u2", "to": [2, 4]})
+    first = diagnose(topo, 2)  # u2 is not heard where the plan puts it: it stayed
+    assert first.exogenous == ("hpd(aborted(u2),1)",)
+    later = diagnose(topo, 3)  # ... then it is heard elsewhere: it did not stay
+    assert later.exogenous == ("hpd(unpredictable(u2),1)",)
+    assert not any("aborted" in a for a in later.atoms)
+
+
+def test_side_effects_of_the_inferred_course_of_events_are_used():
+    # u2 aborts at t3 (6,4), out of everyone's range: it must have taken t3's picture.
+    topo = corridor({"step": 5, "abort": "u2"})
+    e = diagnose(topo, 6)
+    assert "t3" in e.state.has["u2"]
+    assert "t3" not in e.state.has["base"]
+    p = compute_plan(topo, "u1", PLAN, e.state, 6, e.off_plan)
+    # u1 fetches t3 from u2 instead of flying to t3 itself.
+    assert (6, 4) not in p.path
+    assert set(p.received) == {"t2", "t3"}
+
+
+def test_an_unpredictable_uav_is_not_assumed_to_hold_pictures_it_need_not_hold():
+    e = diagnose(corridor({"step": 3, "divert": "u2", "to": [10, 2]}), 4)
+    assert e.state.has["u2"] == frozenset()
+
+
+@pytest.mark.parametrize("step", [0, 3, 6])
+def test_no_explanation_is_invented_for_a_consistent_history(step):
+    e = diagnose(corridor(), step)
+    assert e.exogenous == () and e.moves == ()
