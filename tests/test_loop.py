@@ -1,0 +1,150 @@
+"""The agent control loop end to end in the simulator: the paper's Example Instance 2, an
+abort and a divert on the corridor, the loop over a World, and the events it logs."""
+
+from __future__ import annotations
+
+import pytest
+
+from agent.loop import Agent
+from agent.planner import plan_mission
+from agent.simulator import Simulation, plan_from_paths, simulate
+from testbed.eventlog import EVENTS
+from testbed.topology import load, parse
+
+BREAKS = ["hpd(break(r5),5)", "hpd(break(r6),5)", "hpd(break(r7),5)"]
+PATHS = {
+    "u1": [(0, 0), (2, 0), (4, 0), (6, 0), (8, 0), (10, 0), (12, 0)],
+    "u2": [(0, 0), (0, 2), (2, 2), (4, 2), (4, 4), (6, 4), (8, 4), (10, 4), (12, 4)],
+}
+
+
+def corridor(*events: dict, uavs=("u1", "u2"), targets=(("t1", 12, 0), ("t2", 12, 4), ("t3", 6, 4))):
+    return parse(
+        {
+            "name": "corridor",
+            "map": {"width": 12, "height": 4, "spacing": 2},
+            "radio": {"range": 4.0},
+            "home": {"name": "base", "pos": [0, 0]},
+            "relays": [{"name": "r1", "pos": [4, 0]}, {"name": "r2", "pos": [8, 0]}],
+            "uavs": [{"name": u} for u in uavs],
+            "targets": [{"name": n, "pos": [x, y]} for n, x, y in targets],
+            "clock": {"max_steps": 20},
+            "events": list(events),
+        }
+    )
+
+
+def diagnoses(result, uav):
+    return [e for e in result.logs[uav] if e["event"] == "diagnosis"]
+
+
+@pytest.fixture(scope="module")
+def example2():
+    topo = load("topologies/exp4-relay-failure.yaml")
+    return simulate(topo, plan=plan_mission(topo, deterministic=True))
+
+
+def test_example2_u2_explains_the_failure_by_exactly_the_three_breaks(example2):
+    first = diagnoses(example2, "u2")[0]
+    assert first["step"] == 6
+    assert first["explanation"] == BREAKS
+
+
+def test_example2_u1_explains_it_the_same_way_and_replans(example2):
+    first = diagnoses(example2, "u1")[0]
+    assert (first["step"], first["explanation"]) == (6, BREAKS)
+    plans = [e for e in example2.logs["u1"] if e["event"] == "plan"]
+    assert plans and plans[0]["step"] == 6 and plans[0]["plan"]
+
+
+def test_example2_later_explanations_keep_the_breaks_and_explain_the_partner(example2):
+    # After the failure one UAV leaves the mission plan to bridge the gap; the other sees it
+    # off its plan and explains that too, without withdrawing the breaks.
+    later = [d for u in ("u1", "u2") for d in diagnoses(example2, u)[1:]]
+    assert later
+    for d in later:
+        assert set(BREAKS) <= set(d["explanation"])
+        assert any("unpredictable" in a or "aborted" in a for a in d["explanation"])
+
+
+def test_example2_both_complete_the_mission(example2):
+    assert not example2.failed
+    assert all(t.received_step is not None for t in example2.targets.values())
+    assert example2.mission_length <= example2.plan.mission_length + 2
+
+
+def test_an_aborted_partner_is_explained_and_its_pictures_fetched():
+    topo = corridor({"step": 5, "abort": "u2"})
+    r = simulate(topo, plan=plan_from_paths(corridor(), PATHS))
+    first = diagnoses(r, "u1")[0]
+    assert (first["step"], first["explanation"]) == (6, ["hpd(aborted(u2),5)"])
+    assert not r.failed
+    assert r.targets["t3"].taken_by == "u2"  # the picture u2 took before it stopped
+    assert r.targets["t2"].taken_by == "u1"  # u1 took over u2's last target
+    assert (6, 4) not in r.paths["u1"]
+
+
+def test_a_diverted_partner_is_unpredictable_and_the_mission_still_completes():
+    topo = corridor({"step": 3, "divert": "u2", "to": [10, 2]})
+    r = simulate(topo, plan=plan_from_paths(corridor(), PATHS))
+    assert diagnoses(r, "u1")[0]["explanation"] == ["hpd(unpredictable(u2),3)"]
+    assert not r.failed
+
+
+def test_every_event_is_documented_and_every_reasoning_call_is_timed():
+    topo = corridor({"step": 4, "fail": ["r2"]})
+    r = simulate(topo, plan=plan_from_paths(corridor(), PATHS))
+    for log in r.logs.values():
+        for e in log:
+            assert e["event"] in EVENTS
+        calls = [e for e in log if e["event"] == "solver"]
+        assert all(set(e) >= {"call", "ground_seconds", "solve_seconds"} for e in calls)
+        kinds = [e["call"] for e in calls]
+        assert kinds.count("monitor") == sum(e["event"] == "obs" for e in log)
+        assert kinds.count("diagnosis") == len([e for e in log if e["event"] == "diagnosis"])
+        assert kinds.count("replan") == len([e for e in log if e["event"] == "plan"])
+        for e in log:
+            if e["event"] == "obs":
+                assert all(a.startswith("obs(") for a in e["obs"])
+            if e["event"] == "diagnosis":
+                assert isinstance(e["seconds"], float) and all(isinstance(a, str) for a in e["explanation"])
+
+
+class OneUavWorld:
+    """A World over the simulator for a single UAV."""
+
+    def __init__(self, sim: Simulation, uav: str) -> None:
+        self.sim, self.uav = sim, uav
+
+    @property
+    def step(self) -> int:
+        return self.sim.step
+
+    def observe(self):
+        return self.sim.observe(self.uav)
+
+    def execute(self, move):
+        self.sim.advance({self.uav: move})
+
+
+def test_run_loops_until_the_goal_is_achieved():
+    topo = corridor(uavs=("u1",), targets=(("t1", 12, 0),))
+    plan = plan_from_paths(topo, {"u1": PATHS["u1"]})
+    events = []
+    agent = Agent(topo, "u1", plan, log=lambda event, **f: events.append(event), deterministic=True)
+    world = OneUavWorld(Simulation(topo), "u1")
+    agent.run(world)
+    assert agent.goal_achieved
+    assert world.sim.received == {"t1": 6} and world.step == 6
+    assert events.count("goal") == 1 and "unexpected" not in events
+
+
+def test_decide_follows_the_plan_when_nothing_is_unexpected():
+    topo = corridor()
+    plan = plan_from_paths(topo, PATHS)
+    agent = Agent(topo, "u1", plan, deterministic=True)
+    sim = Simulation(topo)
+    assert agent.decide(sim.observe("u1")) == (2, 0)
+    assert not agent.goal_achieved
+    with pytest.raises(ValueError):
+        agent.decide(sim.observe("u1"))  # the same step twice
