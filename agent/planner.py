@@ -27,6 +27,7 @@ from typing import Any
 from agent import facts
 from agent.errors import NoPlanError
 from agent.solver import Outcome, Solver
+from testbed import geometry
 from testbed.topology import Pos, Topology
 
 logger = logging.getLogger(__name__)
@@ -39,7 +40,7 @@ _ENCODINGS = {
     # the benchmark's deliberately naive encoding of the aware model
     "naive": (("naive_domain.lp", "planner.lp"), "naive"),
 }
-_SEARCH_SHARE = 0.6  # of the budget spent looking for the minimal length before falling back
+_SEARCH_SHARE = 0.5  # of the budget spent looking for the minimal length before falling back
 
 
 @dataclass(frozen=True)
@@ -143,10 +144,12 @@ def plan_mission(
     else:
         raise NoPlanError(f"{topo.name}: no plan brings every picture home within the horizon of {horizon} steps")
 
-    # Fallback: one anytime solve at a horizon that a single-UAV tour is known to meet.
+    # Fallback: one anytime solve at the horizon of the greedy plan, steered to find that
+    # plan first. A greedy plan of length <= fallback exists, so the optimum within this
+    # horizon is the optimum: if branch-and-bound finishes, the plan is proven optimal.
     fallback = min(horizon, max(upper, k))
     logger.info("%s: no plan at length %d within %.1fs; anytime search at horizon %d", topo.name, k, limit, fallback)
-    solver = _solver(topo, strategy, fallback, deterministic)
+    solver = _solver(topo, strategy, fallback, deterministic, hint=greedy_paths(topo))
     ground_s += solver.ground()
     out = solver.solve(max(limit - elapsed(), 0.0))
     solve_s += out.solve_seconds
@@ -155,61 +158,96 @@ def plan_mission(
             raise NoPlanError(f"{topo.name}: no plan brings every picture home within the horizon of {horizon} steps")
         raise NoPlanError(f"{topo.name}: no plan found within the time limit of {limit:g} s")
     stats["fallback_horizon"] = fallback
-    return _plan(topo, strategy, out, ground_s, solve_s, optimal=False, stats=stats)
+    return _plan(topo, strategy, out, ground_s, solve_s, optimal=out.status == "optimal", stats=stats)
 
 
 def bounds(topo: Topology, strategy: str = "aware") -> tuple[int, int]:
     """(lower, upper) bounds on the mission length, from lattice distances alone.
 
     lower: the farthest target from its nearest UAV (for ``unaware``, plus the way back
-    home, since its pictures travel only on their UAV). upper: one UAV visits every target
-    (nearest first) and flies home -- a plan under every strategy. Raises NoPlanError if a
+    home, since its pictures travel only on their UAV). upper: the length of the greedy
+    plan (:func:`greedy_paths`), a plan under every strategy. Raises NoPlanError if a
     target cannot be reached at all.
     """
     starts = topo.uav_starts
     dist = {u: facts.lattice_distances(topo, p) for u, p in starts.items()}
-    targets = topo.target_positions
-    home = topo.home.pos
-    back = facts.lattice_distances(topo, home)  # moves are reversible: to home = from home
+    back = facts.lattice_distances(topo, topo.home.pos)  # moves are reversible
     lower = 0
-    for t, p in targets.items():
+    for t, p in topo.target_positions.items():
         extra = back.get(p, 0) if strategy == "unaware" else 0
         reachable = [d[p] + extra for d in dist.values() if p in d]
         if not reachable:
             raise NoPlanError(f"{topo.name}: no UAV can reach target {t} at {list(p)}")
         lower = max(lower, min(reachable))
-    upper = None
-    for u, start in starts.items():
-        total, here, todo = 0, start, dict(targets)
-        ok = True
-        while todo:
-            d = facts.lattice_distances(topo, here)
-            t = min(todo, key=lambda name: (d.get(todo[name], 1 << 30), name))
-            if todo[t] not in d:
-                ok = False
-                break
-            total += d[todo.pop(t)]
-            here = targets[t]
-        back = facts.lattice_distances(topo, here).get(home)
-        if ok and back is not None:
-            upper = total + back if upper is None else min(upper, total + back)
-    return lower, upper if upper is not None else topo.horizon
+    paths = greedy_paths(topo)
+    upper = len(next(iter(paths.values()))) - 1 if paths else topo.horizon
+    return lower, max(lower, upper)
 
 
-def _solver(topo: Topology, strategy: str, horizon: int, deterministic: bool) -> Solver:
+def greedy_paths(topo: Topology) -> dict[str, list[Pos]] | None:
+    """A plan that works under every strategy: targets handed out one at a time to the
+    UAV that would be home soonest with it, then every UAV flies home. None if some
+    target or home is out of reach.
+    """
+    home = topo.home.pos
+    paths = {u: [tuple(p)] for u, p in topo.uav_starts.items()}
+    to_home = facts.lattice_distances(topo, home)
+    todo = dict(sorted(topo.target_positions.items()))
+    while todo:
+        best = None
+        for u, path in sorted(paths.items()):
+            d = facts.lattice_distances(topo, path[-1])
+            for t, p in todo.items():
+                if p in d and p in to_home:
+                    cost = (len(path) + d[p] + to_home[p], u, t)
+                    best = cost if best is None or cost < best else best
+        if best is None:
+            return None
+        _, u, t = best
+        paths[u] += geometry.shortest_path(topo.map, paths[u][-1], todo.pop(t))[1:]
+    for u, path in paths.items():
+        if path[-1] not in to_home:
+            return None
+        path += geometry.shortest_path(topo.map, path[-1], home)[1:]
+    n = max(len(p) for p in paths.values())
+    paths = {u: p + [p[-1]] * (n - len(p)) for u, p in paths.items()}
+    # Respect planner.lp's symmetry breaking: the first twin photographs the first target.
+    first = topo.targets[0].pos
+    for group in _twin_groups(topo):
+        taker = next((u for u in group if first in paths[u]), None)
+        if taker is not None and taker != group[0]:
+            paths[taker], paths[group[0]] = paths[group[0]], paths[taker]
+    return paths
+
+
+def _solver(
+    topo: Topology, strategy: str, horizon: int, deterministic: bool, hint: Mapping[str, list[Pos]] | None = None
+) -> Solver:
     encodings, network = _ENCODINGS[strategy]
     program = facts.mission_facts(topo, horizon, network) + symmetry_facts(topo)
-    return Solver(encodings, sorted(program), deterministic=deterministic)
+    if hint is None:
+        return Solver(encodings, sorted(program), deterministic=deterministic)
+    program += [
+        f"hint({facts.term(u)},{facts.loc(b)},{s})"
+        for u, path in hint.items()
+        for s, (a, b) in enumerate(zip(path, path[1:]))
+        if a != b and s < horizon
+    ]
+    return Solver((*encodings, "hint.lp"), sorted(program), deterministic=deterministic, args=["--heuristic=Domain"])
 
 
-def symmetry_facts(topo: Topology) -> list[str]:
-    """twin/2 for UAVs with the same start (interchangeable), first_target/1."""
+def _twin_groups(topo: Topology) -> list[list[str]]:
+    """UAVs with the same start, sorted by name: interchangeable in a mission plan."""
     by_start: dict[Pos, list[str]] = {}
     for u, p in topo.uav_starts.items():
         by_start.setdefault(tuple(p), []).append(u)
+    return [sorted(g) for g in by_start.values() if len(g) > 1]
+
+
+def symmetry_facts(topo: Topology) -> list[str]:
+    """twin/2 for interchangeable UAVs, first_target/1 (see planner.lp)."""
     out = [f"first_target({facts.term(topo.targets[0].name)})"]
-    for group in by_start.values():
-        group.sort()
+    for group in _twin_groups(topo):
         out += [f"twin({facts.term(a)},{facts.term(b)})" for i, a in enumerate(group) for b in group[i + 1:]]
     return out
 

@@ -1,0 +1,77 @@
+"""The planner's optimum equals a brute-force search over every joint move sequence."""
+
+from __future__ import annotations
+
+import random
+
+import pytest
+
+from agent.errors import NoPlanError
+from agent.planner import plan_mission
+from testbed.topology import parse
+
+from test_planner_model import optimum, replay
+
+
+def _topo(name: str, width: int, height: int, rng: float, relays, uavs, targets, **extra):
+    data = {
+        "name": name,
+        "map": {"width": width, "height": height, **extra.pop("map", {})},
+        "radio": {"range": rng},
+        "home": {"name": "base", "pos": [0, 0]},
+        "relays": [{"name": n, "pos": list(p)} for n, p in relays],
+        "uavs": [{"name": n, **({"start": list(s)} if s else {})} for n, s in uavs],
+        "targets": [{"name": n, "pos": list(p)} for n, p in targets],
+        "clock": {"max_steps": 12},
+        **extra,
+    }
+    return parse(data, name)
+
+
+INSTANCES = {
+    # one UAV, a relay extends home's reach along a corridor
+    "corridor": _topo("corridor", 5, 1, 2.0, [("r1", (2, 0))], [("u1", None)], [("t1", (5, 1)), ("t2", (4, 0))]),
+    # two UAVs, a bridge or a mule is needed for the far target
+    "bridge": _topo("bridge", 5, 1, 2.0, [], [("u1", None), ("u2", None)], [("t1", (5, 0)), ("t2", (3, 1))]),
+    # different starts, a blocked point, eight-neighbour moves, names with '-'
+    "diagonal": _topo(
+        "diagonal", 3, 3, 1.0, [("relay-a", (3, 0))], [("uav-1", None), ("uav-2", (3, 3))],
+        [("t-1", (1, 2)), ("t-2", (2, 3))], map={"moves": 8, "blocked": [[1, 1]]},
+    ),
+    # an isolated relay: pictures may be dropped there and picked up later (store and forward)
+    "deaddrop": _topo("deaddrop", 6, 1, 1.0, [("r1", (4, 1))], [("u1", None), ("u2", (6, 1))], [("t1", (5, 0))]),
+}
+
+
+def _random_instance(seed: int):
+    """Two UAVs, one relay, two targets on a 4 x 3 lattice, placed by a seeded RNG."""
+    rnd = random.Random(seed)
+    cells = [(x, y) for x in range(4) for y in range(3) if (x, y) != (0, 0)]
+    relay, t1, t2, start = rnd.sample(cells, 4)
+    return _topo(
+        f"random{seed}", 3, 2, rnd.choice([1.0, 1.5, 2.0]), [("r1", relay)],
+        [("u1", None), ("u2", start)], [("t1", t1), ("t2", t2)],
+    )
+
+
+INSTANCES.update({f"random{seed}": _random_instance(seed) for seed in range(6)})
+HORIZON = 8
+
+
+@pytest.mark.parametrize("strategy", ["aware", "unaware", "optimistic"])
+@pytest.mark.parametrize("name", sorted(INSTANCES))
+def test_planner_equals_brute_force(name, strategy):
+    topo = INSTANCES[name].model_copy(update={"planner": INSTANCES[name].planner.model_copy(update={"horizon": HORIZON})})
+    expected = optimum(topo, strategy, HORIZON)
+    if expected is None:
+        with pytest.raises(NoPlanError):
+            plan_mission(topo, strategy, deterministic=True)
+        return
+    plan = plan_mission(topo, strategy, deterministic=True)
+    assert plan.optimal
+    assert (plan.mission_length, plan.total_staleness) == expected
+    # The plan's own paths, replayed by the reference model, give what the plan predicts.
+    seen = replay(topo, strategy, plan.paths)
+    assert (seen["mission_length"], seen["total_staleness"]) == expected
+    assert {t: p.taken_step for t, p in plan.targets.items()} == seen["taken"]
+    assert {t: p.received_step for t, p in plan.targets.items()} == seen["received"]
