@@ -53,6 +53,7 @@ AIR = "air"
 PREFIXLEN = 30
 MAX_NODES = 1 << 14  # /30 subnets in 10.77.0.0/16
 STOP_TIMEOUT_S = 2.0  # SIGTERM grace before SIGKILL in teardown
+VETH_GROUP = 77  # interface group of the air ends, for one batched delete in the run's own air namespace
 _CLONE_NEWNET = 0x40000000
 
 FileArg = int | IO[Any] | None
@@ -67,6 +68,9 @@ class RegistryLike(Protocol):
     def remove_veth(self, name: str) -> None: ...
     def add_pid(self, pid: int, label: str = "", create_time: float | None = None) -> None: ...
     def remove_pid(self, pid: int) -> None: ...
+    def add_planned(self, namespaces: Sequence[str] = (), veths: Sequence[tuple[str, str | None]] = ()) -> None: ...
+    def remove_many(self, namespaces: Sequence[str] = (), veths: Sequence[str] = (),
+                    pids: Sequence[int] = ()) -> None: ...
 
 
 # -- errors ------------------------------------------------------------------------------
@@ -186,11 +190,21 @@ def delete_namespace(name: str) -> bool:
 
 def namespace_pids(name: str) -> list[int]:
     """Pids of the processes whose network namespace is the named one (by device and inode)."""
-    try:
-        target = os.stat(os.path.join(NETNS_DIR, name))
-    except FileNotFoundError:
-        return []
-    found = []
+    return pids_in_namespaces([name]).get(name, [])
+
+
+def pids_in_namespaces(names: Sequence[str]) -> dict[str, list[int]]:
+    """For each named namespace that exists, the pids of the processes inside it (one /proc scan)."""
+    wanted: dict[tuple[int, int], str] = {}
+    for name in names:
+        try:
+            st = os.stat(os.path.join(NETNS_DIR, name))
+        except OSError:
+            continue
+        wanted[(st.st_dev, st.st_ino)] = name
+    found: dict[str, list[int]] = {name: [] for name in wanted.values()}
+    if not wanted:
+        return found
     for entry in os.listdir("/proc"):
         if not entry.isdigit():
             continue
@@ -198,9 +212,10 @@ def namespace_pids(name: str) -> list[int]:
             st = os.stat(f"/proc/{entry}/ns/net")
         except OSError:
             continue
-        if (st.st_dev, st.st_ino) == (target.st_dev, target.st_ino):
-            found.append(int(entry))
-    return sorted(found)
+        name = wanted.get((st.st_dev, st.st_ino))
+        if name is not None:
+            found[name].append(int(entry))
+    return {name: sorted(pids) for name, pids in found.items()}
 
 
 def _check_name(name: str) -> None:
@@ -215,30 +230,42 @@ def link_exists(ifname: str, namespace: str | None = None) -> bool:
         return False
     try:
         with _ipr(namespace) as ipr:
-            return bool(ipr.link_lookup(ifname=ifname))
-    except FileNotFoundError:
-        return False
-    except Exception as err:
-        raise KernelError(f"look up link {ifname}", _reason(err)) from None
-
-
-def delete_link(ifname: str, namespace: str | None = None) -> bool:
-    """Delete interface ``ifname`` (a veth takes its peer with it); False if already gone."""
-    if namespace is not None and not namespace_exists(namespace):
-        return False
-    try:
-        with _ipr(namespace) as ipr:
-            index = ipr.link_lookup(ifname=ifname)
-            if not index:
-                return False
-            ipr.link("del", index=index[0])
+            ipr.link("get", ifname=ifname)
     except FileNotFoundError:
         return False
     except Exception as err:
         if _errno(err) == errno.ENODEV:
             return False
-        raise KernelError(f"delete link {ifname}", _reason(err)) from None
+        raise KernelError(f"look up link {ifname}", _reason(err)) from None
     return True
+
+
+def delete_link(ifname: str, namespace: str | None = None) -> bool:
+    """Delete interface ``ifname`` (a veth takes its peer with it); False if already gone."""
+    return bool(delete_links([ifname], namespace))
+
+
+def delete_links(names: Sequence[str], namespace: str | None = None) -> list[str]:
+    """Delete the named interfaces of one namespace over one socket; return those that existed."""
+    if not names or (namespace is not None and not namespace_exists(namespace)):
+        return []
+    deleted = []
+    try:
+        with _ipr(namespace) as ipr:
+            for name in names:
+                try:
+                    ipr.link("del", ifname=name)
+                    deleted.append(name)
+                except Exception as err:
+                    if _errno(err) != errno.ENODEV:
+                        raise KernelError(f"delete link {name}", _reason(err)) from None
+    except KernelError:
+        raise
+    except FileNotFoundError:
+        return deleted
+    except Exception as err:
+        raise KernelError(f"open netlink in {namespace}", _reason(err)) from None
+    return deleted
 
 
 def create_veth(name: str, namespace: str, peer: str, peer_namespace: str) -> None:
@@ -270,15 +297,17 @@ def _add_veth(ipr: Any, name: str, peer: str, peer_namespace: str) -> None:
         raise KernelError(f"create veth {name}/{peer}", _reason(err)) from None
 
 
-def _configure(ipr: Any, namespace: str, ifname: str, address: str, prefixlen: int, lo: bool = True) -> None:
+def _configure(ipr: Any, namespace: str, ifname: str, address: str, prefixlen: int, lo: bool = True,
+               group: int | None = None) -> None:
     try:
-        found = ipr.link_lookup(ifname=ifname)
-        if not found:
-            raise KernelError(f"configure {ifname} in {namespace}", "no such interface")
-        ipr.addr("add", index=found[0], address=address, prefixlen=prefixlen)
-        ipr.link("set", index=found[0], state="up")
+        index = ipr.link("get", ifname=ifname)[0]["index"]
+        ipr.addr("add", index=index, address=address, prefixlen=prefixlen)
+        if group is None:
+            ipr.link("set", index=index, state="up")
+        else:
+            ipr.link("set", index=index, state="up", group=group)
         if lo:
-            ipr.link("set", index=ipr.link_lookup(ifname="lo")[0], state="up")
+            ipr.link("set", ifname="lo", state="up")
     except KernelError:
         raise
     except Exception as err:
@@ -457,16 +486,19 @@ class RunNetwork:
         self.close(quiet=exc_type is not None)
 
     def _create(self) -> None:
+        # everything is recorded, in one write, before anything is created
+        self.registry.add_planned(self.namespaces, [(n.air_if, self.air_namespace) for n in self.nodes.values()])
         self._new_namespace(self.air_namespace)
         disable_forwarding(self.air_namespace)
         with self._netlink(self.air_namespace) as air:
-            air.link("set", index=air.link_lookup(ifname="lo")[0], state="up")
+            air.link("set", ifname="lo", state="up")
             for node in self.nodes.values():
                 self._new_namespace(node.namespace)
                 self.registry.add_veth(node.air_if, self.air_namespace)
                 self._veths.append((node.air_if, self.air_namespace))
                 _add_veth(air, node.air_if, node.node_if, node.namespace)
-                _configure(air, self.air_namespace, node.air_if, node.air_addr, node.prefixlen, lo=False)
+                _configure(air, self.air_namespace, node.air_if, node.air_addr, node.prefixlen, lo=False,
+                           group=VETH_GROUP)
                 with self._netlink(node.namespace) as ipr:
                     _configure(ipr, node.namespace, node.node_if, node.node_addr, node.prefixlen)
         logger.debug("run %s: %d namespaces and %d veth pairs up", self.run_id, len(self._namespaces),
@@ -498,6 +530,25 @@ class RunNetwork:
         self.registry.add_pid(proc.pid, f"{namespace}: {os.path.basename(argv[0])}")
         return proc
 
+    def _delete_veths(self) -> None:
+        """Delete our veths: first in one batch (every air end is in :data:`VETH_GROUP`, inside
+        the run's own air namespace, which holds nothing else: one message instead of one
+        RCU-synchronised delete per veth), then one by one whatever is still there."""
+        if not self._veths:
+            return
+        if self.air_namespace in self._namespaces and namespace_exists(self.air_namespace):
+            try:
+                with _ipr(self.air_namespace) as air:
+                    air.link("del", group=VETH_GROUP)
+            except Exception as err:  # nothing in the group, or an old kernel: fall back below
+                logger.debug("batched veth delete in %s: %s", self.air_namespace, _reason(err))
+        by_ns: dict[str, list[str]] = {}
+        for ifname, ns in self._veths:
+            by_ns.setdefault(ns, []).append(ifname)
+        for ns, names in by_ns.items():
+            delete_links(names, ns)
+        self.registry.remove_many(veths=[node.air_if for node in self.nodes.values()])
+
     def close(self, quiet: bool = False) -> None:
         """Tear down (idempotent). Raises KernelError after trying everything, unless ``quiet``."""
         if self._closed:
@@ -505,25 +556,24 @@ class RunNetwork:
         self._closed = True
         failures: list[KernelError] = []
         stop_processes(self._procs)
-        for proc in self._procs:
-            self.registry.remove_pid(proc.pid)
-        for ns in self._namespaces:  # anything else left inside our namespaces
-            stray = namespace_pids(ns)
+        self.registry.remove_many(pids=[proc.pid for proc in self._procs])
+        for ns, stray in pids_in_namespaces(self._namespaces).items():  # anything else left inside
             if stray:
                 logger.warning("run %s: killing processes %s left in %s", self.run_id, stray, ns)
                 kill_pids(stray)
-        for ifname, ns in reversed(self._veths):
-            try:
-                delete_link(ifname, ns)
-                self.registry.remove_veth(ifname)
-            except KernelError as err:
-                failures.append(err)
+        try:
+            self._delete_veths()
+        except KernelError as err:
+            failures.append(err)
+        kept = set()
         for ns in reversed(self._namespaces):
             try:
                 delete_namespace(ns)
-                self.registry.remove_namespace(ns)
             except KernelError as err:
                 failures.append(err)
+                kept.add(ns)
+        # planned but never created (a failure half-way) is not there either
+        self.registry.remove_many(namespaces=[ns for ns in self.namespaces if ns not in kept])
         if failures:
             for err in failures:
                 logger.error("run %s teardown: %s", self.run_id, err)

@@ -33,7 +33,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import psutil
 
@@ -195,7 +195,7 @@ def _write_json(path: Path, data: dict[str, Any]) -> None:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
         with os.fdopen(fd, "w") as fh:
-            json.dump(data, fh, indent=1)
+            json.dump(data, fh, separators=(",", ":"))
             fh.write("\n")
         os.replace(tmp, path)
     except BaseException:
@@ -238,6 +238,35 @@ class Registry:
         _write_json(self.path, data)
         if not self.record.closed:
             _write_json(self.index_path, data)
+
+    def add_planned(self, namespaces: Sequence[str] = (), veths: Sequence[tuple[str, str | None]] = ()) -> None:
+        """Record, in one write, namespaces and (veth, namespace) pairs about to be created."""
+        with self._lock:
+            changed = False
+            for name in namespaces:
+                _str(name)
+                if not any(n.name == name and not n.removed for n in self.record.namespaces):
+                    self.record.namespaces.append(NamespaceEntry(name))
+                    changed = True
+            for name, namespace in veths:
+                _str(name)
+                if not any(v.name == name and v.namespace == namespace and not v.removed for v in self.record.veths):
+                    self.record.veths.append(VethEntry(name, namespace))
+                    changed = True
+            if changed:
+                self._save()
+
+    def remove_many(self, namespaces: Sequence[str] = (), veths: Sequence[str] = (), pids: Sequence[int] = ()) -> None:
+        """Mark, in one write, resources the run removed itself."""
+        ns_set, veth_set, pid_set = set(namespaces), set(veths), set(pids)
+        with self._lock:
+            self.record.namespaces = [NamespaceEntry(n.name, True) if n.name in ns_set else n
+                                      for n in self.record.namespaces]
+            self.record.veths = [VethEntry(v.name, v.namespace, True) if v.name in veth_set else v
+                                 for v in self.record.veths]
+            self.record.pids = [PidEntry(p.pid, p.create_time, p.label, True) if p.pid in pid_set else p
+                                for p in self.record.pids]
+            self._save()
 
     def add_namespace(self, name: str) -> None:
         """Record a namespace about to be created."""
@@ -390,20 +419,23 @@ def clean(record: RunRecord, *, dry_run: bool = False, term_timeout: float = TER
         _terminate([proc for _, proc in targets], term_timeout)
 
     # 2. anything still inside a recorded namespace would keep it (and its veths) alive
-    for ns in namespaces:
-        for pid in kernel.namespace_pids(ns.name):
+    for ns_name, inside in kernel.pids_in_namespaces([n.name for n in namespaces]).items():
+        for pid in inside:
             if pid != os.getpid() and pid not in {e.pid for e, _ in targets}:
-                report.killed_in_namespace.append((pid, ns.name))
+                report.killed_in_namespace.append((pid, ns_name))
     if not dry_run and report.killed_in_namespace:
         kernel.kill_pids([pid for pid, _ in report.killed_in_namespace])
 
     # 3. veths, then namespaces, that still exist
+    by_namespace: dict[str | None, list[str]] = {}
     for veth in veths:
+        by_namespace.setdefault(veth.namespace, []).append(veth.name)
+    for ns_name, names in by_namespace.items():
         try:
-            if kernel.link_exists(veth.name, veth.namespace):
-                report.veths.append(veth.name)
-                if not dry_run:
-                    kernel.delete_link(veth.name, veth.namespace)
+            if dry_run:
+                report.veths += [n for n in names if kernel.link_exists(n, ns_name)]
+            else:
+                report.veths += kernel.delete_links(names, ns_name)
         except KernelError as err:
             report.errors.append(str(err))
     for ns in namespaces:
