@@ -76,6 +76,20 @@ def test_registry_writes_both_files_and_close_drops_the_index_entry(tmp_path, st
     assert not [p for p in (tmp_path / "run").iterdir() if p.name.startswith(".")]  # no temp files left
 
 
+def test_planned_and_batch_removals_take_one_write_each(tmp_path, state) -> None:
+    run_id = secrets.token_hex(3)
+    with resources.Registry(tmp_path / "run", run_id) as reg:
+        reg.add_planned([f"tb-{run_id}-air", f"tb-{run_id}-a"], [(f"tb{run_id}a0", f"tb-{run_id}-air")])
+        (record,) = resources.records()
+        assert [n.name for n in record.namespaces] == [f"tb-{run_id}-air", f"tb-{run_id}-a"]
+        reg.remove_many(namespaces=[f"tb-{run_id}-a"], veths=[f"tb{run_id}a0"])
+        (record,) = resources.records()
+        namespaces, veths, pids = record.live()
+        assert [n.name for n in namespaces] == [f"tb-{run_id}-air"] and veths == [] and pids == []
+        with pytest.raises(ValueError):
+            reg.add_planned(["../escape"])
+
+
 def test_a_run_id_cannot_be_claimed_twice(tmp_path, state) -> None:
     run_id = secrets.token_hex(3)
     with resources.Registry(tmp_path / "a", run_id):
