@@ -8,7 +8,7 @@ routed network of the emulator. Each frame is padded by ``overhead`` bytes (fram
 network header and MAC of the real wire format), so pacing sees real frame sizes.
 
 Handlers implement ``on_message(src, payload, now) -> [(dst, bytes)]`` and
-``poll(now) -> [(dst, bytes)]``.
+``poll(now) -> [(dst, bytes)]`` (or ``(dst, bytes, TrafficClass)``; MISSION by default).
 """
 
 from __future__ import annotations
@@ -97,8 +97,8 @@ class Net:
             else:
                 self.sched[node].enqueue(frame, TrafficClass(tclass))
         for name in sorted(self.handlers):
-            for to, msg in self.handlers[name].poll(now):
-                self.send(name, to, msg, *getattr(self.handlers[name], "tclass_of", lambda m: ())(msg))
+            for to, msg, *tclass in self.handlers[name].poll(now):  # (dst, bytes[, class])
+                self.send(name, to, msg, *tclass)
         for name in sorted(self.sched):
             sched = self.sched[name]
             while (frame := sched.dequeue(now)) is not None:

@@ -1,0 +1,234 @@
+"""The transmit scheduler: pacing, drop-tail, priorities, throttling; the plan's windows."""
+
+import pytest
+
+from test_transfer_sim import InboxNode, Net
+from testbed import topology
+from testbed.camera import take_picture
+from testbed.middleware import Scheduler, TrafficClass, mission_transfer_steps
+from testbed.traffic import CbrSink, CbrSource
+from testbed.transfer import Sender
+
+C, M, B = TrafficClass.CONTROL, TrafficClass.MISSION, TrafficClass.BACKGROUND
+
+
+def drain_times(s: Scheduler, until: float, dt: float = 0.001) -> list[tuple[float, bytes]]:
+    out, t = [], 0.0
+    while t <= until:
+        while (f := s.dequeue(t)) is not None:
+            out.append((round(t, 6), f))
+        t += dt
+    return out
+
+
+def test_pacing_holds_the_rate_whatever_the_polling_period():
+    for dt in (0.0005, 0.003, 0.05):
+        s = Scheduler(100.0, 100_000, False)
+        for _ in range(20):
+            s.enqueue(bytes(1250), M)  # 0.1 s each at 100 kbit/s
+        sent = drain_times(s, 1.0, dt)
+        # 20 frames need 2 s of air: by t=1.0 about 10 have left (+1 for the one starting at 1.0)
+        assert 10 <= len(sent) <= 11, dt
+        assert s.stats.classes[M].sent == len(sent)
+
+
+def test_next_departure():
+    s = Scheduler(80.0, 10_000, False)
+    assert s.next_departure(0.0) is None
+    s.enqueue(bytes(1000), M)
+    s.enqueue(bytes(1000), M)
+    assert s.next_departure(0.0) == 0.0
+    assert s.dequeue(0.0) is not None
+    assert s.dequeue(0.05) is None  # busy: 1000 bytes at 80 kbit/s take 0.1 s
+    assert s.next_departure(0.05) == pytest.approx(0.1)
+    assert s.dequeue(0.1) is not None and s.next_departure(0.2) is None
+
+
+def test_idle_time_is_not_saved_up_as_a_burst():
+    s = Scheduler(80.0, 10_000, False)
+    s.enqueue(bytes(1000), M)
+    s.dequeue(0.0)
+    for _ in range(3):
+        s.enqueue(bytes(1000), M)
+    assert s.dequeue(10.0) is not None and s.dequeue(10.0) is None
+
+
+def test_fifo_is_one_queue_in_arrival_order_with_drop_tail():
+    s = Scheduler(1000.0, 3000, False)
+    assert s.enqueue(b"b" * 1000, B, flow="video")
+    assert s.enqueue(b"m" * 1000, M)
+    assert s.enqueue(b"c" * 1000, C)
+    assert not s.enqueue(b"c" * 10, C)  # full: even control is dropped, at the tail
+    assert [f[:1] for _, f in drain_times(s, 1.0)] == [b"b", b"m", b"c"]
+    assert s.stats.classes[C].dropped == 1 and s.stats.classes[C].enqueued == 2
+    assert s.stats.flows["video"].sent == 1 and s.stats.classes[B].bytes == 1000
+
+
+def test_mission_aware_is_strict_priority():
+    s = Scheduler(1000.0, 100_000, True)
+    for tag, tc in ((b"b", B), (b"m", M), (b"b", B), (b"c", C), (b"m", M), (b"c", C)):
+        s.enqueue(tag * 100, tc)
+    assert [f[:1] for _, f in drain_times(s, 1.0)] == [b"c", b"c", b"m", b"m", b"b", b"b"]
+
+
+def test_mission_aware_pushes_out_background_when_full_never_the_reverse():
+    s = Scheduler(1000.0, 3000, True)
+    for _ in range(3):
+        assert s.enqueue(b"b" * 1000, B)
+    assert s.enqueue(b"m" * 1500, M)  # pushes out the two newest background frames
+    assert s.stats.classes[B].dropped == 2 and s.queued_bytes == 2500
+    assert not s.enqueue(b"b" * 600, B)  # background cannot push out anything
+    assert s.enqueue(b"c" * 1500, C)  # control pushes out the last background frame
+    assert s.stats.classes[B].dropped == 4
+    assert not s.enqueue(b"m" * 100, M)  # only control above it: nothing lower to push out
+    assert [f[:1] for _, f in drain_times(s, 1.0)] == [b"c", b"m"]
+
+
+def test_background_is_throttled_to_its_share_during_a_mission_window():
+    s = Scheduler(1000.0, 1_000_000, True, background_share=0.1)
+    for _ in range(200):
+        s.enqueue(bytes(1000), B)
+    s.set_mission_window(True)
+    sent = drain_times(s, 2.0)
+    # 10 % of 1000 kbit/s for 2 s = 25 frames of 1000 bytes (+1 at t=0)
+    assert 24 <= len(sent) <= 27
+    s.set_mission_window(False)
+    more = drain_times(s, 4.0)  # the 175 left need 1.4 s at the full rate
+    assert len(more) == 200 - len(sent) and more[-1][0] < 3.5
+
+
+def test_zero_share_pauses_background_and_unaware_mode_ignores_the_window():
+    s = Scheduler(1000.0, 100_000, True, background_share=0.0)
+    s.enqueue(bytes(100), B)
+    s.set_mission_window(True)
+    assert s.dequeue(0.0) is None and s.next_departure(0.0) is None
+    s.set_mission_window(False)
+    assert s.dequeue(0.0) is not None
+    u = Scheduler(1000.0, 100_000, False, background_share=0.0)
+    u.enqueue(bytes(100), B)
+    u.set_mission_window(True)
+    assert u.dequeue(0.0) is not None
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError):
+        Scheduler(0, 100, True)
+    with pytest.raises(ValueError):
+        Scheduler(10, 100, True, background_share=1.5)
+    with pytest.raises(ValueError):
+        Scheduler(10, 100, True).enqueue(b"x", "bulk")
+    assert TrafficClass.of("mission") is M
+
+
+# -- two pictures and a background flow share one link ----------------------------------------
+class MixedSource:
+    """Node a: two picture senders and a CBR background flow, all to node b."""
+
+    def __init__(self, net, pictures, kbps):
+        self.net = net
+        self.senders = [Sender(p) for p in pictures]
+        self.cbr = CbrSource("video", kbps)
+
+    def on_message(self, src, payload, now):
+        for s in self.senders:
+            s.on_message(payload, now)
+        return []
+
+    def poll(self, now):
+        out = [("b", m, M) for s in self.senders for m in s.poll(now)]
+        return out + [("b", p, B) for p in self.cbr.poll(now)]
+
+
+class MixedSink(InboxNode):
+    def __init__(self):
+        super().__init__()
+        self.sink = CbrSink("video")
+
+    def on_message(self, src, payload, now):
+        if payload[:1] == b"\xcb":
+            self.sink.on_packet(payload, now, step=int(now))
+            return []
+        return super().on_message(src, payload, now)
+
+
+def share_a_link(mission_aware: bool) -> dict:
+    pictures = [take_picture("t1", 1, "u1", 48, 1), take_picture("t2", 1, "u1", 48, 2)]
+    net = Net(seed=11, rate_kbps=512, mission_aware=mission_aware)
+    src, dst = MixedSource(net, pictures, kbps=300), MixedSink()
+    net.add("a", src)
+    net.add("b", dst)
+    net.connect("a", "b")
+    net.sched["a"].set_mission_window(True)  # the plan moves pictures across a now
+    net.run(60, stop=lambda: len(dst.stored_at) == 2)
+    t_pictures = net.now
+    bg_during = dst.sink.bytes
+    net.sched["a"].set_mission_window(False)
+    net.run(t_pictures + 10)
+    return {
+        "seconds": t_pictures,
+        "each": sorted(dst.stored_at.values()),
+        "background_share": bg_during * 8 / 1000 / t_pictures / 512,
+        "picture_share": sum(p.size for p in pictures) * 8 / 1000 / t_pictures / 512,
+        "background_total": dst.sink.bytes,
+        "background_offered": src.cbr.sent_bytes,
+    }
+
+
+def test_two_pictures_and_a_background_flow_share_a_link_fairly_in_fifo_mode():
+    r = share_a_link(False)
+    # Every flow is served in arrival order: background keeps most of its offered 300 of
+    # 512 kbit/s (58 %; less the frames still queued), the pictures get the rest and split
+    # it evenly between them (they finish close together).
+    assert 0.3 <= r["background_share"] <= 0.6
+    assert 0.3 <= r["picture_share"] <= 0.6
+    first, second = r["each"]
+    assert second - first < 0.25 * second
+    assert r["seconds"] > 2.5  # 96 kB alone would take 1.6 s
+
+
+def test_by_priority_in_mission_aware_mode():
+    fifo, aware = share_a_link(False), share_a_link(True)
+    assert aware["picture_share"] >= 0.85  # the pictures have the link
+    # Background is below the pictures and, in the window, throttled to its 10 % share.
+    assert aware["background_share"] <= 0.11
+    first, second = aware["each"]
+    assert second - first < 0.25 * second
+    assert aware["seconds"] <= 0.6 * fifo["seconds"]
+    # ... and background is delayed, not starved: it flows again when the window closes.
+    assert aware["background_total"] >= 0.9 * aware["background_offered"] - 60_000
+
+
+# -- windows from the plan ------------------------------------------------------------------
+def _topo():
+    return topology.parse({
+        "name": "line",
+        "map": {"width": 24, "height": 6, "spacing": 2},
+        "radio": {"range": 7.0},
+        "home": {"name": "base", "pos": [0, 0]},
+        "relays": [{"name": "r1", "pos": [6, 0]}, {"name": "r2", "pos": [12, 0]}, {"name": "rx", "pos": [0, 6]}],
+        "uavs": [{"name": "u1"}],
+        "targets": [{"name": "t1", "pos": [18, 0]}],
+    })
+
+
+def test_mission_transfer_steps_marks_the_nodes_on_the_delivery_path():
+    topo = _topo()
+    path = [(0, 0), (6, 0), (12, 0), (18, 0), (18, 0)]  # picture taken at step 3 at t1
+    paths = {"u1": path}
+    # At step 3 u1 (18,0) - r2 (12,0) - r1 (6,0) - base: delivered at once across the chain.
+    for node in ("u1", "r2", "r1", "base"):
+        assert mission_transfer_steps(paths, topo, node) == {3}, node
+    assert mission_transfer_steps(paths, topo, "rx") == set()  # in contact, not on the path
+    assert mission_transfer_steps(paths, topo, "r1", linger=1) == {3, 4}
+
+
+def test_mission_transfer_steps_follows_a_data_mule():
+    topo = _topo()
+    # r2 is down from step 0: u1 takes the picture at step 3 out of contact, carries it back.
+    path = [(0, 0), (6, 0), (12, 0), (18, 0), (16, 0), (14, 0), (12, 0)]
+    down = {s: ["r2"] for s in range(10)}
+    steps = mission_transfer_steps({"u1": path}, topo, "r1", down=down)
+    # (12,0) is 6 from r1: in contact at step 6 (14,0 is 8 away, out of range)
+    assert steps == {6}
+    assert mission_transfer_steps({"u1": path}, topo, "r2", down=down) == set()
+    assert mission_transfer_steps({}, topo, "r1") == set()
