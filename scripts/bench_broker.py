@@ -126,22 +126,21 @@ import socket, sys, time
 s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
 s.bind(("127.0.0.1", 0))
-sink = ("127.0.0.1", int(sys.argv[1]))
+sink, warm = ("127.0.0.1", int(sys.argv[1])), float(sys.argv[2])
 print(s.getsockname()[1], flush=True)
-recv, send, clock = s.recvfrom, s.sendto, time.monotonic
-n = 0
-marks = []
+recv, send, clock, cpu = s.recvfrom, s.sendto, time.monotonic, time.process_time
+n, samples = 0, []
 while True:
     data, addr = recv(2048)
-    if data == b"MARK":
-        marks.append((clock(), n))
-        if len(marks) == 2:
-            break
-        continue
+    if data == b"STOP":
+        break
     send(data, sink)
     n += 1
-(t1, n1), (t2, n2) = marks
-print((n2 - n1) / (t2 - t1), flush=True)
+    if n & 4095 == 0:  # sampled only while forwarding, so idle time never counts
+        samples.append((clock(), n, cpu()))
+start = next(x for x in samples if x[0] >= samples[0][0] + warm)
+t2, n2, c2 = samples[-1]
+print((n2 - start[1]) / (t2 - start[0]), (n2 - start[1]) / max(c2 - start[2], 1e-9), flush=True)
 """
 
 
@@ -161,23 +160,26 @@ def _blast(sock: socket.socket, dst, frames: list[bytes], seconds: float) -> int
     return i
 
 
-def measure_raw_relay(frames: list[bytes], warm_s: float, measure_s: float) -> float:
+def measure_raw_relay(frames: list[bytes], warm_s: float, measure_s: float) -> tuple[float, float]:
+    """(frames per wall second, frames per CPU second of the relay process)."""
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sink.bind(("127.0.0.1", 0))
     src = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    proc = subprocess.Popen([sys.executable, "-c", RAW_RELAY, str(sink.getsockname()[1])], stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", RAW_RELAY, str(sink.getsockname()[1]), str(warm_s)], stdout=subprocess.PIPE, text=True
+    )
     try:
         dst = ("127.0.0.1", int(proc.stdout.readline()))
-        sent = _blast(src, dst, frames, warm_s)
-        src.sendto(b"MARK", dst)
-        _blast(src, dst, frames[sent:], measure_s)
-        for _ in range(50):  # the second mark may be lost in a full buffer: repeat it
-            src.sendto(b"MARK", dst)
+        _blast(src, dst, frames, warm_s + measure_s)
+        time.sleep(0.3)  # let it drain its socket buffer
+        for _ in range(100):  # STOP may be lost in a full buffer: repeat it
+            src.sendto(b"STOP", dst)
             time.sleep(0.01)
             if proc.poll() is not None:
                 break
         out, _ = proc.communicate(timeout=WAIT_S)
-        return float(out.strip())
+        wall, cpu = out.split()
+        return float(wall), float(cpu)
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -186,25 +188,39 @@ def measure_raw_relay(frames: list[bytes], warm_s: float, measure_s: float) -> f
         src.close()
 
 
-def measure_broker_forwarding(frames: list[bytes], broker: Broker, warm_s: float, measure_s: float) -> float:
+def _cpu_seconds(pid: int) -> float:
+    with open(f"/proc/{pid}/stat") as fh:
+        fields = fh.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime + stime
+
+
+def measure_broker_forwarding(frames: list[bytes], broker: Broker, warm_s: float, measure_s: float) -> tuple[float, float]:
+    """(frames per wall second, frames per CPU second of the broker process)."""
     src = broker.socks["a"]
     sent = _blast(src, broker.addr, frames, warm_s)
     w1, f1 = time.monotonic(), broker.stats()["radios"]["a"]["forwarded_frames"]
+    c1 = _cpu_seconds(broker.proc.pid)
     _blast(src, broker.addr, frames[sent:], measure_s)
     w2, f2 = time.monotonic(), broker.stats()["radios"]["a"]["forwarded_frames"]
-    return (f2 - f1) / (w2 - w1)
+    c2 = _cpu_seconds(broker.proc.pid)
+    return (f2 - f1) / (w2 - w1), (f2 - f1) / max(c2 - c1, 1e-9)
 
 
 def broker_vs_raw(rounds: int = 3, payload: int = 200, warm_s: float = 0.3, measure_s: float = 1.0) -> dict:
-    raw_rates, broker_rates = [], []
+    """Best of ``rounds`` back-to-back pairs (the least disturbed samples on a shared machine)."""
+    raw_rates, broker_rates, raw_cpu, broker_cpu = [], [], [], []
     per_round = 400_000
     for _ in range(rounds):
         broker = Broker(bandwidth_kbps=10_000_000, time_scale=10.0, queue_kb=100_000)
         try:
             broker.run(1e9)  # a clock that runs for the whole measurement
             frames = broker.frames(per_round, b"r" * payload)
-            raw_rates.append(measure_raw_relay(frames, warm_s, measure_s))  # fresh frames for the broker:
-            broker_rates.append(measure_broker_forwarding(frames, broker, warm_s, measure_s))  # not replays
+            wall, cpu = measure_raw_relay(frames, warm_s, measure_s)
+            raw_rates.append(wall)
+            raw_cpu.append(cpu)
+            wall, cpu = measure_broker_forwarding(frames, broker, warm_s, measure_s)
+            broker_rates.append(wall)
+            broker_cpu.append(cpu)
         finally:
             broker.close()
     raw, brk = max(raw_rates), max(broker_rates)
@@ -212,6 +228,9 @@ def broker_vs_raw(rounds: int = 3, payload: int = 200, warm_s: float = 0.3, meas
         "broker_fps": round(brk),
         "raw_fps": round(raw),
         "broker_vs_raw": round(brk / raw, 3),
+        "broker_vs_raw_cpu": round(max(broker_cpu) / max(raw_cpu), 3),
+        "broker_fps_per_cpu_s": round(max(broker_cpu)),
+        "raw_fps_per_cpu_s": round(max(raw_cpu)),
         "raw_fps_rounds": [round(r) for r in raw_rates],
         "broker_fps_rounds": [round(r) for r in broker_rates],
         "frame_bytes": len(frames[0]),
@@ -415,6 +434,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'broker_vs_raw':34} {out['broker_vs_raw']:>12}  >= 0.5")
     print(f"{'  broker frames/s':34} {fw['broker_fps']:>12}")
     print(f"{'  raw relay frames/s':34} {fw['raw_fps']:>12}   ({fw['frame_bytes']}-byte frames, best of {len(fw['raw_fps_rounds'])})")
+    print(f"{'broker_vs_raw_cpu':34} {fw['broker_vs_raw_cpu']:>12}   (frames per CPU second of each forwarder)")
     print(f"{'bandwidth_error_pct':34} {out['bandwidth_error_pct']:>12}  <= 3")
     print(f"{'bandwidth_wall_error_pct':34} {str(out['bandwidth_wall_error_pct']):>12}")
     for r in bw:

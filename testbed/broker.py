@@ -70,7 +70,11 @@ _BCAST = frames.BROADCAST
 _MIN, _MAX, _MAC, _HDR = frames.MIN_FRAME, frames.MAX_FRAME, frames.MAC_LEN, frames.HEADER_LEN
 _unpack = struct.Struct(">BBBHHIH").unpack_from
 _KINDS = frozenset(int(k) for k in frames.Kind)
-_digest, _compare, _push = hmac.digest, hmac.compare_digest, heapq.heappush
+_compare, _push = hmac.compare_digest, heapq.heappush
+try:  # what hmac.digest calls, minus one Python frame per datagram
+    from _hashlib import hmac_digest as _digest
+except ImportError:  # pragma: no cover
+    _digest = hmac.digest
 
 
 @dataclass(frozen=True)
@@ -97,7 +101,7 @@ class Radio:
     __slots__ = (
         "name", "id", "key", "addr", "up", "pos", "last_seq", "busy_until", "backlog",
         "sent_frames", "sent_bytes", "tx_frames", "tx_bytes", "forwarded_frames", "forwarded_bytes",
-        "delivered_frames", "delivered_bytes", "dropped", "nbrs", "nbr_loss", "receivers", "lossy",
+        "delivered_frames", "delivered_bytes", "dropped", "nbrs", "nbr_loss", "receivers", "lossy", "queue",
     )  # fmt: skip
 
     def __init__(self, name: str, rid: int, key: bytes, addr: tuple[str, int] | None) -> None:
@@ -106,6 +110,7 @@ class Radio:
         self.last_seq = -1
         self.busy_until = 0.0  # emulated time at which the last accepted frame finishes
         self.backlog = 0  # bytes queued, the frame in transmission included
+        self.queue: deque[tuple[float, int]] = deque()  # (finish time, bytes) of those frames
         self.sent_frames = self.sent_bytes = self.tx_frames = self.tx_bytes = 0
         self.forwarded_frames = self.forwarded_bytes = self.delivered_frames = self.delivered_bytes = 0
         self.dropped: Counter[str] = Counter()
@@ -114,7 +119,9 @@ class Radio:
         self.receivers: tuple[Radio, ...] = ()  # the same radios, for loss-free broadcasts
         self.lossy = False
 
-    def counters(self) -> dict[str, Any]:
+    def counters(self, now: float) -> dict[str, Any]:
+        while self.queue and self.queue[0][0] <= now:
+            self.backlog -= self.queue.popleft()[1]
         return {
             "id": self.id,
             "up": self.up,
@@ -209,11 +216,12 @@ class Air:
             r.lossy = any(loss for _, loss in nbrs)
 
     def stats(self) -> dict[str, Any]:
+        now = self.clock.now()
         return {
             "op": "stats",
-            "t": self.clock.now(),
+            "t": now,
             "step": self.step,
-            "radios": {name: r.counters() for name, r in self.by_name.items()},
+            "radios": {name: r.counters(now) for name, r in self.by_name.items()},
             "global": {"datagrams": self.datagrams, **self.glob},
         }
 
@@ -256,19 +264,27 @@ class Air:
             r.dropped["down"] += 1
             return
         now = self.clock.now()
-        heap = self._heap
-        if (heap and heap[0][0] <= now) or (self._rx and self._rx[0][0] <= now):
-            self._process(now)  # frees queue space that is due, before the drop-tail test
+        q = r.queue
+        while q and q[0][0] <= now:  # frames that have finished by now leave the queue
+            r.backlog -= q.popleft()[1]
         if r.backlog + n > self._queue_bytes:
             r.dropped["queue"] += 1
             return
         r.backlog += n
         start = r.busy_until if r.busy_until > now else now
         r.busy_until = finish = start + n * self._sec_per_byte
+        q.append((finish, n))
         self._n += 1
+        heap = self._heap
         _push(heap, (finish, self._n, r, data, dst))
         if self._timer is None or heap[0][1] == self._n:
             self._arm()
+
+    def poll(self) -> None:
+        """Carry out whatever is due (the socket reader calls it after each batch)."""
+        now = self.clock.now()
+        if (self._heap and self._heap[0][0] <= now) or (self._rx and self._rx[0][0] <= now):
+            self._process(now)
 
     def _malformed(self, data: bytes, addr: tuple[str, int]) -> None:
         self.glob["malformed"] += 1
@@ -332,7 +348,6 @@ class Air:
 
     def _tx_done(self, t: float, r: Radio, data: bytes, dst: int) -> None:
         n = len(data)
-        r.backlog -= n
         if not r.up:
             r.dropped["down"] += 1
             return
@@ -437,7 +452,7 @@ class Broker:
             try:
                 data, addr = recv(2048)
             except (BlockingIOError, InterruptedError):
-                return
+                break
             except OSError:  # e.g. an ICMP error reported on the socket
                 air.glob["recv_errors"] += 1  # type: ignore[union-attr]
                 continue
@@ -447,6 +462,7 @@ class Broker:
                 air.glob["internal_errors"] += 1  # type: ignore[union-attr]
                 if air.glob["internal_errors"] == 1:  # type: ignore[union-attr]
                     print(f"broker: internal error on a datagram: {err!r}", file=sys.stderr)
+        air.poll()  # type: ignore[union-attr]
 
     def handle(self, msg: Mapping[str, Any]) -> dict[str, Any] | None:
         """Apply one control message; the answer to send back, if the op has one."""
