@@ -421,10 +421,13 @@ class RunNetwork:
     """A run's namespaces and veth pairs: created in ``__enter__``, removed in ``__exit__``.
 
     ``nodes`` are the radio names in ``Topology.radios`` order (the index gives the veth
-    names and the /30). Teardown stops the processes started with :meth:`spawn` (SIGTERM,
-    then SIGKILL after 2 s) and any other process left inside the run's namespaces, deletes
-    the veths and namespaces it created, tolerating those already gone, and runs on
-    exceptions too (including a failure half-way through ``__enter__``).
+    names and the /30). Every planned namespace and veth is recorded in the registry in one
+    write before the first is created. Teardown stops the processes started with
+    :meth:`spawn` (SIGTERM, then SIGKILL after 2 s) and any other process left inside the
+    run's namespaces, deletes the veths it created (one batched message: their air ends are
+    in interface group :data:`VETH_GROUP` inside the run's own air namespace; then one by one
+    whatever is left), then the namespaces it created, tolerating what is already gone; it
+    runs on exceptions too, including a failure half-way through ``__enter__``.
     """
 
     def __init__(self, run_id: str, nodes: Sequence[str], registry: RegistryLike) -> None:
