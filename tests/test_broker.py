@@ -395,3 +395,44 @@ def test_fuzz_100k_datagrams_counted_dropped_and_traffic_goes_on():
         b.run(0.5)
         assert b.recv("b") == [fresh]
         assert b.proc.poll() is None
+
+
+def test_delay_is_in_emulated_time_and_queued_frames_of_a_failed_radio_are_dropped():
+    pos = {"a": (0, 0), "b": (1, 0)}
+    with BrokerProc(pos, delay_ms=500.0) as b:
+        data = b.send("a")
+        b.sync(1)
+        st = b.run(0.3)  # transmission done (a few ms), delivery due at about 0.5 s
+        assert st["radios"]["a"]["tx_frames"] == 1 and st["radios"]["b"]["delivered_frames"] == 0
+        assert b.recv("b", 0.2) == []
+        st = b.run(0.3)
+        assert st["radios"]["b"]["delivered_frames"] == 1 and b.recv("b") == [data]
+        # frames queued while a was up, but a fails before they are transmitted
+        for _ in range(3):
+            b.send("a")
+        b.sync(4)
+        b.state(pos, up={"a": False}, step=1)
+        st = b.run(1.0)
+        assert dropped(st, "a", "down") == 3 and st["radios"]["b"]["delivered_frames"] == 1
+
+
+def test_hundred_radios_broadcast_reaches_exactly_the_neighbours():
+    from testbed.linkmodel import LinkParams, link_graph
+
+    pos = {f"r{i:02d}": (3 * (i % 10), 3 * (i // 10)) for i in range(100)}
+    up = {name: (i % 17 != 5) for i, name in enumerate(pos)}
+    with BrokerProc(pos, range=4.5, bandwidth_kbps=10_000, queue_kb=1000) as b:
+        b.state(pos, up=up)
+        for name in pos:
+            b.send(name, kind=Kind.HELLO, payload=name.encode())
+        b.sync(100)
+        st = b.run(1.0)
+        g = link_graph(pos, up, LinkParams(4.5))
+        for name in pos:
+            r = st["radios"][name]
+            assert r["delivered_frames"] == g.degree(name), name
+            assert r["neighbours"] == g.degree(name)
+            if not up[name]:
+                assert r["dropped"]["down"] == 1 and r["forwarded_frames"] == 0
+        got = {name: sorted(d[13:-16].decode() for d in b.recv(name, 0.3)) for name in ("r00", "r55")}
+        assert got["r55"] == sorted(g.adj["r55"]) and got["r00"] == sorted(g.adj["r00"])
