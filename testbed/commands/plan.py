@@ -45,11 +45,12 @@ def _print_tables(plan: MissionPlan) -> None:
 
     console = Console()
     proof = "proven optimal" if plan.optimal else "NOT proven optimal (time limit)"
-    console.print(
+    summary = (
         f"[bold]{plan.scenario}[/bold] ({plan.strategy}): mission length {plan.mission_length}, "
         f"total staleness {plan.total_staleness}, {proof}; "
         f"ground {plan.ground_seconds:.3f} s, solve {plan.solve_seconds:.3f} s"
     )
+    console.print(summary, soft_wrap=True)
     targets = Table(title="predicted pictures")
     for col in ("target", "taken by", "taken", "received", "staleness"):
         targets.add_column(col, justify="left" if col in ("target", "taken by") else "right")
