@@ -8,6 +8,7 @@ skips a truncated last line and says so.
 from __future__ import annotations
 
 import json
+import logging
 import os
 from pathlib import Path
 from typing import Any, Iterator
@@ -37,6 +38,8 @@ EVENTS: dict[str, str] = {
     "solver": "one reasoning call (fields: call, ground_seconds, solve_seconds)",
     "error": "a recoverable error inside the node (field: message)",
 }
+
+logger = logging.getLogger(__name__)
 
 
 class EventLog:
@@ -70,15 +73,15 @@ def read(path: str | Path) -> Iterator[dict[str, Any]]:
     path = Path(path)
     with path.open("rb") as fh:
         lines = fh.read().split(b"\n")
-    last = len(lines) - 1
     for number, raw in enumerate(lines, 1):
         if not raw.strip():
             continue
         try:
             record = json.loads(raw)
         except (json.JSONDecodeError, UnicodeDecodeError):
-            if number == last + 1 or (number == last and not lines[-1]):
-                return  # a crash cut the final line: everything before it stands
+            if number == len(lines):  # no newline after it: a crash cut the final line
+                logger.warning("%s:%d: skipping a truncated last line (%d bytes)", path, number, len(raw))
+                return  # everything before it stands
             raise ValueError(f"{path}:{number}: not a JSON object") from None
         if not isinstance(record, dict) or not {"t", "step", "node", "event"} <= record.keys():
             raise ValueError(f"{path}:{number}: not a testbed event (needs t, step, node, event)")
