@@ -1,0 +1,204 @@
+"""Store-and-forward sharing between nodes in contact, over the simulated network."""
+
+import pytest
+
+from test_transfer_sim import Net, SharingNode
+from testbed import transfer as T
+from testbed.camera import take_picture
+from testbed.eventlog import EVENTS
+from testbed.sharing import PeerInfo, Sharing
+
+
+@pytest.fixture(scope="module")
+def pics():
+    return [take_picture(f"t{i}", i, "u1", 20, seed=i) for i in range(1, 4)]
+
+
+def build(net: Net, names, home="base", **options):
+    nodes = {n: SharingNode(net, n, home, **options) for n in names}
+    for n, node in nodes.items():
+        net.add(n, node)
+    return nodes
+
+
+def names_of(events, event):
+    return [e for e in events if e.event == event]
+
+
+def test_a_picture_crosses_three_hops_to_home_with_loss_and_everyone_logs_it(pics):
+    net = Net(seed=1, loss=0.10)
+    nodes = build(net, ["base", "r1", "r2", "u1"])
+    net.chain("base", "r1", "r2", "u1")
+    nodes["u1"].sharing.add_picture(pics[0], 0.0)
+    home = nodes["base"].sharing
+    net.run(30, stop=lambda: pics[0].sha256 in home.received)
+    net.run(net.now + 5)  # u1 hears DONE (or home's inventory) across the lossy hops
+    rec = home.received[pics[0].sha256]
+    assert rec.picture == pics[0] and rec.peer == "u1"  # straight to home, nearest first
+    ev = nodes["base"].events
+    (received,) = names_of(ev, "picture_received")
+    assert received.fields["target"] == "t1" and received.fields["taken_step"] == 1
+    assert names_of(ev, "picture_stored")[0].fields["peer"] == "u1"
+    sent = names_of(nodes["u1"].events, "chunk_sent")
+    assert sent[0].fields["peer"] == "base"
+    assert any(e.fields["retransmit"] for e in sent) and not all(e.fields["retransmit"] for e in sent)
+    for node in nodes.values():
+        assert all(e.event in EVENTS for e in node.events)
+    fig = nodes["u1"].sharing.figures()
+    assert fig["pictures_sent"] == 1 and fig["chunks_retransmitted"] > 0 and fig["seconds_per_picture"] > 0
+
+
+def test_home_first_then_nobody_else_needs_it(pics):
+    net = Net(seed=2)
+    nodes = build(net, ["base", "r1", "u1"])
+    # u1 reaches r1 directly (1 hop) and home through r1 (2 hops): home goes first.
+    net.chain("base", "r1", "u1")
+    for p in pics:
+        nodes["u1"].sharing.add_picture(p, 0.0)
+    home = nodes["base"].sharing
+    net.run(30, stop=lambda: len(home.received) == 3)
+    net.run(net.now + 5)
+    assert {s for s in home.received} == {p.sha256 for p in pics}
+    # Oldest first: t1, t2, t3 in order of arrival at home.
+    order = sorted(home.received.values(), key=lambda r: r.t)
+    assert [r.picture.target for r in order] == ["t1", "t2", "t3"]
+    # r1 never got a copy: once home holds a picture, no one else is sent it.
+    assert nodes["r1"].sharing.store == {}
+    assert names_of(nodes["u1"].events, "chunk_sent")[0].fields["peer"] == "base"
+
+
+def test_data_mule_relay_stores_and_forwards(pics):
+    net = Net(seed=3)
+    nodes = build(net, ["base", "r1", "u1"])
+    net.connect("u1", "r1")  # phase 1: home out of reach; u1 meets r1
+    nodes["u1"].sharing.add_picture(pics[1], 0.0)
+    net.run(20, stop=lambda: pics[1].sha256 in nodes["r1"].sharing.store)
+    assert pics[1].sha256 in nodes["r1"].sharing.store
+    assert pics[1].sha256 not in nodes["base"].sharing.received
+    net.cut("u1", "r1")  # phase 2: u1 gone, r1 can reach home
+    net.connect("r1", "base")
+    home = nodes["base"].sharing
+    net.run(net.now + 20, stop=lambda: pics[1].sha256 in home.received)
+    assert home.received[pics[1].sha256].peer == "r1"
+    assert home.received[pics[1].sha256].picture == pics[1]
+
+
+def test_a_cut_transfer_resumes_from_another_peer(pics):
+    big = take_picture("t9", 5, "u1", 100, seed=9)
+    net = Net(seed=4)
+    nodes = build(net, ["base", "r1", "u1"])
+    net.connect("u1", "r1")
+    nodes["u1"].sharing.add_picture(big, 0.0)
+    net.run(20, stop=lambda: big.sha256 in nodes["r1"].sharing.store)  # r1 holds a copy
+    net.connect("u1", "base")
+    home = nodes["base"].sharing
+    # u1 is nearer home (1 hop) than r1 is (r1 reaches home only through u1): u1 sends.
+    net.run(net.now + 20, stop=lambda: home.inbox.held_chunks(big.sha256) >= 40)
+    net.cut("u1", "base")
+    net.cut("u1", "r1")
+    net.connect("r1", "base")
+    net.run(net.now + 0.2)
+    held = home.inbox.held_chunks(big.sha256)
+    assert 40 <= held < 79
+    r1_before = nodes["r1"].sharing.stats.chunks_sent
+    net.run(net.now + 20, stop=lambda: big.sha256 in home.received)
+    assert home.received[big.sha256].picture == big and home.received[big.sha256].peer == "r1"
+    assert nodes["r1"].sharing.stats.chunks_sent - r1_before <= 79 - held + 4
+
+
+def test_a_paused_transfer_resumes_when_contact_returns(pics):
+    big = take_picture("t8", 2, "u1", 100, seed=8)
+    net = Net(seed=5)
+    nodes = build(net, ["base", "u1"])
+    net.connect("u1", "base")
+    nodes["u1"].sharing.add_picture(big, 0.0)
+    home = nodes["base"].sharing
+    net.run(20, stop=lambda: home.inbox.held_chunks(big.sha256) >= 30)
+    net.cut("u1", "base")
+    net.run(net.now + 10)  # out of contact: u1 sends nothing to base meanwhile
+    held = home.inbox.held_chunks(big.sha256)
+    net.connect("u1", "base")
+    before = nodes["u1"].sharing.stats.chunks_sent
+    net.run(net.now + 20, stop=lambda: big.sha256 in home.received)
+    assert big.sha256 in home.received
+    assert nodes["u1"].sharing.stats.chunks_sent - before <= 79 - held + 4
+
+
+def test_corrupted_pictures_are_rejected_and_logged_and_never_stored():
+    pic = take_picture("t1", 1, "u1", 10, seed=1)
+    state = {"n": 0}
+
+    def forge(src, dst, payload):
+        if payload[1] & 0x0F == T.CHUNK and state["n"] < 1:
+            state["n"] += 1
+            bad = bytearray(payload)
+            bad[30] ^= 0xFF
+            bad[-4:] = T._U32.pack(T.zlib.crc32(bytes(bad[:-4])))
+            return bytes(bad)
+        return payload
+
+    net = Net(seed=6)
+    net.tamper = forge
+    nodes = build(net, ["base", "u1"])
+    net.connect("u1", "base")
+    nodes["u1"].sharing.add_picture(pic, 0.0)
+    home = nodes["base"].sharing
+    net.run(20, stop=lambda: pic.sha256 in home.received)
+    net.run(net.now + 1)  # u1 hears DONE
+    (rejected,) = names_of(nodes["base"].events, "picture_rejected")
+    assert rejected.fields == {"target": "t1", "peer": "u1", "sha256": pic.sha256}
+    assert home.received[pic.sha256].picture == pic and all(p.verify() for p in home.store.values())
+    assert nodes["u1"].sharing.figures()["restarts"] == 1
+
+
+def test_inventories_are_exchanged_on_contact_and_home_publishes_its_list(pics):
+    a, home = Sharing("u1"), Sharing("base", home=True)
+    a.add_picture(pics[0], 0.0)
+    out = a.poll(0.0, {"base": PeerInfo(1, 0)})
+    inv = [T.decode(m) for p, m in out if isinstance(T.decode(m), T.Inventory)]
+    assert inv == [T.Inventory((T.pid_of(pics[0].sha256),), False, solicit=True)]
+    replies = home.on_message("u1", out[0][1], 0.0)
+    assert replies == []  # home has not seen u1 in its peers yet
+    home_out = home.poll(0.0, {"u1": PeerInfo(1, 1)})
+    (home_inv,) = [T.decode(m) for _, m in home_out]
+    assert home_inv == T.Inventory((), True, solicit=False)  # it knows u1's already
+    # u1 asked for an answer; once in reach, home answers a soliciting inventory at once.
+    assert len(home.on_message("u1", out[0][1], 0.2)) == 1
+    assert home.poll(0.5, {"u1": PeerInfo(1, 1)}) == []  # not again before the interval
+    assert home.poll(2.1, {"u1": PeerInfo(1, 1)}) == []
+    assert len(home.poll(2.2, {"u1": PeerInfo(1, 1)})) == 1  # periodic, 2 s after the last
+
+
+def test_nothing_is_sent_before_the_peer_inventory_is_known(pics):
+    a = Sharing("u1")
+    a.add_picture(pics[0], 0.0)
+    out = a.poll(0.0, {"r1": PeerInfo(1, None)})
+    assert [type(T.decode(m)) for _, m in out] == [T.Inventory]
+    a.on_message("r1", T.encode(T.Inventory(())), 0.01)
+    out = a.poll(0.02, {"r1": PeerInfo(1, None)})
+    kinds = [type(T.decode(m)) for _, m in out]
+    assert kinds[0] is T.Offer and T.Chunk in kinds
+
+
+def test_home_does_not_forward_and_malformed_messages_are_counted(pics):
+    home = Sharing("base", home=True)
+    home.add_picture(pics[0], 0.0)
+    assert pics[0].sha256 in home.received and home.received[pics[0].sha256].peer == ""
+    home.on_message("u1", T.encode(T.Inventory(())), 0.0)
+    out = home.poll(0.1, {"u1": PeerInfo(1, 1)})
+    assert all(isinstance(T.decode(m), T.Inventory) for _, m in out)
+    assert home.on_message("u1", b"\x00garbage", 0.2) == []
+    assert home.on_message("u1", T.encode(T.Ack(b"\x00" * 8, 0, 0)), 0.2) == []
+    assert home.stats.malformed == 1 and home.stats.unexpected == 1
+    with pytest.raises(ValueError):
+        home.add_picture(type(pics[0])("t1", 1, "u1", "00" * 32, b"x"), 0.0)
+
+
+def test_many_pictures_split_the_inventory():
+    s = Sharing("r1")
+    for i in range(T.MAX_INVENTORY + 5):
+        p = take_picture("t1", i, "u1", 4, seed=i)
+        s.store[p.sha256] = p
+    out = s.poll(0.0, {"base": PeerInfo(1, 0)})
+    invs = [T.decode(m) for _, m in out]
+    assert len(invs) == 2 and sum(len(i.pids) for i in invs) == T.MAX_INVENTORY + 5
