@@ -6,11 +6,14 @@ verified pictures (sha256 -> Picture) and, with every peer it is in contact with
 routing says who is reachable, at how many hops, and each peer's distance to home):
 
 1. exchanges INVENTORY messages (the pictures each holds): at once when contact begins or
-   the store changes, in reply to a peer's inventory when ours to it is stale, and every
-   ``inventory_interval`` seconds;
+   the store changes, every ``inventory_retry`` seconds to a peer not heard from yet, in
+   reply to a peer's first inventory (or when ours to it is stale), and every
+   ``inventory_interval`` seconds (an inventory sent to a peer not heard from asks for an
+   answer);
 2. sends each peer the pictures it lacks (:class:`testbed.transfer.Sender`), at most
    ``max_active`` transfers at a time, nearest-to-home peer first (home itself first of all),
-   oldest picture first; a transfer whose peer is out of reach, or which a higher-priority
+   oldest picture first (waiting up to ``inventory_wait`` seconds for the inventory of a
+   peer nearer home that just came in reach, before serving farther ones); a transfer whose peer is out of reach, or which a higher-priority
    one displaces, is paused and later resumes from the chunks the receiver kept;
 3. receives pictures through a :class:`testbed.transfer.Inbox` (partial state by sha256,
    so a picture resumes from whichever peer offers it next).
@@ -99,6 +102,8 @@ class Sharing:
         home: bool = False,
         inventory_interval: float = 2.0,
         inventory_gap: float = 0.1,
+        inventory_wait: float = 1.0,
+        inventory_retry: float = 0.25,
         max_active: int = 1,
         skip_delivered: bool = True,
         log_chunks: bool = True,
@@ -106,6 +111,7 @@ class Sharing:
     ) -> None:
         self.node, self.home = node, home
         self.inventory_interval, self.inventory_gap = inventory_interval, inventory_gap
+        self.inventory_wait, self.inventory_retry = inventory_wait, inventory_retry
         self.inventory_hold = 3 * inventory_interval + 1.0
         self.max_active, self.skip_delivered, self.log_chunks = max_active, skip_delivered, log_chunks
         self.sender_options = dict(sender_options or {})
@@ -124,6 +130,7 @@ class Sharing:
         self._senders: dict[tuple[str, bytes], Sender] = {}
         self._paused: set[tuple[str, bytes]] = set()
         self._peers: dict[str, PeerInfo] = {}
+        self._contact_since: dict[str, float] = {}
 
     # -- inputs ----------------------------------------------------------------------
     def add_picture(self, picture: Picture, now: float) -> None:
@@ -170,7 +177,7 @@ class Sharing:
             sender = self._senders.get((peer, pid))
             if sender is not None:
                 sender.on_message(m, now)
-                self._retire(peer, pid, sender)
+                self._retire(peer, pid, sender, now)
             return []
         return []
 
@@ -179,11 +186,20 @@ class Sharing:
         self._peers = {
             p: (i if isinstance(i, PeerInfo) else PeerInfo(*i)) for p, i in peers.items() if p != self.node
         }
+        for p in list(self._contact_since):
+            if p not in self._peers:
+                del self._contact_since[p]
+        for p in self._peers:
+            self._contact_since.setdefault(p, now)
         out: list[tuple[str, bytes]] = []
         for peer in sorted(self._peers):
             sent = self._inv_sent.get(peer)
-            if sent is None or now - sent[0] >= self.inventory_interval or (
-                sent[1] != self._version and now - sent[0] >= self.inventory_gap
+            unknown = not self._knows(peer, now)
+            if (
+                sent is None
+                or now - sent[0] >= self.inventory_interval
+                or (sent[1] != self._version and now - sent[0] >= self.inventory_gap)
+                or (unknown and now - sent[0] >= self.inventory_retry)  # until we hear from it
             ):
                 out += [(peer, m) for m in self._inventory_messages(peer, now)]
         wanted = self._wanted(now)
@@ -191,8 +207,8 @@ class Sharing:
             if key in wanted:
                 continue
             if not self._lacks(key[0], key[1], now):
-                del self._senders[key]  # the peer got it from someone else
-                self._paused.discard(key)
+                # The peer has it now: from us (its inventory beat our DONE) or another node.
+                self._retire(*key, self._senders[key], now)
             else:
                 self._paused.add(key)  # out of reach or displaced: resume later
         for key in wanted:
@@ -265,6 +281,7 @@ class Sharing:
 
     def _on_inventory(self, peer: str, inv: Inventory, now: float) -> list[tuple[str, bytes]]:
         self.stats.inventories_received += 1
+        first = not self._knows(peer, now)
         has = self._peer_has.setdefault(peer, {})
         for pid in inv.pids:
             has[pid] = now
@@ -273,7 +290,10 @@ class Sharing:
             self._homes.add(peer)
             self._delivered.update(inv.pids)
         sent = self._inv_sent.get(peer)
-        if peer in self._peers and (sent is None or now - sent[0] >= self.inventory_interval / 2):
+        if peer in self._peers and (
+            first or sent is None or now - sent[0] >= self.inventory_interval / 2
+            or (inv.solicit and now - sent[0] >= self.inventory_gap)
+        ):
             return [(peer, m) for m in self._inventory_messages(peer, now)]
         return []
 
@@ -282,7 +302,12 @@ class Sharing:
         pids = [pid_of(s) for s in sorted(self.store)]
         parts = [pids[i : i + MAX_INVENTORY] for i in range(0, len(pids), MAX_INVENTORY)] or [[]]
         self.stats.inventories_sent += len(parts)
-        return [encode(Inventory(tuple(part), self.home)) for part in parts]
+        solicit = not self._knows(peer, now)
+        return [encode(Inventory(tuple(part), self.home, solicit)) for part in parts]
+
+    def _knows(self, peer: str, now: float) -> bool:
+        known = self._peer_known.get(peer)
+        return known is not None and now - known <= self.inventory_hold
 
     def _lacks(self, peer: str, pid: bytes, now: float) -> bool:
         t = self._peer_has.get(peer, {}).get(pid)
@@ -300,9 +325,12 @@ class Sharing:
         pictures = sorted(self.store.values(), key=lambda p: (p.taken_step, p.target, p.sha256))
         wanted: list[tuple[str, bytes]] = []
         for peer in sorted(self._peers, key=self._priority):
-            known = self._peer_known.get(peer)
-            if known is None or now - known > self.inventory_hold:
-                continue  # we do not know what it has yet
+            if not self._knows(peer, now):
+                # We do not know what it has yet. If it only just came in reach, wait a
+                # little for its inventory rather than serve peers farther from home first.
+                if now - self._contact_since.get(peer, now) < self.inventory_wait:
+                    return wanted
+                continue
             for p in pictures:
                 pid = pid_of(p.sha256)
                 if self.skip_delivered and pid in self._delivered and peer not in self._homes:
@@ -324,10 +352,12 @@ class Sharing:
         self._senders[(peer, pid)] = sender
         return sender
 
-    def _retire(self, peer: str, pid: bytes, sender: Sender) -> None:
-        self.stats.pictures_sent += 1
+    def _retire(self, peer: str, pid: bytes, sender: Sender, now: float) -> None:
         self.stats.restarts += sender.stats.restarts
-        if sender.stats.seconds is not None:
-            self.stats.seconds_per_picture.append(sender.stats.seconds)
+        if sender.done or sender.acked_chunks == sender.n_chunks:
+            self.stats.pictures_sent += 1
+            if sender.stats.started_at is not None:
+                finished = sender.stats.finished_at if sender.stats.finished_at is not None else now
+                self.stats.seconds_per_picture.append(finished - sender.stats.started_at)
         del self._senders[(peer, pid)]
         self._paused.discard((peer, pid))

@@ -32,7 +32,8 @@ Protocol (one picture, sender S, receiver R)::
 Wire format (big-endian)::
 
     magic 0xB7 | version<<4 | kind | body ... | crc32 of everything before (4 bytes)
-    INVENTORY 1  flags u8 (1 = sender is home), count u16, count x pid (8 bytes)
+    INVENTORY 1  flags u8 (bit 0: sender is home; bit 1: please answer with yours),
+                 count u16, count x pid (8 bytes)
     OFFER     2  sha256 (32), size u32, chunk_size u16, taken_step i32,
                  len u8 + target, len u8 + taken_by      (names as in topology files)
     CHUNK     3  flags u8 (bit 0: ack requested; bits 1-7: transmission attempt mod 128),
@@ -67,6 +68,7 @@ INVENTORY, OFFER, CHUNK, ACK, DONE = 1, 2, 3, 4, 5
 KIND_NAMES = {INVENTORY: "INVENTORY", OFFER: "OFFER", CHUNK: "CHUNK", ACK: "ACK", DONE: "DONE"}
 FLAG_ACK_REQ = 1
 FLAG_HOME = 1
+FLAG_SOLICIT = 2
 NO_ECHO = 0xFFFFFFFF
 CHUNK_HEADER = 2 + 1 + 8 + 4 + 4  # magic, kind, flags, pid, index, crc
 CHUNK_SIZE = MAX_MESSAGE - CHUNK_HEADER  # 1281 data bytes: a CHUNK message of exactly 1300
@@ -92,6 +94,7 @@ class MessageError(ValueError):
 class Inventory:
     pids: tuple[bytes, ...]  # the pictures the sender holds, verified
     home: bool = False
+    solicit: bool = False  # the sender has not heard our inventory: answer with it
 
 
 @dataclass(frozen=True)
@@ -162,7 +165,8 @@ def encode(msg: Message) -> bytes:
     if isinstance(msg, Inventory):
         if len(msg.pids) > MAX_INVENTORY or any(len(p) != PID_BYTES for p in msg.pids):
             raise ValueError("an INVENTORY holds at most MAX_INVENTORY pids of 8 bytes")
-        body = bytes([INVENTORY, FLAG_HOME if msg.home else 0]) + struct.pack(">H", len(msg.pids)) + b"".join(msg.pids)
+        flags = (FLAG_HOME if msg.home else 0) | (FLAG_SOLICIT if msg.solicit else 0)
+        body = bytes([INVENTORY, flags]) + struct.pack(">H", len(msg.pids)) + b"".join(msg.pids)
     elif isinstance(msg, Offer):
         body = (
             bytes([OFFER])
@@ -245,7 +249,7 @@ def _decode_inventory(body: bytes) -> Inventory:
     if len(body) != 3 + PID_BYTES * count or count > MAX_INVENTORY:
         raise MessageError("length")
     pids = tuple(body[3 + PID_BYTES * i : 3 + PID_BYTES * (i + 1)] for i in range(count))
-    return Inventory(pids, bool(body[0] & FLAG_HOME))
+    return Inventory(pids, bool(body[0] & FLAG_HOME), bool(body[0] & FLAG_SOLICIT))
 
 
 def _decode_offer(body: bytes) -> Offer:

@@ -16,6 +16,7 @@ PID = bytes.fromhex(SHA)[:8]
 SAMPLES = [
     T.Inventory((), False),
     T.Inventory((PID, b"\x01" * 8), True),
+    T.Inventory((PID,), False, True),
     T.Offer(SHA, 48_000, T.CHUNK_SIZE, "t1", 3, "u1"),
     T.Chunk(PID, 7, b"\x00\xff" * 100, True, 5),
     T.Chunk(PID, 0, b"x" * T.CHUNK_SIZE),
