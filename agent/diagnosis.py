@@ -82,7 +82,10 @@ class Explanation:
 # --- facts ----------------------------------------------------------------------------------
 @lru_cache(maxsize=16)
 def _static(topo: Topology, me: str) -> tuple[str, ...]:
-    return tuple(sorted([*F.static_facts(topo), *F.initial_facts(topo), f"me({F.term(me)})"]))
+    # Only this agent's contacts are ever observed: in_contact from any other source would
+    # be grounded for nothing (pictures spread along links, not along in_contact).
+    statics = [f for f in F.static_facts(topo) if not f.startswith("contact_source(")]
+    return tuple(sorted([*statics, f"contact_source({F.term(me)})", *F.initial_facts(topo), f"me({F.term(me)})"]))
 
 
 @lru_cache(maxsize=64)
@@ -103,8 +106,8 @@ def plan_paths(plan) -> tuple[tuple[str, tuple[Pos, ...]], ...]:
     return tuple(sorted((u, tuple((int(p[0]), int(p[1])) for p in path)) for u, path in plan.paths.items()))
 
 
-def _history_facts(topo: Topology, me: str, paths, h: History, with_explanation: bool) -> list[str]:
-    dynamic = [*F.step_facts(h.step), f"now({h.step})", *_planned(topo, me, paths), *h.facts(with_explanation)]
+def _history_facts(topo: Topology, me: str, paths, h: History, with_explanation: bool, since: int = 0) -> list[str]:
+    dynamic = [*F.step_facts(h.step), f"now({h.step})", *_planned(topo, me, paths), *h.facts(with_explanation, since)]
     return [*_static(topo, me), *sorted(dynamic)]
 
 
@@ -133,13 +136,15 @@ def explain(
     deterministic: bool = True,
     time_limit_s: float | None = None,
     extra: Sequence[str] = (),
+    since: int = 0,
 ) -> Explanation | None:
     """Explain_Observations(H): a minimal explanation of the whole history, or None.
 
     ``extra``: further rules (without the final dot), e.g. a constraint a test uses to ask
-    for the best explanation of another kind.
+    for the best explanation of another kind. ``since``: explain only the observations of
+    steps since then (the loop's fallback when nothing explains the whole history).
     """
-    program = [*_history_facts(topo, me, paths, h, False), *extra]
+    program = [*_history_facts(topo, me, paths, h, False, since), *extra]
     solver = Solver(DIAGNOSIS, program, deterministic=deterministic)
     out = solver.solve(time_limit_s)
     if not out.has_model:

@@ -94,7 +94,15 @@ class History:
     def actions(self) -> list[str]:
         return [self.action_atom(s) for s in sorted(self.moves)]
 
-    def facts(self, with_explanation: bool = True) -> list[str]:
-        """H as ASP facts (atoms without the final dot, as agent.facts.program takes them)."""
-        atoms = self.observations + self.actions + (self.explanation if with_explanation else [])
+    def facts(self, with_explanation: bool = True, since: int = 0) -> list[str]:
+        """H as ASP facts (atoms without the final dot, as agent.facts.program takes them).
+
+        ``since``: leave out the observations of earlier steps (own moves always stay).
+        """
+        obs = self.observations if since <= 0 else [a for a in self.observations if _step_of(a) >= since]
+        atoms = obs + self.actions + (self.explanation if with_explanation else [])
         return sorted(atoms)
+
+
+def _step_of(atom: str) -> int:
+    return int(atom[atom.rindex(",") + 1 : -1])

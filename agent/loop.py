@@ -90,24 +90,29 @@ class Agent:
     # -- the reasoning calls -----------------------------------------------------------------
     def _explain_and_replan(self, step: int) -> bool:
         """H := Explain_Observations(H); P := Compute_Plan(G, H, P). Returns Goal_Achieved."""
+        since = 0
         e = explain(self.topo, self.name, self._paths, self.history, self.deterministic, DIAGNOSIS_LIMIT_S)
         if e is None:
-            # Nothing the model can assume explains H (e.g. a relay that came back): keep the
-            # last explanation and plan, and try again with the next observations.
-            self._log("diagnosis", explanation=None, seconds=0.0, consistent=False)
+            # Nothing the model can assume explains all of H (a relay that came back: the
+            # domain has no repair). Explain what is seen now, the past left to the plan.
+            since = step
+            e = explain(self.topo, self.name, self._paths, self.history, self.deterministic, DIAGNOSIS_LIMIT_S, since=since)
+        if e is None:
+            self._log("diagnosis", explanation=None, seconds=0.0, since=since)
             return False
         self._solver("diagnosis", e.timing)
         self.explanation = e
         self.history.explanation = e.atoms
         self._log(
             "diagnosis", explanation=list(e.exogenous), moves=list(e.moves), seconds=round(e.timing.seconds, 4),
-            optimal=e.optimal,
+            optimal=e.optimal, since=since,
         )
         if e.goal_achieved:
             return True
         try:
             p = compute_plan(
-                self.topo, self.name, self.mission, e.state, step, e.off_plan, self.deterministic, REPLAN_LIMIT_S
+                self.topo, self.name, self.mission, e.state, step, e.off_plan, self.deterministic, REPLAN_LIMIT_S,
+                previous=self.plan,
             )
         except NoPlanError as err:
             # No way to the goal from here: hover (an empty plan) rather than fly the old one.

@@ -79,45 +79,33 @@ def compute_plan(
     deterministic: bool = True,
     time_limit_s: float | None = None,
     horizon: int | None = None,
+    previous: OwnPlan | None = None,
 ) -> OwnPlan:
     """The best own plan from ``state`` at step ``now``; raise NoPlanError if there is none.
 
-    Like the mission planner, the shortest feasible horizon is the minimal mission length:
-    it is found by doubling then bisecting the horizon with feasibility-only solves
-    (feasibility is monotone, a UAV can always hover), and only that horizon is optimised.
+    One optimising solve at a horizon of about twice what the mission plan had left, then,
+    only if nothing fits there, one at the whole remaining horizon. Mission length is the
+    first objective, so an optimum within the shorter horizon is the optimum overall (a
+    longer plan could only be worse). Measured on the example topologies this is several
+    times faster than searching the shortest horizon with feasibility solves.
     """
     remaining = (topo.horizon if horizon is None else horizon) - now
     if remaining < 1:
         raise NoPlanError(f"{me}: no steps left at step {now} (horizon {topo.horizon})")
     paths = plan_paths(plan)
+    left = max(1, int(plan.mission_length) - now)
     ground_s = solve_s = 0.0
-
-    def solver(k: int, args: tuple[str, ...] = ()) -> Solver:
-        return Solver(ENCODINGS, _facts(topo, me, paths, state, now, off_plan, k), deterministic=deterministic, args=args)
-
-    def feasible(k: int) -> bool:
-        nonlocal ground_s, solve_s
-        s = solver(k, ("--opt-mode=ignore",))
-        out = s.solve()
-        ground_s += s.ground_seconds
+    for k in sorted({min(remaining, 2 * left + 4), remaining}):
+        facts = _facts(topo, me, paths, state, now, off_plan, k) + _previous(previous, now, k)
+        solver = Solver(ENCODINGS, facts, deterministic=deterministic)
+        out = solver.solve(time_limit_s)
+        ground_s += solver.ground_seconds
         solve_s += out.solve_seconds
-        return out.has_model
-
-    low, k = 0, 1  # low: a horizon known to be infeasible (0: nothing is done now)
-    while not feasible(k):
-        if k == remaining:
-            raise NoPlanError(f"{me}: no plan delivers every picture by step {now + remaining}")
-        low, k = k, min(2 * k, remaining)
-    while k - low > 1:
-        mid = (low + k) // 2
-        low, k = (low, mid) if feasible(mid) else (mid, k)
-    final = solver(k)
-    out = final.solve(time_limit_s)
-    ground_s += final.ground_seconds
-    solve_s += out.solve_seconds
-    if not out.has_model:
-        raise NoPlanError(f"{me}: no plan found within {time_limit_s} s")
-    return _own_plan(me, now, state.positions[me], out, out.status == "optimal", Timing(ground_s, solve_s))
+        if out.has_model:
+            return _own_plan(me, now, state.positions[me], out, out.status == "optimal", Timing(ground_s, solve_s))
+        if out.status == "unknown":
+            raise NoPlanError(f"{me}: no plan found within {time_limit_s} s")
+    raise NoPlanError(f"{me}: no plan delivers every picture by step {now + remaining}")
 
 
 def _facts(topo: Topology, me: str, paths, state: State, now: int, off_plan: frozenset[str], k: int) -> list[str]:
@@ -129,6 +117,17 @@ def _facts(topo: Topology, me: str, paths, state: State, now: int, off_plan: fro
         *_shifted_plan(me, paths, now, off_plan),
     ]
     return [*_static(topo), *sorted(dynamic)]
+
+
+def _previous(previous: OwnPlan | None, now: int, k: int) -> list[str]:
+    """prev_at(L,S): where the current plan P puts this UAV, in the replan's relative time."""
+    if previous is None or not previous.path:
+        return []
+    out = []
+    for s in range(k + 1):
+        i = min(max(now + s - previous.start, 0), len(previous.path) - 1)
+        out.append(f"prev_at({F.loc(previous.path[i])},{s})")
+    return out
 
 
 @lru_cache(maxsize=16)

@@ -7,11 +7,17 @@
 % by the caller) unless the history says otherwise: the caller gives no planned moves for an
 % aborted or unpredictable UAV, which then stays where it was last explained to be.
 %
+% Among equally good plans it keeps closest to the current plan P (prev_at/2), so that a
+% replan changes no more of what the other UAVs expect than it must.
+%
 % Expects: init/1, step/1 (0..H), me(U), reach(U,L,D) for this UAV (agent.facts), planned/2,
-%          and domain.lp, behaviour.lp (agent.replan loads them)
+%          prev_at(L,S) where P puts this UAV at S (agent.replan), and domain.lp,
+%          behaviour.lp (agent.replan loads them)
 % Defines: undone(S)  some picture is not at home at S;  done(S) every picture is
 % Shows:   o(move(U,L),S) this UAV's moves;  received_step(T,S) predicted arrivals
 % ==========================================================================================
+
+#defined prev_at/2.
 
 cand(U,L,S) :- me(U), reach(U,L,D), step(S), D <= S.
 { o(move(U,L),S) : cand(U,L,S+1) } 1 :- me(U), step(S), step(S+1).
@@ -23,6 +29,7 @@ done(S) :- step(S), not undone(S).
 
 #minimize { 1@2,S : undone(S) }.
 #minimize { 1@1,T,S : h(taken(T),S), home(B), not h(has(B,T),S) }.
+#minimize { 1@0,S : me(U), h(at(U,L),S), prev_at(P,S), L != P }.
 
 received_step(T,S) :- home(B), h(has(B,T),S), target(T), not h(has(B,T),S-1).
 
