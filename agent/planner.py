@@ -276,7 +276,10 @@ def _plan(
         t: TargetPrediction(taken[t], received[t], sorted(takers[t])[0]) for t in topo.target_positions
     }
     paths = {u: [at[u][s] for s in range(length + 1)] for u in topo.uav_names}
-    stats = {**stats, **out.stats, "cost": list(out.cost), "horizon": max(max(a) for a in at.values())}
+    stats = {
+        **stats, **out.stats, "cost": list(out.cost), "horizon": max(max(a) for a in at.values()),
+        "trace": [(round(t, 4), list(c)) for t, c in out.trace],  # models of the last solve call
+    }
     return MissionPlan(
         scenario=topo.name,
         strategy=strategy,

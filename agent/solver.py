@@ -39,6 +39,7 @@ class Outcome:
     models: int = 0
     solve_seconds: float = 0.0
     stats: dict[str, float] = field(default_factory=dict)
+    trace: tuple[tuple[float, tuple[int, ...]], ...] = ()  # (seconds, cost) of each model
 
     @property
     def has_model(self) -> bool:
@@ -89,10 +90,12 @@ class Solver:
         self.ground()
         best: list[tuple[tuple[clingo.Symbol, ...], tuple[int, ...]]] = []
         count = [0]
+        trace: list[tuple[float, tuple[int, ...]]] = []
 
         def on_model(model: clingo.Model) -> None:
             count[0] += 1
             best[:] = [(tuple(model.symbols(shown=True)), tuple(model.cost))]
+            trace.append((time.perf_counter() - t0, tuple(model.cost)))
 
         t0 = time.perf_counter()
         with self.control.solve(on_model=on_model, async_=True, assumptions=list(assumptions)) as handle:
@@ -109,7 +112,7 @@ class Solver:
             status = "optimal" if finished and result.exhausted else "sat"
         symbols, cost = best[0] if best else ((), ())
         logger.debug("solve: %s cost=%s models=%d in %.3fs", status, cost, count[0], seconds)
-        return Outcome(status, symbols, cost, count[0], seconds, self.statistics())
+        return Outcome(status, symbols, cost, count[0], seconds, self.statistics(), tuple(trace))
 
     def statistics(self) -> dict[str, float]:
         s = self.control.statistics

@@ -1,0 +1,191 @@
+"""Benchmark of the mission planner: every scenario in topologies/, then a scaling table.
+
+    python scripts/bench_planner.py [--time-limit S] [--quick] [--json]
+
+For each scenario: grounding time, time to the proven optimum (or the best plan when the
+budget ends), for the efficient encoding (asp/domain.lp) and, side by side in the same run,
+two baselines: ``naive-domain`` (asp/naive_domain.lp: per-step all-pairs closure and
+distance checks, in the same search pipeline) and ``naive-all`` (the naive domain in one
+shot at the greedy plan's horizon, without the reachability bound or symmetry breaking).
+The scaling table uses generated scenarios (2-4 UAVs x 3-8 targets) and shows the anytime
+behaviour where the proof is out of reach: first and best plan, and whether it is proven.
+
+Other benchmarks (diagnosis, control-loop cycles) can add their sections with
+:func:`register_section`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import random
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from agent import facts  # noqa: E402
+from agent.errors import NoPlanError  # noqa: E402
+from agent.planner import bounds, plan_mission  # noqa: E402
+from agent.solver import Solver  # noqa: E402
+from testbed import geometry, topology  # noqa: E402
+from testbed.topology import Topology, parse  # noqa: E402
+
+Row = dict[str, object]
+_SECTIONS: list[Callable[[float], tuple[str, list[Row]]]] = []
+
+
+def register_section(fn: Callable[[float], tuple[str, list[Row]]]) -> None:
+    """Add a section: ``fn(time_limit_s)`` returns (title, rows); rows are flat dicts."""
+    _SECTIONS.append(fn)
+
+
+# --- one measurement -------------------------------------------------------------------
+def measure(topo: Topology, variant: str, limit: float) -> Row:
+    """Plan ``topo`` with one encoding variant; time, outcome and size of the last grounding."""
+    t0 = time.perf_counter()
+    try:
+        if variant == "naive-all":
+            return _naive_all(topo, limit)
+        plan = plan_mission(topo, "naive" if variant == "naive-domain" else "aware", limit, deterministic=True)
+    except NoPlanError as err:
+        return {"variant": variant, "status": "no plan", "error": str(err), "total_s": _r(time.perf_counter() - t0)}
+    trace = plan.stats.get("trace") or []
+    return {
+        "variant": variant,
+        "status": "optimal" if plan.optimal else "best so far",
+        "mission_length": plan.mission_length,
+        "total_staleness": plan.total_staleness,
+        "ground_s": _r(plan.ground_seconds),
+        "solve_s": _r(plan.solve_seconds),
+        "total_s": _r(time.perf_counter() - t0),
+        "first_cost": trace[0][1] if trace else None,
+        "rules": int(plan.stats.get("rules", 0)),
+    }
+
+
+def _naive_all(topo: Topology, limit: float) -> Row:
+    """The naive domain, one grounding at the greedy horizon, no pruning, no symmetry."""
+    t0 = time.perf_counter()
+    _, horizon = bounds(topo)
+    horizon = min(horizon, topo.horizon)
+    everywhere = [
+        f"reach({facts.term(u)},{facts.loc(w)},0)" for u in topo.uav_names for w in geometry.waypoints(topo.map)
+    ]
+    program = facts.static_facts(topo, "naive") + facts.step_facts(horizon) + facts.initial_facts(topo) + everywhere
+    solver = Solver(("naive_domain.lp", "planner.lp"), sorted(program), deterministic=True)
+    ground_s = solver.ground()
+    out = solver.solve(max(limit - (time.perf_counter() - t0), 0.01))
+    row: Row = {"variant": "naive-all", "ground_s": _r(ground_s), "solve_s": _r(out.solve_seconds),
+                "total_s": _r(time.perf_counter() - t0), "rules": int(out.stats.get("rules", 0))}
+    if not out.has_model:
+        return {**row, "status": "no plan" if out.status == "unsat" else "no plan in time"}
+    return {
+        **row,
+        "status": "optimal" if out.status == "optimal" else "best so far",
+        "mission_length": out.cost[0],
+        "total_staleness": out.cost[1],
+        "first_cost": list(out.trace[0][1]) if out.trace else None,
+    }
+
+
+def _r(x: float) -> float:
+    return round(x, 3)
+
+
+# --- scenarios -------------------------------------------------------------------------
+def scenario_rows(limit: float, variants: list[str]) -> list[Row]:
+    rows = []
+    for path in sorted((ROOT / "topologies").glob("*.yaml")):
+        topo = topology.load(path)
+        for variant in variants:
+            rows.append({"scenario": topo.name, **measure(topo, variant, limit)})
+    return rows
+
+
+def generated(uavs: int, targets: int, seed: int = 1) -> Topology:
+    """Exp-2's layout (relay mesh around home, 18 x 18, spacing 3) with random far targets."""
+    rnd = random.Random(seed * 1000 + uavs * 10 + targets)
+    cells = [(x, y) for x in range(0, 19, 3) for y in range(0, 19, 3) if x + y >= 15]
+    return parse({
+        "name": f"gen-{uavs}u-{targets}t",
+        "map": {"width": 18, "height": 18, "spacing": 3},
+        "radio": {"range": 7.0},
+        "home": {"name": "base", "pos": [0, 0]},
+        "relays": [{"name": "r1", "pos": [6, 0]}, {"name": "r2", "pos": [0, 6]}, {"name": "r3", "pos": [6, 6]}],
+        "uavs": [{"name": f"u{i}"} for i in range(1, uavs + 1)],
+        "targets": [{"name": f"t{i}", "pos": list(p)} for i, p in enumerate(rnd.sample(cells, targets), 1)],
+    })
+
+
+def scaling_rows(limit: float, variants: list[str], quick: bool) -> list[Row]:
+    sizes = [(2, 3), (2, 5)] if quick else [(u, t) for u in (2, 3, 4) for t in (3, 5, 8)]
+    rows = []
+    for u, t in sizes:
+        topo = generated(u, t)
+        for variant in variants:
+            rows.append({"uavs": u, "targets": t, **measure(topo, variant, limit)})
+    return rows
+
+
+# --- output ----------------------------------------------------------------------------
+def _print_table(title: str, rows: list[Row]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    if not rows:
+        return
+    columns = list(dict.fromkeys(k for row in rows for k in row if k != "error"))
+    table = Table(title=title)
+    for c in columns:
+        table.add_column(_HEADERS.get(c, c), justify="left" if c in ("scenario", "variant", "status") else "right")
+    for row in rows:
+        table.add_row(*(_cell(row.get(c)) for c in columns))
+    Console(width=200).print(table)
+
+
+_HEADERS = {"mission_length": "length", "total_staleness": "staleness", "ground_s": "ground s",
+            "solve_s": "solve s", "total_s": "total s", "first_cost": "first plan"}
+
+
+def _cell(value: object) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, list):
+        return "/".join(str(v) for v in value)
+    return str(value)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--time-limit", type=float, default=10.0, help="budget per planning call, seconds (default 10)")
+    ap.add_argument("--quick", action="store_true", help="scaling table with 2 UAVs only")
+    ap.add_argument("--no-naive", action="store_true", help="leave out the naive baselines")
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    args = ap.parse_args(argv)
+    variants = ["efficient"] if args.no_naive else ["efficient", "naive-domain", "naive-all"]
+    started = time.perf_counter()
+    sections = [
+        ("planner on topologies/ (deterministic, -t1)", scenario_rows(args.time_limit, variants)),
+        (f"scaling, generated scenarios, budget {args.time_limit:g} s",
+         scaling_rows(args.time_limit, variants, args.quick)),
+    ]
+    sections += [fn(args.time_limit) for fn in _SECTIONS]
+    if args.json:
+        print(json.dumps({
+            "time_limit_s": args.time_limit,
+            "sections": [{"title": t, "rows": r} for t, r in sections],
+            "wall_s": _r(time.perf_counter() - started),
+        }))
+    else:
+        for title, rows in sections:
+            _print_table(title, rows)
+        print(f"total wall time {time.perf_counter() - started:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
