@@ -11,14 +11,10 @@ import struct
 from dataclasses import dataclass
 from enum import IntEnum
 
+from testbed.middleware import TrafficClass
+
 HEADER = struct.Struct("!HHBBB")
 DEFAULT_TTL = 32
-
-
-class TrafficClass(IntEnum):
-    CONTROL = 0
-    MISSION = 1
-    BACKGROUND = 2
 
 
 class Proto(IntEnum):

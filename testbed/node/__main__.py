@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import logging
+import os
 import signal
 import sys
 
@@ -43,7 +44,15 @@ def main() -> int:
     parser.add_argument("--control-fd", type=int, required=True)
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr, format="%(name)s: %(message)s")
-    return asyncio.run(_main(args.control_fd))
+    profile_dir = os.environ.get("TESTBED_PROFILE_DIR")  # developers: cProfile every node
+    if not profile_dir:
+        return asyncio.run(_main(args.control_fd))
+    import cProfile
+
+    with cProfile.Profile() as prof:
+        status = asyncio.run(_main(args.control_fd))
+    prof.dump_stats(os.path.join(profile_dir, f"node-{os.getpid()}.prof"))
+    return status
 
 
 if __name__ == "__main__":

@@ -51,7 +51,8 @@ class Radio:
         self.transport: asyncio.DatagramTransport | None = None
         self.enabled = True
         self._seq = 0
-        self._wake = asyncio.Event()
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._timer: asyncio.TimerHandle | None = None
 
     async def open(self, bind: tuple[str, int]) -> tuple[str, int]:
         loop = asyncio.get_running_loop()
@@ -63,42 +64,54 @@ class Radio:
         """Queue a frame for transmission; False when the scheduler dropped it (queue full)."""
         if not self.enabled:
             return False
-        # Frames are sealed when they leave the scheduler, so that sequence numbers follow
-        # transmission order (the broker rejects non-increasing ones as replays).
-        item = (int(kind), dst, payload)
-        accepted = self.scheduler.enqueue(item, tclass, flow=flow, size=len(payload) + frames.MIN_FRAME)
-        self._wake.set()
+        # Queued with sequence number 0, so the scheduler paces the exact wire size; sealed
+        # again when it leaves, so that sequence numbers follow transmission order (the
+        # broker rejects non-increasing ones as replays).
+        draft = frames.encode(frames.Frame(kind, self.node_id, dst, 0, payload), self.key)
+        accepted = self.scheduler.enqueue(draft, tclass, flow=flow, now=self.clock.now())
+        self._kick()
         return accepted
 
-    async def transmit_loop(self) -> None:
-        """Drain the scheduler at its pace, in emulated time."""
-        while True:
-            now = self.clock.now()
-            item = self.scheduler.dequeue(now) if self.clock.running else None
-            if item is not None:
-                kind, dst, payload = item
-                self._seq += 1
-                data = frames.encode(frames.Frame(frames.Kind(kind), self.node_id, dst, self._seq, payload), self.key)
-                if self.transport is not None and self.enabled:
-                    self.transport.sendto(data, self.broker)
-                    self.counters["frames_sent"] += 1
-                    self.counters["bytes_sent"] += len(data)
-                continue
-            departure = self.scheduler.next_departure(now) if self.clock.running else None
-            self._wake.clear()
-            if departure is None:
-                await self._wake_or(self.clock.wait_change())
-            else:
-                await self._wake_or(self.clock.sleep_until(departure))
+    # The transmitter is event driven: one timer for the next departure, re-armed when a
+    # frame is queued and whenever the emulated clock starts or freezes (no polling loop).
+    def start(self) -> None:
+        self._loop = asyncio.get_running_loop()
+        self.clock.add_listener(self._rearm)
 
-    async def _wake_or(self, coro) -> None:
-        waiter = asyncio.ensure_future(coro)
-        woke = asyncio.ensure_future(self._wake.wait())
-        try:
-            await asyncio.wait({waiter, woke}, return_when=asyncio.FIRST_COMPLETED)
-        finally:
-            waiter.cancel()
-            woke.cancel()
+    def _kick(self) -> None:
+        if self._timer is None:
+            self._arm()
+
+    def _rearm(self) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
+        self._arm()
+
+    def _arm(self) -> None:
+        if self._loop is None or not self.clock.running:
+            return
+        departure = self.scheduler.next_departure(self.clock.now())
+        if departure is None:
+            return
+        wall = self.clock.wall_deadline(departure)
+        if wall is not None:
+            self._timer = self._loop.call_at(wall, self._fire)
+
+    def _fire(self) -> None:
+        self._timer = None
+        if not self.clock.running:
+            return
+        now = self.clock.now()
+        while (draft := self.scheduler.dequeue(now)) is not None:
+            self._seq += 1
+            f = frames.decode(draft, None)
+            data = frames.encode(frames.Frame(f.kind, f.src, f.dst, self._seq, f.payload), self.key)
+            if self.transport is not None and self.enabled:
+                self.transport.sendto(data, self.broker)
+                self.counters["frames_sent"] += 1
+                self.counters["bytes_sent"] += len(data)
+        self._arm()
 
     # -- receiving --------------------------------------------------------------------
     def _datagram(self, data: bytes, addr: tuple) -> None:
@@ -122,5 +135,7 @@ class Radio:
             self.counters["handler_errors"] += 1
 
     def close(self) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
         if self.transport is not None:
             self.transport.close()

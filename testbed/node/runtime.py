@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import asyncio
 import logging
-import networkx as nx
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
@@ -79,16 +78,25 @@ class Node:
         self.up = True
         self.pos: tuple[int, int] = self.topo.fixed_positions.get(self.name) or self.topo.uav_starts[self.name]
         self.log = EventLog(config.run_dir / "nodes" / f"{self.name}.jsonl", self.name)
-        radio = self.topo.radio
-        self.scheduler = Scheduler(radio.bandwidth_kbps, int(radio.queue_kb * 1024), self.topo.middleware.mission_aware)
+        self.scheduler = self._new_scheduler()
         self.radio = Radio(self.id, config.key, config.broker, self.clock, self.scheduler, self._on_frame)
         self.routing = self._new_routing()
         self.counters: Counter[str] = Counter()
         self.handlers: dict[Proto, Handler] = {}
         self.services: list[Any] = []
         self._tasks: list[asyncio.Task] = []
-        self._last_routes: dict[str, str] = {}
-        self._last_neighbours: set[str] = set()
+
+    def _new_scheduler(self) -> Scheduler:
+        radio = self.topo.radio
+        return Scheduler(radio.bandwidth_kbps, int(radio.queue_kb * 1000), self.topo.middleware.mission_aware)
+
+    def _drop_queue(self) -> None:
+        """A failed radio loses what it had queued; its counters carry on."""
+        fresh = self._new_scheduler()
+        fresh.stats = self.scheduler.stats
+        fresh.mission_window = self.scheduler.mission_window
+        self.scheduler = self.radio.scheduler = fresh
+        self.radio._rearm()
 
     def _new_routing(self) -> OlsrState:
         r = self.topo.routing
@@ -193,21 +201,12 @@ class Node:
             await self.clock.sleep(interval)
 
     async def _watch_loop(self) -> None:
-        """Log link and route changes as the link-state table evolves."""
+        """Log link, MPR and route changes as the link-state table evolves."""
         while True:
             await self.clock.sleep(self.topo.routing.hello_interval / 2)
-            if not self.up:
-                continue
-            nbrs = self.neighbours()
-            for n in sorted(nbrs - self._last_neighbours):
-                self.emit("link_up", neighbour=n)
-            for n in sorted(self._last_neighbours - nbrs):
-                self.emit("link_down", neighbour=n)
-            self._last_neighbours = nbrs
-            routes = self.routes()
-            if routes != self._last_routes:
-                self.emit("route_change", routes=dict(sorted(routes.items())))
-                self._last_routes = routes
+            if self.up:
+                for change in self.routing.pop_changes(self.clock.now()):
+                    self.log.emit(change.event, t=change.t, step=self.step, **change.fields)
 
     # -- control channel -----------------------------------------------------------------
     async def serve(self) -> None:
@@ -217,7 +216,8 @@ class Node:
         self.services = install_services(self)
         self.emit("start", role=self.role, isolation=self.config.isolation, addr=list(addr))
         await self.control.send({"op": "ready", "addr": list(addr)})
-        loops = [self.radio.transmit_loop(), self._hello_loop(), self._tc_loop(), self._watch_loop()]
+        self.radio.start()
+        loops = [self._hello_loop(), self._tc_loop(), self._watch_loop()]
         loops += [s.loop() for s in self.services if hasattr(s, "loop")]
         self._tasks = [asyncio.create_task(c) for c in loops]
         try:
@@ -266,7 +266,7 @@ class Node:
                 "routes": self.routes(),
                 "radio": dict(self.radio.counters),
                 "node_counters": dict(self.counters),
-                "scheduler": self.scheduler.counters_dict(),
+                "scheduler": self.scheduler.stats.as_dict(),
             }
             for s in self.services:
                 if hasattr(s, "report"):
@@ -288,14 +288,7 @@ class Node:
             if not up:
                 # A failed radio forgets its link state and its queue; stored pictures survive.
                 self.routing = self._new_routing()
-                self.scheduler.clear()
-                self._last_routes, self._last_neighbours = {}, set()
+                self._drop_queue()
             self.up = up
             self.radio.enabled = up
 
-
-def hop_counts_from_graph(graph: nx.Graph, me: str) -> dict[str, int]:
-    """Hop counts from ``me`` in a link-state graph (a helper for routing tables without them)."""
-    if me not in graph:
-        return {}
-    return {n: d for n, d in nx.single_source_shortest_path_length(graph, me).items() if n != me}
