@@ -15,8 +15,9 @@ Figures (issue 2, "Benchmarks"):
   pair between two network namespaces created here (``tb-bench-*``) and deleted in
   ``finally``; goodput in the bytes tbf shapes (Ethernet frames: UDP payload + 42), in wall
   time, from the second to the last packet (so tbf's initial burst does not count).
-* ``nodes_100``: start-up time, routing convergence and RSS per node for 100 radios; only
-  when :func:`measure_nodes_100` can measure it (the node process is someone else's part).
+* ``nodes_100``: start-up time, routing convergence and RSS per node for 100 radios, with
+  the real harness and node processes (someone else's part), see :func:`measure_nodes_100`;
+  left out when they cannot be used (``--no-nodes`` skips it; it takes a minute or two).
 
 Traffic goes only to loopback and to the namespaces this script creates.
 """
@@ -391,14 +392,92 @@ def measure_tc_tbf(rates=RATES_KBPS, seconds: float = 4.0) -> dict:
 
 
 # -- nodes_100 ----------------------------------------------------------------------------------
-def measure_nodes_100() -> dict | None:
-    """Start-up time, time to routing convergence and RSS per node for a 100-radio scenario.
+NODES_TOPOLOGY = """\
+name: bench-nodes-100
+description: 99 fixed radios on a 10 x 10 grid (4-neighbour links) and one UAV in its corner.
+seed: 0
+map: {{width: 27, height: 27, spacing: 3}}
+radio: {{range: 4.5}}
+home: {{name: base, pos: [0, 0]}}
+relays:
+{relays}
+uavs:
+  - {{name: u1, start: [27, 27]}}
+targets:
+  - {{name: t1, pos: [27, 0]}}
+clock: {{time_scale: {time_scale}}}
+"""
 
-    This is where that measurement belongs. The node process and the harness are another
-    engineer's parts and have no interface for it yet, so this returns None, and the
-    ``nodes_100`` key is left out rather than filled with made-up figures.
+
+def measure_nodes_100(isolation: str = "process", time_scale: float = 10.0, budget_s: float = 30.0) -> dict | None:
+    """Start-up time, time to routing convergence and RSS per node for 100 radios.
+
+    Uses the real harness and node processes (another engineer's parts): a 10 x 10 grid of
+    radios, every one linked to its 4 grid neighbours. ``start_s``: from entering the
+    harness to every node having answered ``ready``; convergence: the emulated (and wall)
+    time until every node's routing table reaches all 99 others, checked every 0.5 emulated
+    seconds while the clock is frozen; RSS per node with psutil. Returns None (the key is
+    left out) when the harness or the node runtime cannot be used here.
     """
-    return None
+    import shutil as _shutil
+    import tempfile
+
+    try:
+        import psutil
+
+        from testbed import harness as harness_mod
+        from testbed import topology as topology_mod
+    except ImportError:
+        return None
+    n_side = 10
+    cells = [(3 * (i % n_side), 3 * (i // n_side)) for i in range(n_side * n_side)]
+    relays = "\n".join(f"  - {{name: r{i:02d}, pos: [{x}, {y}]}}" for i, (x, y) in enumerate(cells) if 0 < i < len(cells) - 1)
+    tmp = Path(tempfile.mkdtemp(prefix="tb-bench-nodes-"))
+    try:
+        topo_file = tmp / "nodes100.yaml"
+        topo_file.write_text(NODES_TOPOLOGY.format(relays=relays, time_scale=time_scale))
+        topo = topology_mod.load(topo_file)
+        radios = topo.radios
+        positions = {**{k: list(v) for k, v in topo.fixed_positions.items()}, **{k: list(v) for k, v in topo.uav_starts.items()}}
+        started = time.monotonic()
+        with harness_mod.Harness(topo, topo_file, tmp / "run", isolation=isolation, agents=False) as h:
+            start_s = time.monotonic() - started
+            rss = [psutil.Process(c.proc.pid).memory_info().rss / 2**20 for c in h.nodes.values()]
+            h.send("broker", {"op": "state", "step": 0, "positions": positions, "up": {n: True for n in radios}})
+            for name in radios:
+                msg = {"op": "state", "step": 0, "up": True}
+                if name in topo.uav_names:
+                    msg["pos"] = positions[name]
+                h.send(name, msg)
+            t, dt, converged = 0.0, 0.5, None
+            wall0 = time.monotonic()
+            while time.monotonic() - wall0 < budget_s:
+                for name in ["broker", *radios]:
+                    h.send(name, {"op": "run", "step": 0, "t0": t, "t1": t + dt})
+                time.sleep(dt / time_scale + 0.05)
+                t += dt
+                full = sum(len(h.request(name, {"op": "report"}, 60.0).get("routes", {})) == len(radios) - 1 for name in radios)
+                if full == len(radios):
+                    converged = (t, time.monotonic() - wall0)
+                    break
+            rss_after = [psutil.Process(c.proc.pid).memory_info().rss / 2**20 for c in h.nodes.values()]
+            isolation_used = h.isolation_used
+        out = {
+            "radios": len(radios),
+            "isolation": isolation_used,
+            "start_s": round(start_s, 2),
+            "rss_mb_mean": round(statistics.mean(rss_after), 1),
+            "rss_mb_max": round(max(rss_after), 1),
+            "rss_mb_at_start_mean": round(statistics.mean(rss), 1),
+        }
+        if converged is not None:
+            out["convergence_emulated_s"], out["convergence_wall_s"] = converged[0], round(converged[1], 2)
+        else:
+            out["convergence_emulated_s"] = None  # not within the budget: reported, not hidden
+            out["converged_nodes"] = full
+        return out
+    finally:
+        _shutil.rmtree(tmp, ignore_errors=True)
 
 
 # -- main -------------------------------------------------------------------------------------
@@ -407,6 +486,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--window", type=float, default=30.0, help="emulated seconds per bandwidth measurement")
     p.add_argument("--no-tc", action="store_true", help="skip the tc tbf comparison")
+    p.add_argument("--no-nodes", action="store_true", help="skip the 100-node measurement")
     args = p.parse_args(argv)
 
     out: dict = {}
@@ -423,9 +503,14 @@ def main(argv: list[str] | None = None) -> int:
             out.update(measure_tc_tbf())
         except (subprocess.SubprocessError, OSError, ValueError) as err:
             out["tc_tbf_error"] = f"{err.__class__.__name__}: {err}"
-    nodes = measure_nodes_100()
-    if nodes is not None:
-        out["nodes_100"] = nodes
+    if not args.no_nodes:
+        try:
+            nodes = measure_nodes_100()
+        except Exception as err:  # another part's failure must not hide the broker's figures
+            nodes = None
+            out["nodes_100_unavailable"] = f"{err.__class__.__name__}: {err}"
+        if nodes is not None:
+            out["nodes_100"] = nodes
 
     if args.json:
         print(json.dumps(out))
@@ -445,8 +530,13 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{'  tc tbf ' + str(r['kbps']) + ' kbit/s':34} {r['goodput_kbps']:>12}")
     elif "tc_tbf_error" in out:
         print(f"{'tc_tbf':34} {'failed':>12}  {out['tc_tbf_error']}")
-    if "nodes_100" not in out:
-        print(f"{'nodes_100':34} {'n/a':>12}  (node process not measurable yet)")
+    if "nodes_100" in out:
+        nd = out["nodes_100"]
+        print(f"{'nodes_100 start_s':34} {nd['start_s']:>12}  <= 5  ({nd['radios']} radios, {nd['isolation']})")
+        print(f"{'nodes_100 convergence (emulated s)':34} {str(nd['convergence_emulated_s']):>12}")
+        print(f"{'nodes_100 RSS per node MB (mean/max)':34} {nd['rss_mb_mean']:>6}/{nd['rss_mb_max']:<5}  <= 40")
+    else:
+        print(f"{'nodes_100':34} {'n/a':>12}  {out.get('nodes_100_unavailable', '')}")
     return 0
 
 
