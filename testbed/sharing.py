@@ -229,6 +229,18 @@ class Sharing:
             out += [(key[0], m) for m in msgs]
         return out
 
+    def next_wakeup(self) -> float | None:
+        """The latest emulated time by which ``poll`` should run again (it should also run
+        right after ``on_message``, so that freed window space is used at once)."""
+        times = [t for key, s in self._senders.items() if key not in self._paused
+                 if (t := s.next_wakeup()) is not None]
+        for peer in self._peers:
+            sent = self._inv_sent.get(peer)
+            if sent is not None:
+                retry = self.inventory_retry if not self._knows(peer, sent[0]) else self.inventory_interval
+                times.append(sent[0] + retry)
+        return min(times) if times else None
+
     # -- views -----------------------------------------------------------------------
     def inventory(self) -> list[str]:
         """The sha256 of every verified picture here, sorted."""

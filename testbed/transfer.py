@@ -610,6 +610,7 @@ class Reassembly:
         self.offer, self.epoch, self.first_seen = offer, epoch, now
         self.chunks: dict[int, bytes] = {}
         self.cum = 0  # first missing chunk
+        self.top = -1  # highest chunk held
 
     @property
     def complete(self) -> bool:
@@ -620,12 +621,15 @@ class Reassembly:
         if index in self.chunks:
             return False
         self.chunks[index] = data
+        self.top = max(self.top, index)
         while self.cum in self.chunks:
             self.cum += 1
         return True
 
     def ack(self, echo: Chunk | None = None) -> Ack:
-        above = sorted(i for i in self.chunks if self.cum < i <= self.cum + MAX_ACK_BITS)
+        # Cost bounded by the span of out-of-order chunks (about a window), not the picture.
+        end = min(self.top, self.cum + MAX_ACK_BITS)
+        above = [i for i in range(self.cum + 1, end + 1) if i in self.chunks]
         trigger = None if echo is None else (echo.index, echo.attempt)
         return Ack(self.offer.pid, self.epoch, self.cum, tuple(above), trigger)
 

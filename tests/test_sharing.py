@@ -202,3 +202,15 @@ def test_many_pictures_split_the_inventory():
     out = s.poll(0.0, {"base": PeerInfo(1, 0)})
     invs = [T.decode(m) for _, m in out]
     assert len(invs) == 2 and sum(len(i.pids) for i in invs) == T.MAX_INVENTORY + 5
+
+
+def test_next_wakeup_covers_inventories_and_transfers(pics):
+    a = Sharing("u1")
+    assert a.next_wakeup() is None
+    a.add_picture(pics[0], 0.0)
+    a.poll(0.0, {"base": PeerInfo(1, 0)})
+    assert a.next_wakeup() == pytest.approx(0.25)  # base not heard yet: retry soon
+    a.on_message("base", T.encode(T.Inventory((), True)), 0.01)
+    a.poll(0.02, {"base": PeerInfo(1, 0)})  # a transfer starts
+    wake = a.next_wakeup()
+    assert wake is not None and 0.02 < wake <= 0.25
