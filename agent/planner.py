@@ -224,7 +224,9 @@ def _solver(
     topo: Topology, strategy: str, horizon: int, deterministic: bool, hint: Mapping[str, list[Pos]] | None = None
 ) -> Solver:
     encodings, network = _ENCODINGS[strategy]
-    program = facts.mission_facts(topo, horizon, network) + symmetry_facts(topo)
+    # The plan never reads in_contact (pictures spread along links): do not ground it.
+    program = [f for f in facts.mission_facts(topo, horizon, network) if not f.startswith("contact_source(")]
+    program += symmetry_facts(topo)
     if hint is None:
         return Solver(encodings, sorted(program), deterministic=deterministic)
     program += [

@@ -22,6 +22,7 @@
 % Expects (actions, from the caller's programs):
 %   o(move(U,L),S)     planner.lp (choice), or the agent's history/diagnosis
 %   o(break(R),S)      exogenous, from diagnosis: radio R stops working from S+1 on
+%   o(repair(R),S)     exogenous, from diagnosis: radio R works again from S+1 on
 %
 % Defines (fluents, h/2 holds, -h/2 does not):
 %   h(at(U,L),S)             UAV U is at waypoint L               (inertial)
@@ -56,7 +57,7 @@ adjacent(U,L2,S) :- h(at(U,L1),S), next(L1,L2).
 
 % --- radios that stop working --------------------------------------------------------------
 h(down(R),S+1) :- o(break(R),S), step(S+1).
-h(down(R),S+1) :- h(down(R),S), step(S+1).
+h(down(R),S+1) :- h(down(R),S), step(S+1), not o(repair(R),S).
 -h(down(R),S) :- radio(R), step(S), not h(down(R),S).
 
 % --- links, from the static geometry: no distance is computed per step ---------------------

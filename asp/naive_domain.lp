@@ -29,7 +29,7 @@ adjacent(U,L2,S) :- h(at(U,L1),S), next(L1,L2).
 :- uav(U), step(S), 2 { o(move(U,L),S) }.
 
 h(down(R),S+1) :- o(break(R),S), step(S+1).
-h(down(R),S+1) :- h(down(R),S), step(S+1).
+h(down(R),S+1) :- h(down(R),S), step(S+1), not o(repair(R),S).
 -h(down(R),S) :- radio(R), step(S), not h(down(R),S).
 
 pos(R,L,S) :- fixed_at(R,L), step(S).

@@ -68,3 +68,8 @@ def test_illegal_moves_have_no_model(bad):
 def test_down_uav_shares_nothing():
     m = _model("init(down(u2)).")
     assert "h(has(u2,t1),0)" in m and "h(has(base,t1),0)" not in m
+
+
+def test_repair_makes_a_radio_work_again():
+    m = _model("o(break(r1),0). o(repair(r1),1).")
+    assert "h(down(r1),1)" in m and "-h(down(r1),2)" in m and "h(in_contact(base,r2),2)" in m
