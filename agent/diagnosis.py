@@ -14,6 +14,7 @@ import logging
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import clingo
 
@@ -23,7 +24,12 @@ from agent.solver import Outcome, Solver
 from agent.world import Pos
 from testbed.topology import Topology
 
+if TYPE_CHECKING:
+    from agent.planner import MissionPlan
+
 logger = logging.getLogger(__name__)
+
+Paths = tuple[tuple[str, tuple[Pos, ...]], ...]  # a mission plan's paths, hashable
 
 WORLD = ("domain.lp", "observable.lp", "behaviour.lp", "goal.lp")
 MONITOR = (*WORLD, "monitor.lp")
@@ -89,7 +95,7 @@ def _static(topo: Topology, me: str) -> tuple[str, ...]:
 
 
 @lru_cache(maxsize=64)
-def _planned(topo: Topology, me: str, paths: tuple[tuple[str, tuple[Pos, ...]], ...]) -> tuple[str, ...]:
+def _planned(topo: Topology, me: str, paths: Paths) -> tuple[str, ...]:
     """M's moves of the other UAVs: planned(move(U,L),S) when U's position changes."""
     out = []
     for u, path in paths:
@@ -101,18 +107,18 @@ def _planned(topo: Topology, me: str, paths: tuple[tuple[str, tuple[Pos, ...]], 
     return tuple(sorted(out))
 
 
-def plan_paths(plan) -> tuple[tuple[str, tuple[Pos, ...]], ...]:
+def plan_paths(plan: MissionPlan) -> Paths:
     """A MissionPlan's paths as a hashable value."""
     return tuple(sorted((u, tuple((int(p[0]), int(p[1])) for p in path)) for u, path in plan.paths.items()))
 
 
-def _history_facts(topo: Topology, me: str, paths, h: History, with_explanation: bool, since: int = 0) -> list[str]:
+def _history_facts(topo: Topology, me: str, paths: Paths, h: History, with_explanation: bool, since: int = 0) -> list[str]:
     dynamic = [*F.step_facts(h.step), f"now({h.step})", *_planned(topo, me, paths), *h.facts(with_explanation, since)]
     return [*_static(topo, me), *sorted(dynamic)]
 
 
 # --- the reasoning calls ----------------------------------------------------------------------
-def monitor(topo: Topology, me: str, paths, h: History, deterministic: bool = True) -> Check:
+def monitor(topo: Topology, me: str, paths: Paths, h: History, deterministic: bool = True) -> Check:
     """Unexpected_Observations(H) and Goal_Achieved(H, G) in one call."""
     solver = Solver(MONITOR, _history_facts(topo, me, paths, h, True), deterministic=deterministic)
     out = solver.solve()
@@ -131,7 +137,7 @@ def _obs_text(s: clingo.Symbol) -> str:
 def explain(
     topo: Topology,
     me: str,
-    paths,
+    paths: Paths,
     h: History,
     deterministic: bool = True,
     time_limit_s: float | None = None,

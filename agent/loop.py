@@ -9,7 +9,8 @@
 
 Goal_Achieved, Unexpected_Observations, Explain_Observations and Compute_Plan are ASP
 (:mod:`agent.diagnosis`, :mod:`agent.replan`); New_Observations, Next_Action, Tail, Execute
-and Record_Execution are the Python below. ``decide`` is one iteration, for a world that
+and Record_Execution are the Python below (P is indexed by step, so its tail is simply what
+lies after the current step: ``OwnPlan.next_waypoint``). ``decide`` is one iteration, for a world that
 hands the loop one observation per step (the emulator's node); ``run`` is the whole loop
 over a :class:`~agent.world.World`. The history is this agent's alone.
 """
@@ -18,7 +19,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING
 
 from agent.diagnosis import Explanation, Timing, explain, monitor, plan_paths
 from agent.errors import NoPlanError
@@ -26,6 +27,9 @@ from agent.history import History
 from agent.replan import OwnPlan, compute_plan
 from agent.world import Observation, Pos, World
 from testbed.topology import Topology
+
+if TYPE_CHECKING:
+    from agent.planner import MissionPlan
 
 logger = logging.getLogger(__name__)
 
@@ -40,7 +44,7 @@ class Agent:
         self,
         topo: Topology,
         name: str,
-        plan: Any,
+        plan: MissionPlan,
         log: Callable[..., None] | None = None,
         deterministic: bool = False,
     ) -> None:

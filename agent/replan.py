@@ -12,13 +12,17 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 from agent import facts as F
-from agent.diagnosis import State, Timing, plan_paths
+from agent.diagnosis import Paths, State, Timing, plan_paths
 from agent.errors import NoPlanError
 from agent.solver import Outcome, Solver
 from agent.world import Pos
 from testbed.topology import Topology
+
+if TYPE_CHECKING:
+    from agent.planner import MissionPlan
 
 logger = logging.getLogger(__name__)
 
@@ -58,7 +62,7 @@ def _init_facts(topo: Topology, state: State) -> list[str]:
     return out
 
 
-def _shifted_plan(me: str, paths, now: int, off_plan: frozenset[str]) -> list[str]:
+def _shifted_plan(me: str, paths: Paths, now: int, off_plan: frozenset[str]) -> list[str]:
     out = []
     for u, path in paths:
         if u == me or u in off_plan:
@@ -72,7 +76,7 @@ def _shifted_plan(me: str, paths, now: int, off_plan: frozenset[str]) -> list[st
 def compute_plan(
     topo: Topology,
     me: str,
-    plan,
+    plan: MissionPlan,
     state: State,
     now: int,
     off_plan: frozenset[str] = frozenset(),
@@ -108,7 +112,7 @@ def compute_plan(
     raise NoPlanError(f"{me}: no plan delivers every picture by step {now + remaining}")
 
 
-def _facts(topo: Topology, me: str, paths, state: State, now: int, off_plan: frozenset[str], k: int) -> list[str]:
+def _facts(topo: Topology, me: str, paths: Paths, state: State, now: int, off_plan: frozenset[str], k: int) -> list[str]:
     dynamic = [
         *F.step_facts(k),
         f"me({F.term(me)})",

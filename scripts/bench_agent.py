@@ -14,6 +14,8 @@ even when nothing is unexpected so that every step yields a measurement:
 
 Times are wall-clock seconds around each call (fact building, grounding and solving), on a
 single solver thread, as the agents run in tests. Figures: median, 95th percentile, max.
+The same figures in CPU time of this process (``*_cpu``) are printed too: on a machine
+shared with other work the wall figures include waiting for a core, the CPU ones do not.
 """
 
 from __future__ import annotations
@@ -56,18 +58,21 @@ def bench_topology(path: Path) -> dict:
     plan = plan_mission(topo, deterministic=True)
     paths = plan_paths(plan)
     flown = {u: list(p) for u, p in plan.paths.items()}
-    times: dict[str, list[float]] = {"monitor": [], "diagnosis": [], "cycle": []}
+    times: dict[str, list[float]] = {k: [] for k in ("monitor", "diagnosis", "cycle")}
+    cpu: dict[str, list[float]] = {k: [] for k in ("monitor", "diagnosis", "cycle")}
     explained = unexpected_steps = 0
     for uav in topo.uav_names:
         for step in range(plan.mission_length + 1):
             h = scripted_history(topo, flown, uav, step)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             c = monitor(topo, uav, paths, h, deterministic=True)
-            t1 = time.perf_counter()
+            t1, c1 = time.perf_counter(), time.process_time()
             e = explain(topo, uav, paths, h, deterministic=True)
-            t2 = time.perf_counter()
+            t2, c2 = time.perf_counter(), time.process_time()
             times["monitor"].append(t1 - t0)
             times["diagnosis"].append(t2 - t1)
+            cpu["monitor"].append(c1 - c0)
+            cpu["diagnosis"].append(c2 - c1)
             unexpected_steps += bool(c.unexpected)
             explained += bool(e is not None and e.exogenous)
             if e is None or e.goal_achieved:
@@ -77,7 +82,9 @@ def bench_topology(path: Path) -> dict:
             except NoPlanError:
                 continue
             times["cycle"].append(time.perf_counter() - t0)
+            cpu["cycle"].append(time.process_time() - c0)
     out = {k: _stats(v) for k, v in times.items()}
+    out.update({f"{k}_cpu": _stats(v) for k, v in cpu.items()})
     out["unexpected_steps"] = unexpected_steps
     out["steps_with_exogenous_explanation"] = explained
     out["plan_mission_length"] = plan.mission_length
@@ -101,14 +108,15 @@ def main(argv: list[str] | None = None) -> int:
     print(head)
     print("-" * len(head))
     for name, r in results.items():
-        m, d, c = r["monitor"], r["diagnosis"], r["cycle"]
-        print(
-            f"{name:<22}{d['calls']:>6}"
-            f"{m['median_ms']:>9.1f}/{m['max_ms']:<8.1f}"
-            f"{d['median_ms']:>10.1f}/{d['p95_ms']:.1f}/{d['max_ms']:<8.1f}"
-            f"{c.get('median_ms', 0):>9.1f}/{c.get('p95_ms', 0):.1f}/{c.get('max_ms', 0):<8.1f}"
-        )
-    print("milliseconds, wall clock per call; goals: diagnosis <= 50 ms, full cycle <= 1000 ms")
+        for suffix in ("", "_cpu"):
+            m, d, c = r["monitor" + suffix], r["diagnosis" + suffix], r["cycle" + suffix]
+            print(
+                f"{name + (' (cpu)' if suffix else ''):<22}{d['calls']:>6}"
+                f"{m['median_ms']:>9.1f}/{m['max_ms']:<8.1f}"
+                f"{d['median_ms']:>10.1f}/{d['p95_ms']:.1f}/{d['max_ms']:<8.1f}"
+                f"{c.get('median_ms', 0):>9.1f}/{c.get('p95_ms', 0):.1f}/{c.get('max_ms', 0):<8.1f}"
+            )
+    print("milliseconds per call, wall clock and (cpu) process time; goals: diagnosis <= 50 ms, full cycle <= 1000 ms")
     return 0
 
 
