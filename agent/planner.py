@@ -5,15 +5,17 @@ Strategies (see shared/design.md): ``aware`` plans with the radio network (asp/d
 assumes every radio is always in contact (asp/optimistic.lp). Predicted metrics always
 follow the strategy's own model.
 
-How it searches. Mission length is the first objective, so the planner grounds the
-horizon k = LB, LB+1, ... (LB: no picture can be taken before its nearest UAV gets there)
-and the first k with any plan is the minimal mission length, proven by the failures below
-it. At that k it optimises staleness (the length objective is then constant). A fresh
-grounding per k is cheap next to the search, and a short horizon keeps both the grounding
-and every proof small; one grounding at the full horizon proved much slower (measured on
-exp2: the optimum is at 18, the default horizon 40). When the budget runs out before any
-plan, the planner falls back to one anytime solve at a horizon a simple tour is known to
-meet, and reports its best plan as not proven optimal.
+How it searches. Mission length is the first objective, so the planner grounds horizons
+k = LB, LB+1, ... (LB: no picture is taken before its nearest UAV gets there) and the first
+k with any plan is the minimal mission length, proven by the failures below it; at that k
+it optimises staleness (the length objective is then constant). Each k is a fresh
+one-shot grounding rather than clingo's incremental ``#program step(t)``: domain.lp is a
+one-shot program shared with diagnosis and replanning, grounding is the smaller part of
+the time, and a horizon equal to the optimum keeps every proof small (measured on an early
+exp2 layout, optimum 18: proving it took 0.8 s at horizon 18, 1.6 s at 20, 2.5 s at 24).
+When the budget runs out before any plan, one anytime solve follows at the horizon of a
+greedy plan, steered towards that plan (asp/hint.lp), and reports its best plan as not
+proven optimal unless branch-and-bound finishes.
 """
 
 from __future__ import annotations
@@ -113,12 +115,12 @@ def plan_mission(
     """
     if strategy not in _ENCODINGS:
         raise ValueError(f"strategy must be one of {STRATEGIES}, got {strategy!r}")
+    t_start = time.perf_counter()
     limit = topo.planner.time_limit_s if time_limit_s is None else time_limit_s
     lower, upper = bounds(topo, strategy)
     horizon = topo.horizon
     if lower > horizon:
         raise NoPlanError(f"{topo.name}: a target needs {lower} steps to reach, beyond the horizon of {horizon}")
-    t_start = time.perf_counter()
     ground_s = solve_s = 0.0
     stats: dict[str, Any] = {"lengths_refuted": []}
 
