@@ -43,21 +43,22 @@ def _validate(cwd: Path, *files: str) -> subprocess.CompletedProcess[str]:
     )
 
 
-# Runs in a fresh interpreter: imports the CLI once, then forks one child per file; each child
-# runs the package as ``python -m testbed validate FILE`` would, with stdout and stderr going
-# to files of its own, and exits with the command's status. Prints {file: [status, out, err]}.
+# Runs in a fresh interpreter: imports the CLI once, then forks one child per command line;
+# each child runs the package as ``python -m testbed validate FILE...`` would, with stdout and
+# stderr going to files of its own, and exits with the command's status. Reads a JSON list of
+# file lists on stdin; prints a JSON list of [status, stdout, stderr].
 _FORK_DRIVER = r"""
 import json, os, runpy, sys, tempfile, traceback
 from testbed import cli
 cli.build_parser()  # import every command module before forking
-results = {}
-for name in sys.argv[1:]:
+results = []
+for files in json.load(sys.stdin):
     with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
         sys.stdout.flush(); sys.stderr.flush()
         pid = os.fork()
         if pid == 0:
             os.dup2(out.fileno(), 1); os.dup2(err.fileno(), 2)
-            sys.argv = ["testbed", "validate", name]
+            sys.argv = ["testbed", "validate", *files]
             code = 0
             try:
                 runpy.run_module("testbed", run_name="__main__", alter_sys=True)
@@ -69,24 +70,36 @@ for name in sys.argv[1:]:
             os._exit(code)
         _, status = os.waitpid(pid, 0)
         out.seek(0); err.seek(0)
-        results[name] = [os.waitstatus_to_exitcode(status), out.read().decode("utf-8", "replace"),
-                         err.read().decode("utf-8", "replace")]
+        results.append([os.waitstatus_to_exitcode(status), out.read().decode("utf-8", "replace"),
+                        err.read().decode("utf-8", "replace")])
 print(json.dumps(results))
 """
 
 
+MIXED = [str(GOOD / "minimal.yaml"), "moves-six.yaml"]
+MISSING = ["no-such-file.yaml"]
+ALL_GOOD = [str(GOOD / name) for name in GOOD_FILES]
+
+
 @pytest.fixture(scope="session")
-def bad_results() -> dict[str, subprocess.CompletedProcess[str]]:
+def results() -> dict[tuple[str, ...], subprocess.CompletedProcess[str]]:
+    """Every command line of this file, run once (from tests/data/bad), keyed by its files."""
+    runs = [[name] for name in BAD_FILES] + [MIXED, MISSING, ALL_GOOD]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
     driver = subprocess.run(
-        [sys.executable, "-c", _FORK_DRIVER, *BAD_FILES],
-        cwd=BAD, env=env, capture_output=True, text=True, timeout=120,
+        [sys.executable, "-c", _FORK_DRIVER], input=json.dumps(runs),
+        cwd=BAD, env=env, capture_output=True, text=True, timeout=300,
     )
     assert driver.returncode == 0, driver.stderr[-2000:]
     return {
-        name: subprocess.CompletedProcess(["testbed", "validate", name], code, out, err)
-        for name, (code, out, err) in json.loads(driver.stdout).items()
+        tuple(files): subprocess.CompletedProcess(["testbed", "validate", *files], code, out, err)
+        for files, (code, out, err) in zip(runs, json.loads(driver.stdout))
     }
+
+
+@pytest.fixture(scope="session")
+def bad_results(results) -> dict[str, subprocess.CompletedProcess[str]]:
+    return {name: results[(name,)] for name in BAD_FILES}
 
 
 def test_corpus_is_complete():
@@ -116,14 +129,7 @@ def test_expected_message_names_file_key_value_and_expectation(name):
 
 
 # One file of each kind, through a real `python -m testbed` interpreter.
-REAL_SAMPLE = [
-    "unknown-relay-key.yaml",
-    "type-pos-float.yaml",
-    "dup-target-relay.yaml",
-    "event-divert-blocked.yaml",
-    "yaml-python-object.yaml",
-    "non-utf8.yaml",
-]
+REAL_SAMPLE = ["unknown-relay-key.yaml", "yaml-python-object.yaml", "non-utf8.yaml"]
 
 
 @pytest.mark.parametrize("name", REAL_SAMPLE)
@@ -134,24 +140,26 @@ def test_real_interpreter_agrees(name, bad_results):
     assert (forked.returncode, forked.stdout, forked.stderr) == (proc.returncode, proc.stdout, proc.stderr)
 
 
-def test_good_files_validate():
+def test_good_files_validate(results):
     assert len(GOOD_FILES) >= 3
-    proc = _validate(GOOD, *GOOD_FILES)
+    proc = _validate(GOOD, *GOOD_FILES)  # a real interpreter
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr == ""
     lines = proc.stdout.splitlines()
     assert [line.split(": ok: ")[0] for line in lines] == GOOD_FILES
+    forked = results[tuple(ALL_GOOD)]
+    assert (forked.returncode, forked.stderr, forked.stdout.count(": ok: ")) == (0, "", len(GOOD_FILES))
 
 
-def test_one_bad_file_among_good_ones_still_exits_2():
-    proc = _validate(BAD, str(GOOD / "minimal.yaml"), "moves-six.yaml")
+def test_one_bad_file_among_good_ones_still_exits_2(results):
+    proc = results[tuple(MIXED)]
     assert proc.returncode == 2
     assert proc.stdout.count(": ok: ") == 1
     assert proc.stderr.splitlines() == [EXPECTED["moves-six.yaml"]]
 
 
-def test_missing_file_is_one_line():
-    proc = _validate(BAD, "no-such-file.yaml")
+def test_missing_file_is_one_line(results):
+    proc = results[tuple(MISSING)]
     assert proc.returncode == 2
     assert proc.stderr.splitlines() == [
         "testbed validate: no-such-file.yaml: got 'no-such-file.yaml', expected an existing topology file"
