@@ -40,7 +40,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from testbed.control import SyncControl  # noqa: E402
-from testbed.frames import BROADCAST, MAX_PAYLOAD, Frame, Kind, encode  # noqa: E402
+from testbed.frames import MAX_PAYLOAD, Frame, Kind, encode  # noqa: E402
 
 RATES_KBPS = (64, 512, 2048)
 WAIT_S = 30.0

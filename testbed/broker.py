@@ -67,7 +67,7 @@ CAUSES = ("queue", "loss", "out_of_range", "down", "malformed", "unauthenticated
 RECV_BUF = 4 << 20  # socket receive buffer we ask for (bursts of HELLO/TC from 100 radios)
 RECV_BATCH = 512  # datagrams read per readiness callback
 _BCAST = frames.BROADCAST
-_MIN, _MAX, _MAC, _HDR = frames.MIN_FRAME, frames.MAX_FRAME, frames.MAC_LEN, frames.HEADER_LEN
+_MIN, _MAX, _MAC = frames.MIN_FRAME, frames.MAX_FRAME, frames.MAC_LEN
 _unpack = struct.Struct(">BBBHHIH").unpack_from
 _KINDS = frozenset(int(k) for k in frames.Kind)
 _compare, _push = hmac.compare_digest, heapq.heappush
@@ -515,9 +515,15 @@ async def serve(control: AsyncControl) -> None:
                 msg = await control.recv()
             except ControlClosed:
                 return  # the harness is gone: so is the air
+            except ValueError as err:  # not JSON: say so, keep the air up
+                print(f"broker: unreadable control message: {err}", file=sys.stderr)
+                continue
+            if not isinstance(msg, dict):
+                print(f"broker: control message is not an object: {msg!r:.80}", file=sys.stderr)
+                continue
             try:
                 reply = broker.handle(msg)
-            except (KeyError, TypeError, ValueError, OSError) as err:
+            except (KeyError, TypeError, ValueError, AttributeError, OSError) as err:
                 text = f"{msg.get('op')}: {err.__class__.__name__}: {err}"
                 if msg.get("op") in ("config", "register", "stats"):
                     reply = {"op": "error", "message": text}

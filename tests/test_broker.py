@@ -16,7 +16,6 @@ import sys
 import time
 from pathlib import Path
 
-import pytest
 
 from testbed.control import SyncControl
 from testbed.frames import BROADCAST, MAX_PAYLOAD, Frame, Kind, encode
@@ -322,6 +321,7 @@ def test_control_errors_answered_and_broker_exits_with_harness():
         reply = b.ctl.request({"op": "register", "radios": {"nope": ["127.0.0.1", 1]}}, WAIT_S)
         assert reply["op"] == "error" and "nope" in reply["message"]
         b.ctl.send({"op": "bogus"})
+        b.ctl.sock.sendall(b"this is not json\n[1, 2]\n")
         b.ctl.send({"op": "run"})  # missing t0/t1: reported on stderr, ignored
         assert b.stats()["radios"]["a"]["sent_frames"] == 0
         b.ctl.close()  # the harness goes away: the broker must not outlive it
