@@ -111,3 +111,35 @@ def test_specific_reasons():
     with pytest.raises(ValueError):
         Frame(Kind.DATA, 0x10000, 2, 3)
     assert f.broadcast and not Frame(Kind.DATA, 1, 2, 3).broadcast
+
+
+def test_parser_takes_100k_malformed_datagrams():
+    """The node side (no MAC check) and the broker side both: only FrameError, never a crash."""
+    import random
+
+    rng = random.Random(99)
+    templates = [encode(Frame(Kind(1 + i % 3), i, BROADCAST, i, rng.randbytes(i * 7 % 300)), KEY) for i in range(40)]
+    reasons = {"ok": 0}
+    for i in range(100_000):
+        t = templates[i % len(templates)]
+        k = i % 5
+        if k == 0:
+            d = rng.randbytes(rng.randrange(0, 1500))
+        elif k == 1:
+            d = t[: rng.randrange(0, len(t))]
+        elif k == 2:
+            d = t + rng.randbytes(rng.randrange(1, 1500))
+        elif k == 3:
+            j = rng.randrange(len(t))
+            d = t[:j] + bytes([t[j] ^ (1 + rng.randrange(255))]) + t[j + 1 :]
+        else:
+            d = t[:2] + bytes([rng.randrange(256)]) + t[3:]
+        for key_for in (None, keys()):
+            try:
+                decode(d, key_for)
+                reasons["ok"] += 1
+            except FrameError as err:
+                reasons[err.reason] = reasons.get(err.reason, 0) + 1
+    assert set(reasons) - {"ok"} <= REASONS
+    # every category is seen; without the MAC check, kind rewrites to another valid kind pass
+    assert reasons["mac"] > 10_000 and reasons["short"] > 1000 and reasons["length"] > 10_000
