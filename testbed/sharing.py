@@ -13,7 +13,8 @@ routing says who is reachable, at how many hops, and each peer's distance to hom
 2. sends each peer the pictures it lacks (:class:`testbed.transfer.Sender`), at most
    ``max_active`` transfers at a time, nearest-to-home peer first (home itself first of all),
    oldest picture first (waiting up to ``inventory_wait`` seconds for the inventory of a
-   peer nearer home that just came in reach, before serving farther ones); a transfer whose peer is out of reach, or which a higher-priority
+   peer nearer home that just came in reach, before serving farther ones); a picture that
+   a peer nearer home also holds is left to that peer to send home; a transfer whose peer is out of reach, or which a higher-priority
    one displaces, is paused and later resumes from the chunks the receiver kept;
 3. receives pictures through a :class:`testbed.transfer.Inbox` (partial state by sha256,
    so a picture resumes from whichever peer offers it next).
@@ -336,6 +337,8 @@ class Sharing:
             return []
         pictures = sorted(self.store.values(), key=lambda p: (p.taken_step, p.target, p.sha256))
         wanted: list[tuple[str, bytes]] = []
+        home_peers = [p for p in self._peers if self._priority(p)[0] == 0]
+        mine = min((self._peers[p].hops for p in home_peers), default=None)
         for peer in sorted(self._peers, key=self._priority):
             if not self._knows(peer, now):
                 # We do not know what it has yet. If it only just came in reach, wait a
@@ -347,11 +350,25 @@ class Sharing:
                 pid = pid_of(p.sha256)
                 if self.skip_delivered and pid in self._delivered and peer not in self._homes:
                     continue
+                if self._priority(peer)[0] == 0 and self._better_placed_holder(pid, now, mine):
+                    continue  # a holder nearer home sends it there; do not double the load
                 if self._lacks(peer, pid, now):
                     wanted.append((peer, pid))
                     if len(wanted) >= self.max_active:
                         return wanted
         return wanted
+
+    def _better_placed_holder(self, pid: bytes, now: float, mine: int | None) -> bool:
+        """Another reachable peer holds this picture and is nearer home than we are (ties:
+        the smaller name), so it, not we, should send it home."""
+        if mine is None:
+            return False
+        for other, info in self._peers.items():
+            if info.home_hops is None or info.home_hops == 0 or self._lacks(other, pid, now):
+                continue
+            if (info.home_hops, other) < (mine, self.node):
+                return True
+        return False
 
     def _new_sender(self, peer: str, pid: bytes) -> Sender:
         picture = self.store[self._by_pid[pid]]

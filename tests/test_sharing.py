@@ -94,16 +94,17 @@ def test_a_cut_transfer_resumes_from_another_peer(pics):
     home = nodes["base"].sharing
     # u1 is nearer home (1 hop) than r1 is (r1 reaches home only through u1): u1 sends.
     net.run(net.now + 20, stop=lambda: home.inbox.held_chunks(big.sha256) >= 40)
+    # r1 left it to u1, which is nearer home: no doubled load on u1's radio.
+    assert nodes["r1"].sharing.stats.chunks_sent == 0
     net.cut("u1", "base")
     net.cut("u1", "r1")
     net.connect("r1", "base")
-    net.run(net.now + 0.2)
     held = home.inbox.held_chunks(big.sha256)
     assert 40 <= held < 79
-    r1_before = nodes["r1"].sharing.stats.chunks_sent
     net.run(net.now + 20, stop=lambda: big.sha256 in home.received)
     assert home.received[big.sha256].picture == big and home.received[big.sha256].peer == "r1"
-    assert nodes["r1"].sharing.stats.chunks_sent - r1_before <= 79 - held + 4
+    # r1 sent only what home was missing (plus the optimistic first few).
+    assert nodes["r1"].sharing.stats.chunks_sent <= 79 - held + 4
 
 
 def test_a_paused_transfer_resumes_when_contact_returns(pics):
