@@ -1,0 +1,91 @@
+"""The emulator end to end, UAVs moved along given paths (no reasoning): routing, pictures, faults.
+
+Each test runs real broker and node processes; in netns mode every node is in its own
+network namespace. Assertions are on emulated time and on what the nodes logged.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from testbed import mission
+from testbed.errors import InputError
+
+from emulator_helpers import events, netns_or_skip, tb_namespaces, write_paths, write_topology
+
+pytestmark = pytest.mark.slow
+
+
+def _run(tmp_path, isolation, topo_overrides=None, paths=None):
+    topo = write_topology(tmp_path / "chain.yaml", **(topo_overrides or {}))
+    paths_file = write_paths(tmp_path / "paths.json", paths or {"u1": [[8, 0]]})
+    out = tmp_path / "run"
+    results = mission.run(topo, isolation=isolation, out=out, paths_file=paths_file)
+    return results, out
+
+
+@pytest.mark.parametrize("isolation", ["process", "netns"])
+def test_chain_routes_through_the_middle_and_delivers_the_picture(tmp_path, isolation):
+    if isolation == "netns":
+        netns_or_skip()
+    before = tb_namespaces()
+    results, out = _run(tmp_path, isolation)
+    assert results["isolation"] == isolation
+    # base and u1 are 8 apart with range 4.5: only through r1.
+    routes = [e["routes"] for e in events(out, "base", "route_change")]
+    assert {"r1": "r1", "u1": "r1"} in routes
+    assert all(r.get("u1") in (None, "r1") for r in routes)
+    # The picture taken at step 0 crosses two hops within step 0's data phase.
+    t1 = results["targets"]["t1"]
+    assert (t1["taken_step"], t1["received_step"], t1["taken_by"]) == (0, 0, "u1")
+    assert not results["failed"] and results["mission_length"] == 0 and results["total_staleness"] == 0
+    picture = (out / t1["file"]).read_bytes()
+    assert picture.startswith(b"\x89PNG") and 12_000 < len(picture) < 20_000
+    assert results["broker"]["radios"]["r1"]["tx_frames"] > 0
+    assert tb_namespaces() == before  # teardown removed every namespace it created
+
+
+def test_out_of_range_nodes_hear_nothing(tmp_path):
+    # Range 3: base, r1 and u1 are pairwise out of range; nothing may be delivered.
+    results, out = _run(tmp_path, "process", {"radio": {"range": 3.0}, "clock": {"max_steps": 1}})
+    assert results["failed"]
+    for node in ("base", "r1", "u1"):
+        assert events(out, node, "link_up") == []
+    assert all(r["delivered_frames"] == 0 for r in results["broker"]["radios"].values())
+
+
+def test_failed_relay_routes_vanish_within_hold_time_and_return_after_recover(tmp_path):
+    overrides = {
+        "targets": [{"name": "t1", "pos": [2, 2]}],  # never visited: the mission runs to max_steps
+        "events": [{"step": 2, "fail": ["r1"]}, {"step": 4, "recover": ["r1"]}],
+        "clock": {"max_steps": 5},
+    }
+    results, out = _run(tmp_path, "process", overrides)
+    step_s = 3.0
+    fail_t, recover_t = 2 * step_s, 4 * step_s
+    hold = 3 * 0.4 + 0.2  # hold_factor * tc_interval, plus one hello interval of slack
+    changes = [(e["t"], e["routes"]) for e in events(out, "base", "route_change")]
+    had_u1_before_fail = [t for t, r in changes if t < fail_t and "u1" in r]
+    assert had_u1_before_fail, "base never learnt its route to u1 before the failure"
+    lost = [t for t, r in changes if t >= fail_t and "u1" not in r]
+    assert lost, "the route through the failed relay never vanished"
+    assert fail_t < lost[0] <= fail_t + hold + 0.5
+    back = [t for t, r in changes if t >= recover_t and r.get("u1") == "r1"]
+    assert back and back[0] <= recover_t + step_s, "the route did not come back after recover"
+    faults = events(out, "r1", "fault")
+    assert [f["kind"] for f in faults] == ["fail", "recover"]
+
+
+def test_paths_file_errors_are_input_errors(tmp_path):
+    topo = write_topology(tmp_path / "chain.yaml")
+    bad = tmp_path / "bad.json"
+    for content, needle in [
+        ("{", "paths file"),
+        ('{"paths": {"zz": [[8, 0]]}}', "not a UAV"),
+        ('{"paths": {"u1": [[0, 0]]}}', "is not its start"),
+        ('{"paths": {"u1": [["a", 0]]}}', "integer points"),
+    ]:
+        bad.write_text(content)
+        with pytest.raises(InputError, match=needle):
+            mission.run(topo, isolation="process", out=tmp_path / "never", paths_file=bad)
+    assert not (tmp_path / "never").exists()
