@@ -9,6 +9,7 @@ was expected. The format is specified in ``shared/topology-format.md``; defaults
 from __future__ import annotations
 
 import re
+import reprlib
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -259,12 +260,12 @@ class _SafeLoader(yaml.SafeLoader):
 def parse(data: object, file: str = "<topology>") -> Topology:
     """Validate a mapping as loaded from YAML."""
     if not isinstance(data, dict):
-        raise TopologyError(file, "", data, "a mapping at the top level")
+        raise TopologyError(file, "", _bounded(data), "a mapping at the top level")
     events = data.get("events", ())
     if events is None:
         events = ()
     if not isinstance(events, list | tuple):
-        raise TopologyError(file, "events", events, "a list of events")
+        raise TopologyError(file, "events", _bounded(events), "a list of events")
     parsed_events = tuple(_parse_event(file, i, e) for i, e in enumerate(events))
     try:
         topo = Topology.model_validate({**data, "events": ()})
@@ -278,7 +279,7 @@ def parse(data: object, file: str = "<topology>") -> Topology:
 def _parse_event(file: str, index: int, raw: object) -> Event:
     key = f"events[{index}]"
     if not isinstance(raw, dict):
-        raise TopologyError(file, key, raw, "a mapping with step and one of fail/recover/abort/divert")
+        raise TopologyError(file, key, _bounded(raw), "a mapping with step and one of fail/recover/abort/divert")
     kinds = [k for k in _EVENT_KINDS if k in raw]
     if len(kinds) != 1:
         raise TopologyError(file, key, sorted(map(str, raw)), "exactly one of fail, recover, abort, divert")
@@ -303,6 +304,7 @@ def _topology_error(file: str, err: ValidationError, prefix: str = "") -> Topolo
         else:
             key += ("." if key else "") + ("from" if part == "from_" else str(part))
     ctx = first.get("ctx") or {}
+    first = {**first, "input": _bounded(first.get("input"))}
     if kind == "invalid_key":
         return TopologyError(file, key, loc[-1] if loc else None, "a key that is a string")
     if kind in {"tuple_type", "list_type"}:
@@ -324,6 +326,36 @@ def _topology_error(file: str, err: ValidationError, prefix: str = "") -> Topolo
 
 
 _UNION_MEMBERS = {"int", "float", "str", "none", "tuple[int,int]", "tuple[int, int]", "constrained-int"}
+
+
+class _Shown:
+    """Stands for a value too big to show (a YAML alias bomb): its repr is a bounded excerpt."""
+
+    def __init__(self, value: object) -> None:
+        self.text = _REPR.repr(value)
+
+    def __repr__(self) -> str:
+        return self.text
+
+
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxlist, _REPR.maxdict, _REPR.maxstring, _REPR.maxother = 3, 8, 8, 40, 40
+
+
+def _bounded(value: object, budget: int = 1000) -> object:
+    """``value`` itself if it is small enough to print, else a bounded stand-in for it."""
+    stack, seen = [value], 0
+    while stack:
+        item = stack.pop()
+        seen += 1
+        if seen > budget:
+            return _Shown(value)
+        if isinstance(item, dict):
+            stack.extend(item.keys())
+            stack.extend(item.values())
+        elif isinstance(item, list | tuple | set):
+            stack.extend(item)
+    return value
 
 
 def _expected(msg: str) -> str:

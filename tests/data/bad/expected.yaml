@@ -74,6 +74,7 @@ unknown-top-key.yaml: 'testbed validate: unknown-top-key.yaml: seeds: got 1, exp
 unknown-traffic-from_.yaml: 'testbed validate: unknown-traffic-from_.yaml: traffic[0].from: got None, expected this required key to be present'
 unknown-traffic-key.yaml: 'testbed validate: unknown-traffic-key.yaml: traffic[0].stop: got 20, expected no such key (unknown keys are not allowed)'
 unknown-uav-key.yaml: 'testbed validate: unknown-uav-key.yaml: uavs[1].strat: got [2, 0], expected no such key (unknown keys are not allowed)'
+yaml-alias-bomb.yaml: 'testbed validate: yaml-alias-bomb.yaml: laughs: got [[''lol'', ''lol'', ''lol'', ''lol'', ''lol'', ''lol'', ''lol'', ''lol'',..., expected no such key (unknown keys are not allowed)'
 yaml-deep-nesting.yaml: 'testbed validate: yaml-deep-nesting.yaml: document: got ''nesting too deep to read'', expected a scenario nested a few levels deep'
 yaml-duplicate-key.yaml: 'testbed validate: yaml-duplicate-key.yaml: line 7: got "duplicate key ''width''", expected well-formed YAML'
 yaml-python-object-top.yaml: 'testbed validate: yaml-python-object-top.yaml: line 1: got ''tag !!python/object:collections.OrderedDict'', expected plain YAML data (no tags that build objects)'
