@@ -43,6 +43,7 @@ _ENCODINGS = {
     "naive": (("naive_domain.lp", "planner.lp"), "naive"),
 }
 _SEARCH_SHARE = 0.5  # of the budget spent looking for the minimal length before falling back
+_TIDY_CONFLICTS = 20_000  # effort spent removing needless moves from a proven plan
 
 
 @dataclass(frozen=True)
@@ -141,7 +142,13 @@ def plan_mission(
             k += 1
             continue
         if out.has_model:
-            return _plan(topo, strategy, out, ground_s, solve_s, optimal=out.status == "optimal", stats=stats)
+            optimal = out.status == "optimal"
+            if optimal:
+                tidy = _tidy(solver, out, limit - elapsed())
+                ground_s, solve_s = ground_s + tidy.stats.pop("ground_seconds", 0.0), solve_s + tidy.solve_seconds
+                stats["tidy_moves"] = list(tidy.cost[2:]) if tidy is not out else None
+                out = tidy
+            return _plan(topo, strategy, out, ground_s, solve_s, optimal=optimal, stats=stats)
         break  # unknown: the budget for the exact search is spent
     else:
         raise NoPlanError(f"{topo.name}: no plan brings every picture home within the horizon of {horizon} steps")
@@ -161,6 +168,22 @@ def plan_mission(
         raise NoPlanError(f"{topo.name}: no plan found within the time limit of {limit:g} s")
     stats["fallback_horizon"] = fallback
     return _plan(topo, strategy, out, ground_s, solve_s, optimal=out.status == "optimal", stats=stats)
+
+
+def _tidy(solver: Solver, out: Outcome, budget_s: float) -> Outcome:
+    """Among plans as good as ``out``, one with fewer moves (asp/tidy.lp, same control).
+
+    Bounded by conflicts, not time, so that deterministic mode stays machine-independent;
+    the result keeps the proven optimal length and staleness, whatever it finds.
+    """
+    if budget_s <= 0:
+        return out
+    ground = solver.ground_part("tidy", out.cost[0], out.cost[1])
+    tidy = solver.solve(budget_s, conflict_limit=_TIDY_CONFLICTS)
+    if not tidy.has_model:
+        return out
+    tidy.stats["ground_seconds"] = ground
+    return tidy
 
 
 def bounds(topo: Topology, strategy: str = "aware") -> tuple[int, int]:
@@ -230,7 +253,7 @@ def _solver(
     program = [f for f in facts.mission_facts(topo, horizon, network) if not f.startswith("contact_source(")]
     program += symmetry_facts(topo)
     if hint is None:
-        return Solver(encodings, sorted(program), deterministic=deterministic)
+        return Solver((*encodings, "tidy.lp"), sorted(program), deterministic=deterministic)
     program += [
         f"hint({facts.term(u)},{facts.loc(b)},{s})"
         for u, path in hint.items()

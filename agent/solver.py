@@ -75,19 +75,31 @@ class Solver:
             self._grounded = True
         return self.ground_seconds
 
+    def ground_part(self, name: str, *args: int) -> float:
+        """Ground one more ``#program name(...)`` part (multi-shot); returns the seconds."""
+        self.ground()
+        t0 = time.perf_counter()
+        self.control.ground([(name, [clingo.Number(a) for a in args])])
+        seconds = time.perf_counter() - t0
+        self.ground_seconds += seconds
+        return seconds
+
     def solve(
         self,
         time_limit_s: float | None = None,
         *,
         first_model_limit_s: float | None = None,
         assumptions: Sequence[tuple[clingo.Symbol, bool]] = (),
+        conflict_limit: int | None = None,
     ) -> Outcome:
         """Solve (optimising if the program has #minimize) within ``time_limit_s`` seconds.
 
         ``first_model_limit_s``: give up earlier when no model at all has been found by then
-        (the caller has a better use for the rest of the budget).
+        (the caller has a better use for the rest of the budget). ``conflict_limit``: stop
+        after that many conflicts -- unlike a time limit, the same on every machine.
         """
         self.ground()
+        self.control.configuration.solve.solve_limit = "umax" if conflict_limit is None else f"{conflict_limit},umax"
         best: list[tuple[tuple[clingo.Symbol, ...], tuple[int, ...]]] = []
         count = [0]
         trace: list[tuple[float, tuple[int, ...]]] = []

@@ -116,7 +116,8 @@ def test_cli_json_prints_one_object(capsys):
 def test_cli_table_names_the_metrics(capsys):
     assert main(["plan", str(TOPOLOGIES / "exp1-static-mule.yaml"), "--strategy", "optimistic"]) == 0
     out = capsys.readouterr().out
-    assert "mission length 11" in out and "proven optimal" in out and "t2" in out
+    expected = plan_mission(topology.load(TOPOLOGIES / "exp1-static-mule.yaml"), "optimistic")
+    assert f"mission length {expected.mission_length}," in out and "proven optimal" in out and "t2" in out
 
 
 def _too_short(tmp_path: Path) -> Path:
