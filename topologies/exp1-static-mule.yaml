@@ -17,4 +17,3 @@ uavs:
 targets:
   - {name: t1, pos: [18, 2]}
   - {name: t2, pos: [18, 6]}
-clock: {max_steps: 40}

@@ -21,4 +21,3 @@ targets:
   - {name: t1, pos: [18, 15]}
   - {name: t2, pos: [15, 18]}
   - {name: t3, pos: [18, 18]}
-clock: {max_steps: 40}

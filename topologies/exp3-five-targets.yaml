@@ -21,4 +21,3 @@ targets:
   - {name: t3, pos: [18, 18]}
   - {name: t4, pos: [18, 9]}
   - {name: t5, pos: [9, 18]}
-clock: {max_steps: 40}

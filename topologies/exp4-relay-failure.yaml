@@ -30,4 +30,3 @@ targets:
   - {name: t3, pos: [18, 18]}
 events:
   - {step: 6, fail: [r5, r6, r7]}
-clock: {max_steps: 40}

@@ -25,4 +25,3 @@ targets:
 traffic:
   - {name: video, from: r10, to: base, kbps: 400}
 middleware: {mission_aware: true}
-clock: {max_steps: 40}
