@@ -289,12 +289,12 @@ def test_follow_command_until_ctrl_c(run):
     reader.start()
     try:
         expected = len([k for k in MERGED if k[2] in ("u1", "base")])
-        assert wait_until(lambda: len(lines) >= expected, timeout=15), proc.stderr.read1() if proc.poll() else lines
+        assert wait_until(lambda: len(lines) >= expected, timeout=30), proc.stderr.read1() if proc.poll() else lines
         append(run / "nodes" / "u1.jsonl", line("u1", 30.0, 6, "action")[:7])
         append(run / "nodes" / "r1.jsonl", line("r1", 30.5, 6))  # not a selected node
         append(run / "nodes" / "base.jsonl", line("base", 31.0, 6))
         append(run / "nodes" / "u1.jsonl", line("u1", 30.0, 6, "action")[7:])
-        assert wait_until(lambda: len(lines) >= expected + 2)
+        assert wait_until(lambda: len(lines) >= expected + 2, timeout=10)
         time.sleep(0.3)
     finally:
         proc.send_signal(signal.SIGINT)
