@@ -41,6 +41,12 @@ frames delivered to others), ``delivered_frames/bytes`` (frames it received), ``
 on its sender (``loss``: once per lost copy); ``malformed`` datagrams on the radio whose
 registered address sent them, and ``unauthenticated`` / ``replay`` on the claimed sender.
 ``global`` counts every datagram and each rejection reason, whoever sent it.
+
+Cost per frame is O(1) plus O(neighbours) for a broadcast: the neighbour lists are built
+once per ``state``. Due events are carried out by a single wall-clock timer (only ever
+brought forward) and after each batch of datagrams read from the socket, so in wall time a
+delivery may leave up to one batch's processing late; its emulated time, and thus every
+rate, is unaffected.
 """
 
 from __future__ import annotations
