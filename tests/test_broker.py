@@ -436,3 +436,43 @@ def test_hundred_radios_broadcast_reaches_exactly_the_neighbours():
                 assert r["dropped"]["down"] == 1 and r["forwarded_frames"] == 0
         got = {name: sorted(d[13:-16].decode() for d in b.recv(name, 0.3)) for name in ("r00", "r55")}
         assert got["r55"] == sorted(g.adj["r55"]) and got["r00"] == sorted(g.adj["r00"])
+
+
+def test_in_process_air_is_deterministic_per_seed(tmp_path):
+    """The broker object without a subprocess: same seed, same losses; the event log."""
+    import asyncio
+
+    from testbed.broker import Broker
+    from testbed.eventlog import read
+
+    async def one(seed: int, log) -> dict:
+        broker = Broker()
+        keys = {"a": os.urandom(32), "b": os.urandom(32), "c": os.urandom(32)}
+        sinks = {n: socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for n in keys}
+        try:
+            for s in sinks.values():
+                s.bind(("127.0.0.1", 0))
+            radios = {n: {"id": i, "key": k.hex(), "addr": list(sinks[n].getsockname())} for i, (n, k) in enumerate(keys.items())}
+            reply = broker.handle({"op": "config", "radios": radios, "radio": {"range": 10.0, "loss": 0.5, "bandwidth_kbps": 10_000},
+                                   "seed": seed, "time_scale": 100.0, "log": str(log)})  # fmt: skip
+            assert reply["op"] == "ready"
+            broker.handle({"op": "state", "step": 0, "positions": {"a": [0, 0], "b": [1, 0], "c": [0, 1]}, "up": {}})
+            for seq in range(1, 201):
+                broker.air.datagram(encode(Frame(Kind.HELLO, 0, BROADCAST, seq, b"h"), keys["a"]), ("127.0.0.1", 9))
+            broker.handle({"op": "run", "step": 0, "t0": 0.0, "t1": 1.0})
+            while broker.clock.running:
+                await asyncio.sleep(0.005)
+            st = broker.handle({"op": "stats"})
+            return {n: (r["delivered_frames"], r["dropped"]["loss"]) for n, r in st["radios"].items()}
+        finally:
+            broker.close()
+            for s in sinks.values():
+                s.close()
+
+    first = asyncio.run(one(5, tmp_path / "b1.jsonl"))
+    again = asyncio.run(one(5, tmp_path / "b2.jsonl"))
+    other = asyncio.run(one(6, tmp_path / "b3.jsonl"))
+    assert first == again and first != other
+    assert first["b"][0] + first["c"][0] + first["a"][1] == 400
+    events = [e["event"] for e in read(tmp_path / "b1.jsonl")]
+    assert events == ["start", "stop"]
