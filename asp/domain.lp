@@ -33,6 +33,7 @@
 %   h(has(N,T),S)            radio node N holds the picture of T  (inertial)
 %   h(taken(T),S)            the picture of T has been taken
 %   moved(U,S)               U performed a move during step S
+%   adjacent(U,L,S)          L is a neighbour of U's waypoint at step S
 % Locations are (X,Y) tuples; names are constants (or strings when they contain '-').
 % ==========================================================================================
 

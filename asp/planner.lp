@@ -13,7 +13,7 @@
 %   o(move(U,L),S)         the plan (choice)
 %   undone(S)  done(S)     some picture is / every picture is at home at step S
 %   taken_step(T,S)  received_step(T,S)  taken_by(U,T)   the predicted metrics
-% Shows: o/2 moves, h(at(U,L),S), taken_step/2, received_step/2, taken_by/2.
+% Shows (what agent.planner reads): h(at(U,L),S), taken_step/2, received_step/2, taken_by/2.
 % ==========================================================================================
 
 #defined twin/2.
@@ -44,7 +44,6 @@ taken_by(U,T) :- taken_step(T,S), h(at(U,L),S), target_at(T,L), uav(U).
 received_step(T,S) :- home(B), h(has(B,T),S), target(T), not h(has(B,T),S-1).
 
 #show.
-#show o(move(U,L),S) : o(move(U,L),S).
 #show h(at(U,L),S) : h(at(U,L),S), uav(U).
 #show taken_step/2.
 #show received_step/2.
