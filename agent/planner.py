@@ -43,7 +43,7 @@ _ENCODINGS = {
     "naive": (("naive_domain.lp", "planner.lp"), "naive"),
 }
 _SEARCH_SHARE = 0.5  # of the budget spent looking for the minimal length before falling back
-_TIDY_CONFLICTS = 20_000  # effort spent removing needless moves from a proven plan
+_TIDY_CONFLICTS = 2_000  # effort spent removing needless moves from a proven plan
 
 
 @dataclass(frozen=True)
@@ -135,21 +135,27 @@ def plan_mission(
         search_left = limit * _SEARCH_SHARE - elapsed()
         if search_left <= 0:
             break
+        started = elapsed()
         out = solver.solve(limit - elapsed(), first_model_limit_s=search_left)
         solve_s += out.solve_seconds
         if out.status == "unsat":
             stats["lengths_refuted"].append(k)
             k += 1
             continue
-        if out.has_model:
-            optimal = out.status == "optimal"
-            if optimal:
-                tidy = _tidy(solver, out, limit - elapsed())
-                ground_s, solve_s = ground_s + tidy.stats.pop("ground_seconds", 0.0), solve_s + tidy.solve_seconds
-                stats["tidy_moves"] = list(tidy.cost[2:]) if tidy is not out else None
-                out = tidy
-            return _plan(topo, strategy, out, ground_s, solve_s, optimal=optimal, stats=stats)
-        break  # unknown: the budget for the exact search is spent
+        if not out.has_model:
+            break  # unknown: the budget for the exact search is spent
+        _record_search(stats, out, started, elapsed())
+        optimal = out.status == "optimal"
+        if optimal:
+            before = solver.ground_seconds
+            tidy = _tidy(solver, out, limit - elapsed())
+            ground_s += solver.ground_seconds - before
+            if tidy is not None:
+                solve_s += tidy.solve_seconds
+                if tidy.has_model:
+                    stats["tidy_moves"] = tidy.cost[2]
+                    out = tidy
+        return _plan(topo, strategy, out, ground_s, solve_s, optimal=optimal, stats=stats)
     else:
         raise NoPlanError(f"{topo.name}: no plan brings every picture home within the horizon of {horizon} steps")
 
@@ -160,6 +166,7 @@ def plan_mission(
     logger.info("%s: no plan at length %d within %.1fs; anytime search at horizon %d", topo.name, k, limit, fallback)
     solver = _solver(topo, strategy, fallback, deterministic, hint=greedy_paths(topo))
     ground_s += solver.ground()
+    started = elapsed()
     out = solver.solve(max(limit - elapsed(), 0.0))
     solve_s += out.solve_seconds
     if not out.has_model:
@@ -167,23 +174,26 @@ def plan_mission(
             raise NoPlanError(f"{topo.name}: no plan brings every picture home within the horizon of {horizon} steps")
         raise NoPlanError(f"{topo.name}: no plan found within the time limit of {limit:g} s")
     stats["fallback_horizon"] = fallback
+    _record_search(stats, out, started, elapsed())
     return _plan(topo, strategy, out, ground_s, solve_s, optimal=out.status == "optimal", stats=stats)
 
 
-def _tidy(solver: Solver, out: Outcome, budget_s: float) -> Outcome:
+def _record_search(stats: dict[str, Any], out: Outcome, started: float, ended: float) -> None:
+    """Anytime figures of the search that produced the plan, in seconds from the call."""
+    stats["search_seconds"] = round(ended, 4)  # to the proof, or to the end of the budget
+    stats["trace"] = [(round(started + t, 4), list(c)) for t, c in out.trace]
+
+
+def _tidy(solver: Solver, out: Outcome, budget_s: float) -> Outcome | None:
     """Among plans as good as ``out``, one with fewer moves (asp/tidy.lp, same control).
 
     Bounded by conflicts, not time, so that deterministic mode stays machine-independent;
-    the result keeps the proven optimal length and staleness, whatever it finds.
+    any model keeps the proven optimal length and staleness. None: no budget left.
     """
     if budget_s <= 0:
-        return out
-    ground = solver.ground_part("tidy", out.cost[0], out.cost[1])
-    tidy = solver.solve(budget_s, conflict_limit=_TIDY_CONFLICTS)
-    if not tidy.has_model:
-        return out
-    tidy.stats["ground_seconds"] = ground
-    return tidy
+        return None
+    solver.ground_part("tidy", out.cost[0], out.cost[1])
+    return solver.solve(budget_s, conflict_limit=_TIDY_CONFLICTS)
 
 
 def bounds(topo: Topology, strategy: str = "aware") -> tuple[int, int]:
@@ -303,10 +313,7 @@ def _plan(
         t: TargetPrediction(taken[t], received[t], sorted(takers[t])[0]) for t in topo.target_positions
     }
     paths = {u: [at[u][s] for s in range(length + 1)] for u in topo.uav_names}
-    stats = {
-        **stats, **out.stats, "cost": list(out.cost), "horizon": max(max(a) for a in at.values()),
-        "trace": [(round(t, 4), list(c)) for t, c in out.trace],  # models of the last solve call
-    }
+    stats = {**stats, **out.stats, "cost": list(out.cost), "horizon": max(max(a) for a in at.values())}
     return MissionPlan(
         scenario=topo.name,
         strategy=strategy,

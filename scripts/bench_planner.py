@@ -2,13 +2,15 @@
 
     python scripts/bench_planner.py [--time-limit S] [--quick] [--json]
 
-For each scenario: grounding time, time to the proven optimum (or the best plan when the
-budget ends), for the efficient encoding (asp/domain.lp) and, side by side in the same run,
-two baselines: ``naive-domain`` (asp/naive_domain.lp: per-step all-pairs closure and
+For each scenario: grounding time (all groundings of the call), time to the first plan
+and its cost, time to the proven optimum ("proof s", or the end of the budget when the
+status is "best so far") and the total including the move-tidying step; for the efficient
+encoding (asp/domain.lp) and, side by side in the same run, two baselines: ``naive-domain`` (asp/naive_domain.lp: per-step all-pairs closure and
 distance checks, in the same search pipeline) and ``naive-all`` (the naive domain in one
 shot at the greedy plan's horizon, without the reachability bound or symmetry breaking).
-The scaling table uses generated scenarios (2-4 UAVs x 3-8 targets) and shows the anytime
-behaviour where the proof is out of reach: first and best plan, and whether it is proven.
+The scaling tables use generated scenarios (2-4 UAVs x 3-8 targets, on exp2's map and on
+a larger one) and show the anytime behaviour where the proof is out of reach: first and
+best plan, and whether it is proven.
 
 Other benchmarks (diagnosis, control-loop cycles) can add their sections with
 :func:`register_section`.
@@ -60,9 +62,10 @@ def measure(topo: Topology, variant: str, limit: float) -> Row:
         "mission_length": plan.mission_length,
         "total_staleness": plan.total_staleness,
         "ground_s": _r(plan.ground_seconds),
-        "solve_s": _r(plan.solve_seconds),
+        "first_s": trace[0][0] if trace else None,
+        "first_cost": trace[0][1][:2] if trace else None,
+        "proof_s": plan.stats.get("search_seconds"),
         "total_s": _r(time.perf_counter() - t0),
-        "first_cost": trace[0][1] if trace else None,
         "rules": int(plan.stats.get("rules", 0)),
     }
 
@@ -78,17 +81,22 @@ def _naive_all(topo: Topology, limit: float) -> Row:
     program = facts.static_facts(topo, "naive") + facts.step_facts(horizon) + facts.initial_facts(topo) + everywhere
     solver = Solver(("naive_domain.lp", "planner.lp"), sorted(program), deterministic=True)
     ground_s = solver.ground()
-    out = solver.solve(max(limit - (time.perf_counter() - t0), 0.01))
-    row: Row = {"variant": "naive-all", "ground_s": _r(ground_s), "solve_s": _r(out.solve_seconds),
-                "total_s": _r(time.perf_counter() - t0), "rules": int(out.stats.get("rules", 0))}
+    started = time.perf_counter() - t0
+    out = solver.solve(max(limit - started, 0.01))
+    ended = time.perf_counter() - t0
+    row: Row = {"variant": "naive-all", "ground_s": _r(ground_s)}
     if not out.has_model:
-        return {**row, "status": "no plan" if out.status == "unsat" else "no plan in time"}
+        return {**row, "status": "no plan" if out.status == "unsat" else "no plan in time", "total_s": _r(ended)}
     return {
         **row,
         "status": "optimal" if out.status == "optimal" else "best so far",
         "mission_length": out.cost[0],
         "total_staleness": out.cost[1],
-        "first_cost": list(out.trace[0][1]) if out.trace else None,
+        "first_s": _r(started + out.trace[0][0]),
+        "first_cost": list(out.trace[0][1]),
+        "proof_s": _r(ended),
+        "total_s": _r(ended),
+        "rules": int(out.stats.get("rules", 0)),
     }
 
 
@@ -106,13 +114,14 @@ def scenario_rows(limit: float, variants: list[str]) -> list[Row]:
     return rows
 
 
-def generated(uavs: int, targets: int, seed: int = 1) -> Topology:
-    """Exp-2's layout (relay mesh around home, 18 x 18, spacing 3) with random far targets."""
+def generated(uavs: int, targets: int, seed: int = 1, size: int = 18) -> Topology:
+    """Exp-2's layout (relay mesh around home, spacing 3) on a size x size map, random
+    targets in its far half."""
     rnd = random.Random(seed * 1000 + uavs * 10 + targets)
-    cells = [(x, y) for x in range(0, 19, 3) for y in range(0, 19, 3) if x + y >= 15]
+    cells = [(x, y) for x in range(0, size + 1, 3) for y in range(0, size + 1, 3) if x + y >= size - 3]
     return parse({
-        "name": f"gen-{uavs}u-{targets}t",
-        "map": {"width": 18, "height": 18, "spacing": 3},
+        "name": f"gen-{uavs}u-{targets}t" + ("" if size == 18 else f"-{size}"),
+        "map": {"width": size, "height": size, "spacing": 3},
         "radio": {"range": 7.0},
         "home": {"name": "base", "pos": [0, 0]},
         "relays": [{"name": "r1", "pos": [6, 0]}, {"name": "r2", "pos": [0, 6]}, {"name": "r3", "pos": [6, 6]}],
@@ -121,11 +130,11 @@ def generated(uavs: int, targets: int, seed: int = 1) -> Topology:
     })
 
 
-def scaling_rows(limit: float, variants: list[str], quick: bool) -> list[Row]:
+def scaling_rows(limit: float, variants: list[str], quick: bool, size: int = 18) -> list[Row]:
     sizes = [(2, 3), (2, 5)] if quick else [(u, t) for u in (2, 3, 4) for t in (3, 5, 8)]
     rows = []
     for u, t in sizes:
-        topo = generated(u, t)
+        topo = generated(u, t, size=size)
         for variant in variants:
             rows.append({"uavs": u, "targets": t, **measure(topo, variant, limit)})
     return rows
@@ -148,7 +157,8 @@ def _print_table(title: str, rows: list[Row]) -> None:
 
 
 _HEADERS = {"mission_length": "length", "total_staleness": "staleness", "ground_s": "ground s",
-            "solve_s": "solve s", "total_s": "total s", "first_cost": "first plan"}
+            "first_s": "first plan s", "first_cost": "first plan", "proof_s": "proof s",
+            "total_s": "total s"}
 
 
 def _cell(value: object) -> str:
@@ -170,9 +180,12 @@ def main(argv: list[str] | None = None) -> int:
     started = time.perf_counter()
     sections = [
         ("planner on topologies/ (deterministic, -t1)", scenario_rows(args.time_limit, variants)),
-        (f"scaling, generated scenarios, budget {args.time_limit:g} s",
+        (f"scaling, generated scenarios on exp2's 18 x 18 map, budget {args.time_limit:g} s",
          scaling_rows(args.time_limit, variants, args.quick)),
     ]
+    if not args.quick:
+        sections.append((f"scaling on a 24 x 24 map (81 waypoints), budget {args.time_limit:g} s",
+                         scaling_rows(args.time_limit, variants, False, size=24)))
     sections += [fn(args.time_limit) for fn in _SECTIONS]
     if args.json:
         print(json.dumps({
