@@ -168,15 +168,24 @@ def check_out(out: str | Path) -> Path:
 def _worker_init() -> None:
     """Workers leave Ctrl-C to the parent, and turn SIGTERM into KeyboardInterrupt so that
     the run's context managers tear everything down."""
+    global _worker_pid
+    _worker_pid = os.getpid()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _raise_interrupt)
 
 
 _stopping = False  # set in a worker once it was asked to stop: it starts no further run
+_worker_pid: int | None = None
 
 
 def _raise_interrupt(signum: int, frame: Any) -> None:
     global _stopping
+    if os.getpid() != _worker_pid:
+        # A process forked from the worker without exec (pyroute2 does so to enter a
+        # namespace) inherits this handler: there SIGTERM must keep its default meaning.
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        os.kill(os.getpid(), signal.SIGTERM)
+        return
     if not _stopping:
         _stopping = True
         raise KeyboardInterrupt

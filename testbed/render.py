@@ -382,12 +382,16 @@ def _save_png(fig: Figure, out: Path, dpi: int) -> None:
 
 def _step_figure(run: Run, sc: Scene) -> Figure:
     m = run.topo.map
-    aspect = (m.height + 2) / (m.width + 2)
+    pad = max(m.spacing, 1) * 0.8
+    aspect = (m.height + 2 * pad) / (m.width + 2 * pad)
     w = 7.5
-    h = min(max(w * aspect, 4.0), 12.0) + 1.3
+    axes_w = 0.86 * w
+    axes_h = min(max(axes_w * aspect, 2.5), 11.0)
+    top_in, bottom_in = 0.45, 1.15  # title; legend and tick labels
+    h = axes_h + top_in + bottom_in
     fig = Figure(figsize=(w, h))
     FigureCanvasAgg(fig)
-    ax = fig.add_axes((0.08, 1.25 / h, 0.88, 1 - 1.7 / h))
+    ax = fig.add_axes((0.09, bottom_in / h, 0.86, axes_h / h))
     _draw(ax, sc, run, compact=False)
     _legend(fig, 8)
     return fig
