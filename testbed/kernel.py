@@ -92,12 +92,24 @@ def _errno(err: BaseException) -> int | None:
 
 
 def _ipr(namespace: str | None):
-    """An IPRoute socket inside ``namespace`` (None: this process's), never creating one."""
-    from pyroute2 import IPRoute
+    """An IPRoute socket inside ``namespace`` (None: this process's), never creating one.
+
+    The socket is opened after entering the namespace with this thread only (setns), and
+    the thread steps back at once: a netlink socket stays bound to the namespace it was
+    created in. This avoids pyroute2's forked netns proxy, which we saw hang forever on a
+    loaded machine, and costs a few milliseconds instead of a fork.
+    """
+    from pyroute2 import IPRoute, netns
 
     if namespace is None:
         return IPRoute()
-    return IPRoute(netns=namespace, flags=0)  # flags=0: do not create a missing namespace
+    if not namespace_exists(namespace):
+        raise KernelError(f"open netlink in {namespace}", "no such namespace")
+    netns.pushns(namespace)
+    try:
+        return IPRoute()
+    finally:
+        netns.popns()
 
 
 # -- availability ------------------------------------------------------------------------

@@ -51,7 +51,7 @@ class AgentService:
             step=step,
             pos=node.pos,
             reachable=reachable,
-            uav_positions={n: tuple(p) for n, p in heard.items() if n in uavs and n != node.name},
+            uav_positions={n: (round(p[0]), round(p[1])) for n, p in heard.items() if n in uavs and n != node.name},
             own_pictures=self.pictures(),
             home_received=self.home_received() if node.topo.home.name in reachable else None,
         )
