@@ -21,7 +21,10 @@ from agent.facts import program
 
 logger = logging.getLogger(__name__)
 
-DEFAULT_THREADS = 2  # this project's machines have two cores
+# Threads when the caller does not ask for determinism. Two threads (a portfolio) measured
+# slower than one on this two-core machine with the emulator's processes beside it
+# (exp3: 1.5 s against 0.7 s to the proof), so one it is -- which also keeps runs repeatable.
+DEFAULT_THREADS = 1
 
 
 @dataclass(frozen=True)
