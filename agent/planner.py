@@ -153,7 +153,6 @@ def plan_mission(
             if tidy is not None:
                 solve_s += tidy.solve_seconds
                 if tidy.has_model:
-                    stats["tidy_moves"] = tidy.cost[2]
                     out = tidy
         return _plan(topo, strategy, out, ground_s, solve_s, optimal=optimal, stats=stats)
     else:
@@ -192,7 +191,12 @@ def _tidy(solver: Solver, out: Outcome, budget_s: float) -> Outcome | None:
     """
     if budget_s <= 0:
         return None
-    solver.ground_part("tidy", out.cost[0], out.cost[1])
+    # From the model, not from out.cost: clingo leaves out priority levels with no atoms.
+    taken, received = {}, {}
+    for sym in out.symbols:
+        if sym.name in ("taken_step", "received_step"):
+            (taken if sym.name == "taken_step" else received)[sym.arguments[0]] = sym.arguments[1].number
+    solver.ground_part("tidy", max(received.values()), sum(received[t] - taken[t] for t in received))
     return solver.solve(budget_s, conflict_limit=_TIDY_CONFLICTS)
 
 
@@ -313,7 +317,8 @@ def _plan(
         t: TargetPrediction(taken[t], received[t], sorted(takers[t])[0]) for t in topo.target_positions
     }
     paths = {u: [at[u][s] for s in range(length + 1)] for u in topo.uav_names}
-    stats = {**stats, **out.stats, "cost": list(out.cost), "horizon": max(max(a) for a in at.values())}
+    stats = {**stats, **out.stats, "cost": list(out.cost), "horizon": max(max(a) for a in at.values()),
+             "moves": sum(a != b for path in paths.values() for a, b in zip(path, path[1:]))}
     return MissionPlan(
         scenario=topo.name,
         strategy=strategy,
