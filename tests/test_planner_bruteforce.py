@@ -75,3 +75,13 @@ def test_planner_equals_brute_force(name, strategy):
     assert (seen["mission_length"], seen["total_staleness"]) == expected
     assert {t: p.taken_step for t, p in plan.targets.items()} == seen["taken"]
     assert {t: p.received_step for t, p in plan.targets.items()} == seen["received"]
+
+
+def test_three_interchangeable_uavs():
+    """Symmetry breaking between twins keeps an optimum (three UAVs share one start)."""
+    topo = _topo("three-twins", 3, 1, 1.0, [], [("u1", None), ("u2", None), ("u3", None)],
+                 [("t1", (3, 1)), ("t2", (2, 0)), ("t3", (0, 1))])
+    topo = topo.model_copy(update={"planner": topo.planner.model_copy(update={"horizon": 6})})
+    plan = plan_mission(topo, "aware", deterministic=True)
+    assert plan.optimal
+    assert (plan.mission_length, plan.total_staleness) == optimum(topo, "aware", 6)
