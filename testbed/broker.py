@@ -3,7 +3,8 @@
 Run as ``python -m testbed.broker --control-fd N`` (the harness passes one end of a
 socketpair; see :mod:`testbed.control`). It does no routing: it models the shared medium.
 
-Control ops (``docs/architecture.md``); only ``config``, ``register`` and ``stats`` are answered:
+Control ops (``docs/architecture.md``); only ``config``, ``register``, ``stats`` and ``sync``
+are answered (``sync``: once the current data phase has run to its end, the lockstep barrier):
 
 * ``config``: ``radios`` ``{name: {id, key (hex), addr | null}}``, the radio parameters
   (``range``, ``bandwidth_kbps``, ``delay_ms``, ``loss``, ``loss_edge``, ``queue_kb``, either
@@ -526,6 +527,11 @@ async def serve(control: AsyncControl) -> None:
                 continue
             if not isinstance(msg, dict):
                 print(f"broker: control message is not an object: {msg!r:.80}", file=sys.stderr)
+                continue
+            if msg.get("op") == "sync" and broker.clock is not None:
+                # Lockstep barrier: answer once this data phase has run to its end.
+                await broker.clock.sleep_until(broker.clock.end)
+                await control.send({"op": "synced", "t": broker.clock.now()})
                 continue
             try:
                 reply = broker.handle(msg)

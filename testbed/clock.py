@@ -22,7 +22,7 @@ from testbed.topology import Pos
 
 logger = logging.getLogger(__name__)
 
-PHASE_MARGIN_S = 0.03  # wall seconds past a data phase's end before reading the nodes
+SYNC_TIMEOUT_S = 60.0  # a child that cannot finish a data phase in this long is broken
 
 
 @dataclass
@@ -56,6 +56,7 @@ def run_mission(
     paths: dict[str, list[Pos]] | None = None,
     on_step: Progress | None = None,
     plan_timeout_s: float | None = None,
+    plan: dict[str, Any] | None = None,
 ) -> MissionOutcome:
     """Run the mission to completion or ``max_steps``; never raises for a mere mission failure."""
     topo = h.topo
@@ -69,6 +70,7 @@ def run_mission(
     targets = {t.name for t in topo.targets}
     home = topo.home.name
     t = 0.0
+    out.plan = plan
     try:
         if h.agents:
             timeout = plan_timeout_s if plan_timeout_s is not None else topo.planner.time_limit_s + 60
@@ -83,10 +85,12 @@ def run_mission(
             t_end = t + step_s
             for name in ["broker", *_live(h, up)]:
                 h.send(name, {"op": "run", "step": step, "t0": t, "t1": t_end})
-            time.sleep(step_s / scale + PHASE_MARGIN_S)
+            time.sleep(step_s / scale)
             t = t_end
             if not h.alive("broker"):
                 raise RunError("the broker died during the data phase; logs and partial results are kept")
+            if not realtime:
+                _barrier(h, up)
             home_report = h.request(home, {"op": "report"}, 30.0) if up.get(home) and h.alive(home) else {}
             for target, info in home_report.get("received", {}).items():
                 out.received.setdefault(target, info)
@@ -115,6 +119,19 @@ def run_mission(
         out.wall_seconds = time.monotonic() - started
         log.close()
     return out
+
+
+def _barrier(h: Harness, up: dict[str, bool]) -> None:
+    """Wait until the broker and every node have run the whole data phase (lockstep).
+
+    A process that a loaded machine starved of CPU finishes its phase late; reading its
+    observations early would make results depend on machine speed.
+    """
+    names = ["broker", *_live(h, up)]
+    for name in names:
+        h.send(name, {"op": "sync"})
+    for name in names:
+        h.expect(name, "synced", SYNC_TIMEOUT_S)
 
 
 def _live(h: Harness, up: dict[str, bool]) -> list[str]:

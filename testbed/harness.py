@@ -10,7 +10,6 @@ channel. It records every resource in the run's registry *before* creating it, s
 from __future__ import annotations
 
 import logging
-import os
 import secrets
 import shutil
 import signal
@@ -27,6 +26,7 @@ from testbed import kernel, resources, rundir
 from testbed.control import ControlClosed, SyncControl
 from testbed.errors import InputError, RunError
 from testbed.topology import Topology
+from testbed.zygote import ForkedProcess, Zygote
 
 logger = logging.getLogger(__name__)
 
@@ -40,7 +40,7 @@ class Child:
     """A broker or node process and its control channel."""
 
     name: str
-    proc: subprocess.Popen
+    proc: ForkedProcess
     control: SyncControl
     stderr_path: Path
 
@@ -63,6 +63,7 @@ class Harness:
     _stack: ExitStack = field(init=False, default_factory=ExitStack)
     network: Any = field(init=False, default=None)
     registry: Any = field(init=False, default=None)
+    zygote: Any = field(init=False, default=None)
 
     # -- set-up --------------------------------------------------------------------------
     def __enter__(self) -> "Harness":
@@ -78,6 +79,7 @@ class Harness:
                 self.network = self._stack.enter_context(
                     kernel.RunNetwork(self.run_id, list(self.topo.radios), self.registry)
                 )
+            self._start_zygote()
             self._stack.callback(self._stop_children)
             self._start_broker()
             self._start_nodes()
@@ -100,34 +102,45 @@ class Harness:
             self.isolation_used = self.isolation
             self.isolation_reason = "requested"
 
+    def _start_zygote(self) -> None:
+        """The process that preloads the node code once and forks every child of the run."""
+        parent_sock, child_sock = socket.socketpair()
+        argv = [sys.executable, "-m", "testbed.zygote", "--control-fd", str(child_sock.fileno())]
+        with open(self.out / "nodes" / "zygote.stderr", "wb") as err:
+            try:
+                proc = subprocess.Popen(argv, pass_fds=(child_sock.fileno(),), stdin=subprocess.DEVNULL,
+                                        stdout=subprocess.DEVNULL, stderr=err)
+            finally:
+                child_sock.close()
+        self.registry.add_pid(proc.pid, "zygote")
+        self.zygote = Zygote(proc, parent_sock)
+
+        def stop() -> None:
+            self.zygote.close()  # the zygote exits when its control channel closes
+            try:
+                proc.wait(STOP_TIMEOUT_S)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+            self.registry.remove_pid(proc.pid)
+
+        self._stack.callback(stop)
+
     def _spawn(self, name: str, module: str, namespace: str | None) -> Child:
         parent_sock, child_sock = socket.socketpair()
         stderr_path = self.out / "nodes" / f"{name}.stderr"
-        argv = [sys.executable, "-m", module, "--control-fd", str(child_sock.fileno())]
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-        with open(stderr_path, "wb") as err:
-            try:
-                if namespace is not None:
-                    proc = self.network.spawn(
-                        namespace, argv, pass_fds=(child_sock.fileno(),), stdout=subprocess.DEVNULL, stderr=err, env=env
-                    )
-                else:
-                    proc = subprocess.Popen(
-                        argv,
-                        pass_fds=(child_sock.fileno(),),
-                        stdin=subprocess.DEVNULL,
-                        stdout=subprocess.DEVNULL,
-                        stderr=err,
-                        env=env,
-                    )
-            finally:
-                child_sock.close()
+        try:
+            proc = self.zygote.spawn(name, module, namespace, child_sock, str(stderr_path))
+        except OSError as err:
+            raise RunError(f"cannot start {name}: {err}") from None
+        finally:
+            child_sock.close()
         self.registry.add_pid(proc.pid, name)
         return Child(name, proc, SyncControl(parent_sock, name), stderr_path)
 
     def _start_broker(self) -> None:
         netns = self.isolation_used == "netns"
-        self.broker = self._spawn("broker", "testbed.broker", self.network.air_namespace if netns else None)
+        self.broker = self._spawn("broker", "broker", self.network.air_namespace if netns else None)
         radio = self.topo.radio
         config = {
             "op": "config",
@@ -158,7 +171,7 @@ class Harness:
         children = {}
         for name in self.topo.radios:
             ns = self.network.namespace(name) if netns else None
-            children[name] = self._spawn(name, "testbed.node", ns)
+            children[name] = self._spawn(name, "node", ns)
         self.nodes = children
         for name, child in children.items():
             broker = [self.network.air_addr(name), BROKER_PORT] if netns else list(self.broker_addr)
@@ -211,6 +224,15 @@ class Harness:
         child = self.broker if name == "broker" else self.nodes[name]
         assert child is not None
         return self._request(child, message, timeout)
+
+    def expect(self, name: str, op: str, timeout: float) -> dict[str, Any]:
+        """The next answer of ``name``, which must be ``op``."""
+        child = self.broker if name == "broker" else self.nodes[name]
+        assert child is not None
+        reply = self._recv(child, timeout)
+        if reply.get("op") != op:
+            raise RunError(f"{name}: expected {op}, got {reply.get('op')!r}")
+        return reply
 
     def request_reply(self, name: str, timeout: float) -> dict[str, Any]:
         """The next answer of an agent; TimeoutError when it has not answered in time."""

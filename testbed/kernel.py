@@ -379,6 +379,22 @@ def spawn(
         os.close(fd)
 
 
+def enter_namespace(namespace: str) -> None:
+    """Move this (single-threaded, freshly forked) process into ``namespace`` for good."""
+    from pyroute2 import netns
+
+    try:
+        fd = os.open(os.path.join(NETNS_DIR, namespace), os.O_RDONLY | os.O_CLOEXEC)
+    except OSError as err:
+        raise KernelError(f"open namespace {namespace}", _reason(err)) from None
+    try:
+        netns.setns(fd, flags=0)
+    except Exception as err:
+        raise KernelError(f"enter namespace {namespace}", _reason(err)) from None
+    finally:
+        os.close(fd)
+
+
 def stop_processes(procs: Sequence[subprocess.Popen], timeout: float = STOP_TIMEOUT_S) -> None:
     """SIGTERM every running process, SIGKILL those still alive after ``timeout``; reap all."""
     for proc in procs:

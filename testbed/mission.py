@@ -57,6 +57,7 @@ def run(
         raise InputError(f"--isolation {isolation!r}: expected one of {', '.join(ISOLATIONS)}")
     topo = topology.load(topology_file)
     paths = load_paths(paths_file, topo) if paths_file is not None else None
+    given_plan = _plan_of(paths_file) if paths_file is not None else None
     out = Path(out) if out is not None else rundir.default_dir(topo.name, strategy)
     started = time.time()
     outcome: MissionOutcome | None = None
@@ -66,7 +67,7 @@ def run(
         if on_start is not None:
             on_start(h)
         try:
-            outcome = run_mission(h, paths, on_step)
+            outcome = run_mission(h, paths, on_step, plan=given_plan)
         except RunError as err:
             error = str(err)
         finally:
@@ -77,6 +78,12 @@ def run(
     if error is not None:
         raise RunError(f"{error} (partial results in {out / 'results.json'})")
     return results
+
+
+def _plan_of(paths_file: str | Path) -> dict[str, Any] | None:
+    """The plan a paths file came from, when it is a whole ``testbed plan --json`` output."""
+    data = rundir.read_json(paths_file, "paths file")
+    return data if isinstance(data, dict) and "mission_length" in data and "targets" in data else None
 
 
 def _results(

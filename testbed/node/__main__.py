@@ -38,21 +38,26 @@ async def _main(fd: int) -> int:
     return 0
 
 
+def run_node(fd: int) -> int:
+    """Serve as a node on the control socket ``fd`` (also called by the zygote after fork)."""
+    logging.basicConfig(level=logging.WARNING, stream=sys.stderr, format="%(name)s: %(message)s")
+    profile_dir = os.environ.get("TESTBED_PROFILE_DIR")  # developers: cProfile every node
+    if not profile_dir:
+        return asyncio.run(_main(fd))
+    import cProfile
+
+    with cProfile.Profile() as prof:
+        status = asyncio.run(_main(fd))
+    prof.dump_stats(os.path.join(profile_dir, f"node-{os.getpid()}.prof"))
+    return status
+
+
 def main() -> int:
     die_with_parent()
     parser = argparse.ArgumentParser(prog="testbed.node")
     parser.add_argument("--control-fd", type=int, required=True)
     args = parser.parse_args()
-    logging.basicConfig(level=logging.WARNING, stream=sys.stderr, format="%(name)s: %(message)s")
-    profile_dir = os.environ.get("TESTBED_PROFILE_DIR")  # developers: cProfile every node
-    if not profile_dir:
-        return asyncio.run(_main(args.control_fd))
-    import cProfile
-
-    with cProfile.Profile() as prof:
-        status = asyncio.run(_main(args.control_fd))
-    prof.dump_stats(os.path.join(profile_dir, f"node-{os.getpid()}.prof"))
-    return status
+    return run_node(args.control_fd)
 
 
 if __name__ == "__main__":

@@ -248,6 +248,9 @@ class Node:
         if op == "run":
             self.clock.run(float(msg["t0"]), float(msg["t1"]))
             return None
+        if op == "sync":  # lockstep barrier: the whole data phase has run here
+            await self.clock.sleep_until(self.clock.end)
+            return {"op": "synced", "t": self.clock.now()}
         if op == "observe":
             for s in self.services:
                 if hasattr(s, "decide"):
