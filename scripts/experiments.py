@@ -52,6 +52,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"experiments: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
+        if (out / "results.json").is_file():  # the runs that finished, the others marked interrupted
+            print(markdown(batch.read_results(out / "results.json")))
         print("experiments: interrupted", file=sys.stderr)
         return 130
     print(markdown(result.rows))

@@ -202,6 +202,8 @@ def execute(spec: RunSpec, runner: Runner) -> dict[str, Any]:
         results = runner(spec.topology_file, spec.strategy, spec.isolation, spec.run_dir)
     except RunError as err:
         error = str(err)
+    except KeyboardInterrupt:  # this worker was told to stop (SIGTERM): the run has torn down
+        error = "interrupted during the run"
     except TestbedError as err:  # bad input found only once running: still one failed row
         error = f"{err.__class__.__name__}: {err}"
     except Exception as err:  # a bug in one run must not lose the whole batch
