@@ -22,9 +22,11 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
+
+import clingo
 
 from agent import facts
 from agent.errors import NoPlanError
@@ -187,17 +189,31 @@ def _tidy(solver: Solver, out: Outcome, budget_s: float) -> Outcome | None:
     """Among plans as good as ``out``, one with fewer moves (asp/tidy.lp, same control).
 
     Bounded by conflicts, not time, so that deterministic mode stays machine-independent;
-    any model keeps the proven optimal length and staleness. None: no budget left.
+    any model keeps the proven optimal length and staleness (checked). None: nothing better.
     """
     if budget_s <= 0:
         return None
-    # From the model, not from out.cost: clingo leaves out priority levels with no atoms.
-    taken, received = {}, {}
-    for sym in out.symbols:
+    metrics = _metrics(out.symbols)
+    solver.ground_part("tidy", *metrics)
+    tidy = solver.solve(budget_s, conflict_limit=_TIDY_CONFLICTS)
+    if tidy.has_model and _metrics(tidy.symbols) != metrics:
+        logger.warning("tidy step changed the metrics (%s -> %s); keeping the proven plan", metrics,
+                       _metrics(tidy.symbols))
+        return None
+    return tidy
+
+
+def _metrics(symbols: Iterable[clingo.Symbol]) -> tuple[int, int]:
+    """(mission length, total staleness) of a shown model, from its taken/received steps.
+
+    From the model, not from the cost vector: clingo leaves out priority levels with no atoms.
+    """
+    taken: dict[clingo.Symbol, int] = {}
+    received: dict[clingo.Symbol, int] = {}
+    for sym in symbols:
         if sym.name in ("taken_step", "received_step"):
             (taken if sym.name == "taken_step" else received)[sym.arguments[0]] = sym.arguments[1].number
-    solver.ground_part("tidy", max(received.values()), sum(received[t] - taken[t] for t in received))
-    return solver.solve(budget_s, conflict_limit=_TIDY_CONFLICTS)
+    return max(received.values()), sum(received[t] - taken[t] for t in received)
 
 
 def bounds(topo: Topology, strategy: str = "aware") -> tuple[int, int]:
@@ -266,8 +282,9 @@ def _solver(
     # The plan never reads in_contact (pictures spread along links): do not ground it.
     program = [f for f in facts.mission_facts(topo, horizon, network) if not f.startswith("contact_source(")]
     program += symmetry_facts(topo)
+    encodings = (*encodings, "tidy.lp")
     if hint is None:
-        return Solver((*encodings, "tidy.lp"), sorted(program), deterministic=deterministic)
+        return Solver(encodings, sorted(program), deterministic=deterministic)
     program += [
         f"hint({facts.term(u)},{facts.loc(b)},{s})"
         for u, path in hint.items()
