@@ -10,6 +10,7 @@ and an agent that has not answered within one step's wall time hovers.
 from __future__ import annotations
 
 import logging
+import subprocess
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
@@ -23,6 +24,7 @@ from testbed.topology import Pos
 logger = logging.getLogger(__name__)
 
 SYNC_TIMEOUT_S = 60.0  # a child that cannot finish a data phase in this long is broken
+DEATH_GRACE_S = 2.0  # after its control channel closed, how long a killed node may take to be gone
 
 
 @dataclass
@@ -57,10 +59,17 @@ def run_mission(
     on_step: Progress | None = None,
     plan_timeout_s: float | None = None,
     plan: dict[str, Any] | None = None,
+    outcome: MissionOutcome | None = None,
 ) -> MissionOutcome:
-    """Run the mission to completion or ``max_steps``; never raises for a mere mission failure."""
+    """Run the mission to completion or ``max_steps``; never raises for a mere mission failure.
+
+    A node process that dies at any moment is that radio failing (``crashed``), and the
+    mission goes on; only the broker dying, or a child that is alive but broken, raises
+    :class:`RunError`. ``outcome``, when given, is filled in place, so that a caller still
+    has the steps run so far after a RunError (partial results).
+    """
     topo = h.topo
-    out = MissionOutcome()
+    out = outcome if outcome is not None else MissionOutcome()
     started = time.monotonic()
     log = EventLog(h.out / "nodes" / "clock.jsonl", "clock")
     faults = FaultState(topo)
@@ -81,17 +90,20 @@ def run_mission(
             for f in applied:
                 log.emit("fault", t=t, step=step, **f)
             up = _effective_up(h, faults.up, out)
-            _broadcast_state(h, step, positions, up)
+            _broadcast_state(h, step, positions, up, out)
             t_end = t + step_s
-            for name in ["broker", *_live(h, up)]:
-                h.send(name, {"op": "run", "step": step, "t0": t, "t1": t_end})
+            h.send("broker", {"op": "run", "step": step, "t0": t, "t1": t_end})
+            for name in _live(h, up):
+                _tolerant(h, name, out, lambda n=name: h.send(n, {"op": "run", "step": step, "t0": t, "t1": t_end}))
             time.sleep(step_s / scale)
             t = t_end
             if not h.alive("broker"):
-                raise RunError("the broker died during the data phase; logs and partial results are kept")
+                raise RunError(f"the broker died (noticed at step {step}); logs and partial results are kept")
             if not realtime:
-                _barrier(h, up)
-            home_report = h.request(home, {"op": "report"}, 30.0) if up.get(home) and h.alive(home) else {}
+                _barrier(h, up, out)
+            home_report: dict[str, Any] = {}
+            if up.get(home) and h.alive(home):
+                home_report = _tolerant(h, home, out, lambda: h.request(home, {"op": "report"}, 30.0)) or {}
             for target, info in home_report.get("received", {}).items():
                 out.received.setdefault(target, info)
             moves, t = _decide(h, step, positions, faults, paths, up, t, realtime, out)
@@ -111,27 +123,64 @@ def run_mission(
                 out.completed_step = step
                 break
             positions = _advance(faults, positions, moves)
-        for name in ["broker", *h.nodes]:
+        out.broker_stats = h.request("broker", {"op": "stats"}, 30.0)
+        for name in h.nodes:
             if h.alive(name):
-                out.reports[name] = h.request(name, {"op": "stats" if name == "broker" else "report"}, 30.0)
-        out.broker_stats = out.reports.pop("broker", {})
+                report = _tolerant(h, name, out, lambda n=name: h.request(n, {"op": "report"}, 30.0))
+                if report is not None:
+                    out.reports[name] = report
+    except RunError as err:
+        broker = h.broker
+        if broker is not None and not str(err).startswith("the broker died") and _died(broker.proc):
+            # however its death showed (a closed channel, a missing answer): one clear message
+            raise RunError(f"the broker died (noticed at step {len(out.steps)}); logs and partial results are kept") from None
+        raise
     finally:
         out.wall_seconds = time.monotonic() - started
         log.close()
     return out
 
 
-def _barrier(h: Harness, up: dict[str, bool]) -> None:
+def _barrier(h: Harness, up: dict[str, bool], out: MissionOutcome) -> None:
     """Wait until the broker and every node have run the whole data phase (lockstep).
 
     A process that a loaded machine starved of CPU finishes its phase late; reading its
     observations early would make results depend on machine speed.
     """
-    names = ["broker", *_live(h, up)]
+    h.send("broker", {"op": "sync"})
+    names = [n for n in _live(h, up) if _tolerant(h, n, out, lambda n=n: h.send(n, {"op": "sync"}) or True)]
+    h.expect("broker", "synced", SYNC_TIMEOUT_S)
     for name in names:
-        h.send(name, {"op": "sync"})
-    for name in names:
-        h.expect(name, "synced", SYNC_TIMEOUT_S)
+        _tolerant(h, name, out, lambda n=name: h.expect(n, "synced", SYNC_TIMEOUT_S))
+
+
+def _died(proc: Any) -> bool:
+    try:
+        proc.wait(DEATH_GRACE_S)
+    except subprocess.TimeoutExpired:
+        return False
+    return True
+
+
+def _tolerant(h: Harness, name: str, out: MissionOutcome, call: Callable[[], Any]) -> Any:
+    """``call()`` talks to node ``name``; if the node died meanwhile, it crashed: None.
+
+    A node killed between the liveness check and the message (kill -9 at any moment) closes
+    its control channel; that is the radio failing, not the run. A node whose channel broke
+    while its process lives on is broken: the RunError stands.
+    """
+    try:
+        return call()
+    except RunError:
+        child = h.nodes.get(name)
+        if child is None:
+            raise
+        if not _died(child.proc):
+            raise
+        if name not in out.crashed:
+            out.crashed.append(name)
+        logger.warning("%s died during step; it is a failed radio from now on", name)
+        return None
 
 
 def _live(h: Harness, up: dict[str, bool]) -> list[str]:
@@ -149,14 +198,14 @@ def _effective_up(h: Harness, up: dict[str, bool], out: MissionOutcome) -> dict[
     return effective
 
 
-def _broadcast_state(h: Harness, step: int, positions: dict[str, Pos], up: dict[str, bool]) -> None:
+def _broadcast_state(h: Harness, step: int, positions: dict[str, Pos], up: dict[str, bool], out: MissionOutcome) -> None:
     all_positions = {**{k: list(v) for k, v in h.topo.fixed_positions.items()}, **{k: list(v) for k, v in positions.items()}}
     h.send("broker", {"op": "state", "step": step, "positions": all_positions, "up": up})
     for name in _live(h, up):
         msg: dict[str, Any] = {"op": "state", "step": step, "up": up[name]}
         if name in positions:
             msg["pos"] = list(positions[name])
-        h.send(name, msg)
+        _tolerant(h, name, out, lambda n=name, m=msg: h.send(n, m))
 
 
 def _decide(
@@ -182,19 +231,22 @@ def _decide(
     started = time.monotonic()
     if realtime:
         # The air keeps running while the agents reason: one step's worth of emulated time.
-        for name in ["broker", *_live(h, up)]:
-            h.send(name, {"op": "run", "step": step, "t0": t, "t1": t + step_s})
-    for uav in asked:
-        h.send(uav, {"op": "observe", "step": step})
+        h.send("broker", {"op": "run", "step": step, "t0": t, "t1": t + step_s})
+        for name in _live(h, up):
+            _tolerant(h, name, out, lambda n=name: h.send(n, {"op": "run", "step": step, "t0": t, "t1": t + step_s}))
+    asked = [u for u in asked if _tolerant(h, u, out, lambda u=u: h.send(u, {"op": "observe", "step": step}) or True)]
     deadline = step_s / scale if realtime else h.topo.planner.time_limit_s + 60
     for uav in asked:
         remaining = max(0.05, deadline - (time.monotonic() - started))
         try:
-            reply = h.request_reply(uav, remaining)
+            reply = _tolerant(h, uav, out, lambda u=uav: h.request_reply(u, remaining))
         except TimeoutError:
             moves[uav] = None  # late: it hovers (realtime) ...
             if not realtime:
                 raise RunError(f"{uav} did not choose an action within {deadline:.0f} s") from None
+            continue
+        if reply is None:  # it died while reasoning: a crashed UAV stays where it is
+            moves[uav] = None
             continue
         move = reply.get("move")
         moves[uav] = (int(move[0]), int(move[1])) if move is not None else None

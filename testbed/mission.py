@@ -7,7 +7,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
-from testbed import rundir, topology
+from testbed import geometry, rundir, topology
 from testbed.clock import MissionOutcome, StepRecord, run_mission
 from testbed.errors import InputError, RunError
 from testbed.harness import Harness
@@ -38,7 +38,19 @@ def load_paths(path: str | Path, topo: topology.Topology) -> dict[str, list[tupl
         paths[uav] = [(p[0], p[1]) for p in points]
         if paths[uav] and paths[uav][0] != tuple(topo.uav_starts[uav]):
             raise InputError(f"{path}: paths.{uav}[0]: {list(paths[uav][0])} is not its start {list(topo.uav_starts[uav])}")
+        _check_moves(path, uav, paths[uav], topo)
     return paths
+
+
+def _check_moves(path: str | Path, uav: str, points: list[tuple[int, int]], topo: topology.Topology) -> None:
+    """Every point a waypoint of the map, every step a move to a neighbour (or a hover)."""
+    free = set(geometry.waypoints(topo.map))
+    nxt = geometry.neighbours(topo.map)
+    for i, p in enumerate(points):
+        if p not in free:
+            raise InputError(f"{path}: paths.{uav}[{i}]: {list(p)} is not a free waypoint of the map")
+        if i and p != points[i - 1] and p not in nxt.get(points[i - 1], ()):
+            raise InputError(f"{path}: paths.{uav}[{i}]: {list(points[i - 1])} -> {list(p)} is not one move")
 
 
 def run(
@@ -60,14 +72,14 @@ def run(
     given_plan = _plan_of(paths_file) if paths_file is not None else None
     out = Path(out) if out is not None else rundir.default_dir(topo.name, strategy)
     started = time.time()
-    outcome: MissionOutcome | None = None
+    outcome = MissionOutcome()  # filled in place by run_mission: partial results survive a RunError
     error: str | None = None
     harness = Harness(topo, Path(topology_file), out, strategy, isolation, agents=paths is None)
     with harness as h:
         if on_start is not None:
             on_start(h)
         try:
-            outcome = run_mission(h, paths, on_step, plan=given_plan)
+            run_mission(h, paths, on_step, plan=given_plan, outcome=outcome)
         except RunError as err:
             error = str(err)
         finally:
