@@ -54,5 +54,7 @@ def events(run_dir: Path, node: str, name: str) -> list[dict[str, Any]]:
         return [e for e in map(json.loads, fh) if e["event"] == name]
 
 
-def tb_namespaces() -> set[str]:
-    return {n for n in kernel.list_namespaces() if n.startswith("tb-")}
+def namespaces_left(run_dir: Path) -> set[str]:
+    """This run's namespaces that still exist (other runs on the machine are not our business)."""
+    run_id = json.loads((run_dir / "resources.json").read_text())["run_id"]
+    return {n for n in kernel.list_namespaces() if n.startswith(f"tb-{run_id}-")}

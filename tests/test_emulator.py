@@ -11,7 +11,7 @@ import pytest
 from testbed import mission
 from testbed.errors import InputError
 
-from emulator_helpers import events, netns_or_skip, tb_namespaces, write_paths, write_topology
+from emulator_helpers import events, netns_or_skip, namespaces_left, write_paths, write_topology
 
 pytestmark = pytest.mark.slow
 
@@ -28,7 +28,6 @@ def _run(tmp_path, isolation, topo_overrides=None, paths=None):
 def test_chain_routes_through_the_middle_and_delivers_the_picture(tmp_path, isolation):
     if isolation == "netns":
         netns_or_skip()
-    before = tb_namespaces()
     results, out = _run(tmp_path, isolation)
     assert results["isolation"] == isolation
     # base and u1 are 8 apart with range 4.5: only through r1.
@@ -42,7 +41,7 @@ def test_chain_routes_through_the_middle_and_delivers_the_picture(tmp_path, isol
     picture = (out / t1["file"]).read_bytes()
     assert picture.startswith(b"\x89PNG") and 12_000 < len(picture) < 20_000
     assert results["broker"]["radios"]["r1"]["tx_frames"] > 0
-    assert tb_namespaces() == before  # teardown removed every namespace it created
+    assert namespaces_left(out) == set()  # teardown removed every namespace it created
 
 
 def test_out_of_range_nodes_hear_nothing(tmp_path):

@@ -1,0 +1,69 @@
+"""Whole missions in the emulator: agents in the UAV nodes, the plan distributed over the air.
+
+These are the end-to-end checks of issue 5: a fault-free mission executes exactly what the
+planner predicted (the emulator and the ASP model agree), and lockstep results do not
+depend on the isolation mode or on the repetition.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from agent.planner import plan_mission
+from testbed import mission, topology
+
+from emulator_helpers import events, netns_or_skip, namespaces_left
+
+pytestmark = pytest.mark.slow
+TOPOLOGIES = Path(__file__).resolve().parent.parent / "topologies"
+
+
+def _metrics(results: dict) -> dict:
+    return {
+        "failed": results["failed"],
+        "mission_length": results["mission_length"],
+        "total_staleness": results["total_staleness"],
+        "targets": {t: (r["taken_step"], r["received_step"], r["taken_by"]) for t, r in results["targets"].items()},
+    }
+
+
+def test_exp1_with_agents_in_namespaces_executes_its_plan(tmp_path):
+    netns_or_skip()
+    results = mission.run(TOPOLOGIES / "exp1-static-mule.yaml", "aware", "netns", tmp_path / "run")
+    assert results["isolation"] == "netns"
+    assert not results["failed"], results.get("error")
+    assert results["total_staleness"] == 0  # the parked UAV bridges: every picture home at once
+    assert results["mission_length"] == results["planned_mission_length"]
+    assert results["total_staleness"] == results["planned_total_staleness"]
+    for name, row in results["targets"].items():
+        planned = results["planned_targets"][name]
+        assert (row["taken_step"], row["received_step"]) == (planned["taken_step"], planned["received_step"])
+        png = (tmp_path / "run" / row["file"]).read_bytes()
+        assert png.startswith(b"\x89PNG")
+    # Every UAV received the plan over the air and ran its control loop.
+    for uav in ("u1", "u2"):
+        assert events(tmp_path / "run", uav, "plan_received")
+        assert len(events(tmp_path / "run", uav, "action")) == results["steps_run"]
+    assert namespaces_left(tmp_path / "run") == set()
+
+
+def test_lockstep_results_equal_across_isolation_and_repeats(tmp_path):
+    netns_or_skip()
+    topo_file = TOPOLOGIES / "exp2-data-mule.yaml"
+    plan = plan_mission(topology.load(topo_file), "aware", deterministic=True)
+    paths_file = tmp_path / "plan.json"
+    paths_file.write_text(json.dumps(plan.to_json()))
+    runs = [
+        mission.run(topo_file, "aware", isolation, tmp_path / f"run-{i}", paths_file=paths_file)
+        for i, isolation in enumerate(["netns", "process", "process"])
+    ]
+    first = _metrics(runs[0])
+    assert not first["failed"]
+    assert [r["isolation"] for r in runs] == ["netns", "process", "process"]
+    assert all(_metrics(r) == first for r in runs[1:])
+    # ... and they are the plan's own predictions.
+    assert first["mission_length"] == plan.mission_length
+    assert first["total_staleness"] == plan.total_staleness
