@@ -1,0 +1,249 @@
+"""Real faults: kill -9 of a relay, of a UAV, of the broker, in the middle of a run.
+
+A killed relay is that relay failing: the run goes on, routes through it vanish, and an
+agent that depended on it explains what it sees by ``break(relay)``. A killed UAV is that
+UAV crashing: the run goes on and the other UAV explains it (``aborted`` or
+``unpredictable``). A killed broker ends the run with one clear line (exit 1 from
+``testbed up``), the logs and partial results kept, and nothing of the run left running or
+in the kernel.
+
+Every test kills only processes its own run started (pids from the harness or from the
+run's ``resources.json``, checked against their recorded start time).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import psutil
+import pytest
+
+from testbed import cli, kernel, mission, resources
+from testbed.harness import Harness
+
+from emulator_helpers import events, netns_or_skip, write_paths, write_topology
+
+pytestmark = pytest.mark.slow
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(autouse=True)
+def state(tmp_path, monkeypatch) -> Path:
+    """A private index of live runs: these tests never see (or clean) other runs' records."""
+    path = tmp_path / "state"
+    monkeypatch.setenv(resources.STATE_ENV, str(path))
+    return path
+
+
+def _isolation(request_param: str) -> str:
+    if request_param == "netns":
+        netns_or_skip()
+    return request_param
+
+
+def _record(run_dir: Path) -> dict[str, Any]:
+    return json.loads((run_dir / "resources.json").read_text())
+
+
+def _same(pid: int, create_time: float | None) -> bool:
+    now = resources.process_create_time(pid)
+    return now is not None and create_time is not None and abs(now - create_time) <= 1.0
+
+
+def assert_nothing_left(run_dir: Path) -> None:
+    """No recorded process still running, no namespace of this run, the record closed."""
+    record = _record(run_dir)
+    alive = [p for p in record["pids"] if _same(p["pid"], p["create_time"])]
+    assert alive == [], f"processes of the run still running: {alive}"
+    ours = {n for n in kernel.list_namespaces() if n.startswith(f"tb-{record['run_id']}-")}
+    assert ours == set(), f"namespaces left: {ours}"
+    assert record["closed"] is True
+    assert not (Path(os.environ[resources.STATE_ENV]) / f"{record['run_id']}.json").exists()
+
+
+def _children() -> set[int]:
+    return {p.pid for p in psutil.Process().children(recursive=True)}
+
+
+def _kill_in(h: Harness, name: str, delay_s: float) -> threading.Timer:
+    """kill -9 of ``name`` after ``delay_s`` wall seconds, from another thread (any moment)."""
+    pid = h.nodes[name].proc.pid
+    timer = threading.Timer(delay_s, os.kill, (pid, signal.SIGKILL))
+    timer.daemon = True
+    timer.start()
+    return timer
+
+
+# -- a relay -------------------------------------------------------------------------------
+@pytest.mark.parametrize("isolation", ["process", "netns"])
+def test_killed_relay_is_a_relay_failure_and_the_run_goes_on(tmp_path, isolation):
+    isolation = _isolation(isolation)
+    # t1 is never visited: the run goes to max_steps; u1 parked at the far end, only via r1
+    topo = write_topology(tmp_path / "chain.yaml", targets=[{"name": "t1", "pos": [2, 2]}], clock={"max_steps": 5})
+    paths = write_paths(tmp_path / "paths.json", {"u1": [[8, 0]]})
+    out = tmp_path / "run"
+    before = _children()
+    timers: list[threading.Timer] = []
+    pid: dict[str, int] = {}
+
+    def on_start(h: Harness) -> None:
+        pid["r1"] = h.nodes["r1"].proc.pid
+
+        def on_step_kill(rec, _out) -> None:
+            if rec.step == 1:  # in the middle of step 2's data phase (0.3 s of wall time)
+                timers.append(_kill_in(h, "r1", 0.12))
+        hooks["on_step"] = on_step_kill
+
+    hooks: dict[str, Any] = {}
+    try:
+        results = mission.run(topo, isolation=isolation, out=out, paths_file=paths, on_start=on_start,
+                              on_step=lambda rec, o: hooks["on_step"](rec, o))
+    finally:
+        for t in timers:
+            t.cancel()
+    assert results["error"] is None and results["failed"]  # failed: t1 was never photographed
+    assert results["crashed"] == ["r1"]
+    assert results["steps_run"] == 6  # the run went on to max_steps
+    assert not psutil.pid_exists(pid["r1"]) or resources.process_create_time(pid["r1"]) is None
+    # base reached u1 through r1 before the kill, and that route vanished for good after it
+    changes = [e["routes"] for e in events(out, "base", "route_change")]
+    assert any(r.get("u1") == "r1" for r in changes)
+    assert "u1" not in changes[-1] and "r1" not in changes[-1]
+    assert "r1" not in results["nodes"]  # a dead node has no report; everyone else has one
+    assert {"base", "u1"} <= results["nodes"].keys()
+    assert_nothing_left(out)
+    assert _children() <= before
+
+
+def _agents_chain(tmp_path: Path) -> Path:
+    """u1 starts at home and photographs t1 at the far end; t1's picture goes home via r1."""
+    return write_topology(tmp_path / "chain.yaml", uavs=[{"name": "u1", "start": [0, 0]}],
+                          clock={"step_seconds": 3.0, "time_scale": 10.0, "max_steps": 14})
+
+
+def test_killed_relay_is_diagnosed_as_a_break_by_the_agent(tmp_path):
+    topo = _agents_chain(tmp_path)
+    out = tmp_path / "run"
+    hooks: dict[str, Any] = {}
+
+    def on_start(h: Harness) -> None:
+        hooks["h"] = h
+
+    def on_step(rec, _out) -> None:
+        if rec.step == 1:  # no wait: the next step may still see it alive for a moment
+            os.kill(hooks["h"].nodes["r1"].proc.pid, signal.SIGKILL)
+
+    results = mission.run(topo, "aware", "process", out, on_start=on_start, on_step=on_step)
+    assert results["error"] is None
+    assert results["crashed"] == ["r1"]
+    # the plan relied on r1 to bring t1 home; u1 saw r1 vanish and explained it by a break
+    unexpected = [a for e in events(out, "u1", "unexpected") for a in e["atoms"]]
+    assert any(a.startswith("obs(in_contact(u1,r1),false,") for a in unexpected)
+    explanations = [e["explanation"] for e in events(out, "u1", "diagnosis") if e["explanation"]]
+    assert any(a.startswith("hpd(break(r1),") for exp in explanations for a in exp), explanations
+    assert events(out, "u1", "plan"), "u1 did not replan after the diagnosis"
+    # ... and the replanned mission brought the picture home all the same (u1 flew it back)
+    assert not results["failed"] and results["targets"]["t1"]["received_step"] is not None
+    assert_nothing_left(out)
+
+
+# -- a UAV ---------------------------------------------------------------------------------
+def test_killed_uav_is_diagnosed_by_the_other_uav(tmp_path):
+    topo = write_topology(
+        tmp_path / "corridor.yaml", map={"width": 12, "height": 4, "spacing": 2}, radio={"range": 4.0},
+        relays=[{"name": "r1", "pos": [4, 0]}, {"name": "r2", "pos": [8, 0]}],
+        uavs=[{"name": "u1", "start": [0, 0]}, {"name": "u2", "start": [0, 0]}],
+        targets=[{"name": "t1", "pos": [12, 0]}, {"name": "t2", "pos": [12, 4]}],
+        clock={"step_seconds": 3.0, "time_scale": 10.0, "max_steps": 16},
+    )
+    out = tmp_path / "run"
+    hooks: dict[str, Any] = {}
+    before = _children()
+
+    def on_start(h: Harness) -> None:
+        hooks["h"] = h
+
+    def on_step(rec, _out) -> None:
+        if rec.step == 1:
+            os.kill(hooks["h"].nodes["u1"].proc.pid, signal.SIGKILL)
+
+    results = mission.run(topo, "aware", "process", out, on_start=on_start, on_step=on_step)
+    assert results["error"] is None
+    assert results["crashed"] == ["u1"]
+    track = results["tracks"]["u1"]
+    assert len(set(map(tuple, track[2:]))) == 1  # a crashed UAV stays where it was
+    explained = {a.split("(")[1] for e in events(out, "u2", "diagnosis") if e["explanation"] for a in e["explanation"]}
+    assert explained & {"aborted", "unpredictable"}, explained
+    assert all(a.startswith(("hpd(aborted(u1)", "hpd(unpredictable(u1)"))
+               for e in events(out, "u2", "diagnosis") if e["explanation"] for a in e["explanation"])
+    assert_nothing_left(out)
+    assert _children() <= before
+
+
+# -- the broker ------------------------------------------------------------------------------
+def _up(tmp_path: Path, isolation: str, max_steps: int, state: Path) -> subprocess.Popen:
+    topo = write_topology(tmp_path / "chain.yaml", targets=[{"name": "t1", "pos": [2, 2]}], clock={"max_steps": max_steps})
+    paths = write_paths(tmp_path / "paths.json", {"u1": [[8, 0]]})
+    env = {**os.environ, resources.STATE_ENV: str(state), "PYTHONUNBUFFERED": "1"}
+    return subprocess.Popen(
+        [sys.executable, "-m", "testbed", "up", str(topo), "--isolation", isolation, "--out", str(tmp_path / "run"),
+         "--paths", str(paths)],
+        cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+    )
+
+
+def wait_for_step(proc: subprocess.Popen, step: int, timeout_s: float = 60.0) -> list[str]:
+    """Read ``testbed up``'s progress lines until ``step`` is done; the lines read."""
+    lines: list[str] = []
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            raise AssertionError(f"testbed up ended early: {lines} {proc.stderr.read()}")
+        lines.append(line)
+        if line.startswith(f"step {step:3d}:"):
+            return lines
+    raise AssertionError(f"no step {step} within {timeout_s} s: {lines}")
+
+
+def pid_of(run_dir: Path, label: str) -> tuple[int, float]:
+    (entry,) = [p for p in _record(run_dir)["pids"] if p["label"] == label and not p["removed"]]
+    return entry["pid"], entry["create_time"]
+
+
+@pytest.mark.parametrize("isolation", ["process", "netns"])
+def test_broker_crash_ends_the_run_with_one_line_and_leaves_nothing(tmp_path, isolation, state):
+    isolation = _isolation(isolation)
+    proc = _up(tmp_path, isolation, 30, state)
+    out = tmp_path / "run"
+    try:
+        wait_for_step(proc, 1)
+        pid, created = pid_of(out, "broker")
+        assert _same(pid, created)
+        os.kill(pid, signal.SIGKILL)
+        _, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 1, stderr
+    assert "Traceback" not in stderr
+    errors = [line for line in stderr.splitlines() if line.startswith("testbed up:")]
+    assert len(errors) == 1 and "the broker died" in errors[0] and "partial results" in errors[0], stderr
+    results = json.loads((out / "results.json").read_text())
+    assert results["failed"] is True and "the broker died" in results["error"]
+    assert results["steps_run"] >= 2 and len(results["tracks"]["u1"]) == results["steps_run"]  # partial, not empty
+    assert results["isolation"] == isolation
+    # the logs are kept, and readable
+    assert events(out, "base", "link_up")
+    assert cli.main(["logs", str(out), "base", "--event", "link_up"]) == 0
+    assert_nothing_left(out)
