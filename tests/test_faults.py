@@ -18,7 +18,6 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -74,13 +73,21 @@ def _children() -> set[int]:
     return {p.pid for p in psutil.Process().children(recursive=True)}
 
 
-def _kill_in(h: Harness, name: str, delay_s: float) -> threading.Timer:
-    """kill -9 of ``name`` after ``delay_s`` wall seconds, from another thread (any moment)."""
-    pid = h.nodes[name].proc.pid
-    timer = threading.Timer(delay_s, os.kill, (pid, signal.SIGKILL))
-    timer.daemon = True
-    timer.start()
-    return timer
+def kill_after(h: Harness, name: str, op: str, step: int) -> None:
+    """kill -9 of node ``name`` right after the clock sent it ``op`` at ``step`` (and wait until
+    it is gone): the clock then waits for an answer from a dead node, the worst moment."""
+    send = h.send
+    seen = {"step": -1}
+
+    def wrapped(to: str, message: dict[str, Any]) -> None:
+        seen["step"] = message.get("step", seen["step"])
+        send(to, message)
+        if to == name and message["op"] == op and seen["step"] == step:
+            proc = h.nodes[name].proc
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.wait(10)
+
+    h.send = wrapped  # type: ignore[method-assign]
 
 
 # -- a relay -------------------------------------------------------------------------------
@@ -92,24 +99,13 @@ def test_killed_relay_is_a_relay_failure_and_the_run_goes_on(tmp_path, isolation
     paths = write_paths(tmp_path / "paths.json", {"u1": [[8, 0]]})
     out = tmp_path / "run"
     before = _children()
-    timers: list[threading.Timer] = []
     pid: dict[str, int] = {}
 
     def on_start(h: Harness) -> None:
         pid["r1"] = h.nodes["r1"].proc.pid
+        kill_after(h, "r1", "sync", 2)  # killed while the step-2 barrier waits for it
 
-        def on_step_kill(rec, _out) -> None:
-            if rec.step == 1:  # in the middle of step 2's data phase (0.3 s of wall time)
-                timers.append(_kill_in(h, "r1", 0.12))
-        hooks["on_step"] = on_step_kill
-
-    hooks: dict[str, Any] = {}
-    try:
-        results = mission.run(topo, isolation=isolation, out=out, paths_file=paths, on_start=on_start,
-                              on_step=lambda rec, o: hooks["on_step"](rec, o))
-    finally:
-        for t in timers:
-            t.cancel()
+    results = mission.run(topo, isolation=isolation, out=out, paths_file=paths, on_start=on_start)
     assert results["error"] is None and results["failed"]  # failed: t1 was never photographed
     assert results["crashed"] == ["r1"]
     assert results["steps_run"] == 6  # the run went on to max_steps
@@ -166,21 +162,16 @@ def test_killed_uav_is_diagnosed_by_the_other_uav(tmp_path):
         clock={"step_seconds": 3.0, "time_scale": 10.0, "max_steps": 16},
     )
     out = tmp_path / "run"
-    hooks: dict[str, Any] = {}
     before = _children()
 
     def on_start(h: Harness) -> None:
-        hooks["h"] = h
+        kill_after(h, "u1", "observe", 2)  # killed while the clock waits for its decision
 
-    def on_step(rec, _out) -> None:
-        if rec.step == 1:
-            os.kill(hooks["h"].nodes["u1"].proc.pid, signal.SIGKILL)
-
-    results = mission.run(topo, "aware", "process", out, on_start=on_start, on_step=on_step)
+    results = mission.run(topo, "aware", "process", out, on_start=on_start)
     assert results["error"] is None
     assert results["crashed"] == ["u1"]
     track = results["tracks"]["u1"]
-    assert len(set(map(tuple, track[2:]))) == 1  # a crashed UAV stays where it was
+    assert len(set(map(tuple, track[2:]))) == 1  # a crashed UAV stays where it was (it died at step 2)
     explained = {a.split("(")[1] for e in events(out, "u2", "diagnosis") if e["explanation"] for a in e["explanation"]}
     assert explained & {"aborted", "unpredictable"}, explained
     assert all(a.startswith(("hpd(aborted(u1)", "hpd(unpredictable(u1)"))
