@@ -193,17 +193,17 @@ def _tidy(solver: Solver, out: Outcome, budget_s: float) -> Outcome | None:
     """
     if budget_s <= 0:
         return None
-    metrics = _metrics(out.symbols)
+    metrics = plan_metrics(out.symbols)
     solver.ground_part("tidy", *metrics)
     tidy = solver.solve(budget_s, conflict_limit=_TIDY_CONFLICTS)
-    if tidy.has_model and _metrics(tidy.symbols) != metrics:
+    if tidy.has_model and plan_metrics(tidy.symbols) != metrics:
         logger.warning("tidy step changed the metrics (%s -> %s); keeping the proven plan", metrics,
-                       _metrics(tidy.symbols))
+                       plan_metrics(tidy.symbols))
         return None
     return tidy
 
 
-def _metrics(symbols: Iterable[clingo.Symbol]) -> tuple[int, int]:
+def plan_metrics(symbols: Iterable[clingo.Symbol]) -> tuple[int, int]:
     """(mission length, total staleness) of a shown model, from its taken/received steps.
 
     From the model, not from the cost vector: clingo leaves out priority levels with no atoms.

@@ -124,7 +124,9 @@ class Solver:
         elif not best:
             status = "unknown"
         else:
-            status = "optimal" if finished and result.exhausted else "sat"
+            # Without a cost (no #minimize, or every level empty) clingo stops at the first
+            # model without exhausting the search: that model is as good as any.
+            status = "optimal" if finished and (result.exhausted or not best[0][1]) else "sat"
         symbols, cost = best[0] if best else ((), ())
         logger.debug("solve: %s cost=%s models=%d in %.3fs", status, cost, count[0], seconds)
         return Outcome(status, symbols, cost, count[0], seconds, self.statistics(), tuple(trace))

@@ -31,7 +31,7 @@ sys.path.insert(0, str(ROOT))
 
 from agent import facts  # noqa: E402
 from agent.errors import NoPlanError  # noqa: E402
-from agent.planner import bounds, plan_mission  # noqa: E402
+from agent.planner import bounds, plan_metrics, plan_mission  # noqa: E402
 from agent.solver import Solver  # noqa: E402
 from testbed import geometry, topology  # noqa: E402
 from testbed.topology import Topology, parse  # noqa: E402
@@ -87,13 +87,14 @@ def _naive_all(topo: Topology, limit: float) -> Row:
     row: Row = {"variant": "naive-all", "ground_s": _r(ground_s)}
     if not out.has_model:
         return {**row, "status": "no plan" if out.status == "unsat" else "no plan in time", "total_s": _r(ended)}
+    length, staleness = plan_metrics(out.symbols)
     return {
         **row,
         "status": "optimal" if out.status == "optimal" else "best so far",
-        "mission_length": out.cost[0],
-        "total_staleness": out.cost[1],
-        "first_s": _r(started + out.trace[0][0]),
-        "first_cost": list(out.trace[0][1]),
+        "mission_length": length,
+        "total_staleness": staleness,
+        "first_s": _r(started + out.trace[0][0]) if out.trace else None,
+        "first_cost": list(out.trace[0][1]) if out.trace else None,
         "proof_s": _r(ended),
         "total_s": _r(ended),
         "rules": int(out.stats.get("rules", 0)),

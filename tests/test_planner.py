@@ -177,3 +177,15 @@ def test_unknown_strategy_is_rejected(exp2):
     topo, _ = exp2
     with pytest.raises(ValueError):
         plan_mission(topo, "reckless")
+
+
+def test_mission_done_at_step_0_is_optimal():
+    """Every picture home at step 0: no objective atom at all, still a proven plan."""
+    topo = parse({
+        "name": "parked", "map": {"width": 4, "height": 1}, "radio": {"range": 2.0},
+        "home": {"name": "base", "pos": [0, 0]}, "relays": [{"name": "r1", "pos": [2, 0]}],
+        "uavs": [{"name": "u1", "start": [4, 0]}], "targets": [{"name": "t1", "pos": [4, 0]}],
+    })
+    for strategy in ("aware", "optimistic"):
+        plan = plan_mission(topo, strategy, deterministic=True)
+        assert plan.optimal and plan.mission_length == 0 and plan.paths == {"u1": [(4, 0)]}
