@@ -5,11 +5,6 @@
 %
 % Expects: home/1, fixed_at/2 (home's waypoint), uav/1, h(at(U,L),S), h(has(U,T),S).
 % Defines: h(has(B,T),S) for the home B, when a UAV holding T is at home's waypoint.
-%          untaken(S): some picture is not taken yet at step S.
 % ==========================================================================================
 
 h(has(B,T),S) :- home(B), fixed_at(B,L), uav(U), h(at(U,L),S), h(has(U,T),S), target(T).
-
-% Once every picture is taken, a UAV at home can only leave for nothing: it stays.
-untaken(S) :- target(T), step(S), not h(taken(T),S).
-:- o(move(U,L),S), h(at(U,H),S), fixed_at(B,H), home(B), step(S), not untaken(S).
