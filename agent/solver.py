@@ -102,7 +102,8 @@ class Solver:
         after that many conflicts -- unlike a time limit, the same on every machine.
         """
         self.ground()
-        self.control.configuration.solve.solve_limit = "umax" if conflict_limit is None else f"{conflict_limit},umax"
+        limit = "umax" if conflict_limit is None else f"{conflict_limit},umax"
+        self.control.configuration.solve.solve_limit = limit
         best: list[tuple[tuple[clingo.Symbol, ...], tuple[int, ...]]] = []
         count = [0]
         trace: list[tuple[float, tuple[int, ...]]] = []

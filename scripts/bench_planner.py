@@ -5,8 +5,9 @@
 For each scenario: grounding time (all groundings of the call), time to the first plan
 and its cost, time to the proven optimum ("proof s", or the end of the budget when the
 status is "best so far") and the total including the move-tidying step; for the efficient
-encoding (asp/domain.lp) and, side by side in the same run, two baselines: ``naive-domain`` (asp/naive_domain.lp: per-step all-pairs closure and
-distance checks, in the same search pipeline) and ``naive-all`` (the naive domain in one
+encoding (asp/domain.lp) and, side by side in the same run, two baselines:
+``naive-domain`` (asp/naive_domain.lp: per-step all-pairs closure and distance checks, in
+the same search pipeline) and ``naive-all`` (the naive domain in one
 shot at the greedy plan's horizon, without the reachability bound or symmetry breaking).
 The scaling tables use generated scenarios (2-4 UAVs x 3-8 targets, on exp2's map and on
 a larger one) and show the anytime behaviour where the proof is out of reach: first and
