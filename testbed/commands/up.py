@@ -33,7 +33,7 @@ def _terminate(signum: int, frame: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, _terminate)
     console = Console(stderr=False)
-    err = Console(stderr=True)
+    err = Console(stderr=True, soft_wrap=True)  # a warning or status stays one line, whatever the width
     left = resources.leftovers()
     if left:
         err.print(f"[yellow]warning:[/] {len(left)} crashed run(s) left namespaces or processes; `testbed clean` removes them")
