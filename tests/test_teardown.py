@@ -1,0 +1,239 @@
+"""Teardown guarantees of a real run: signals to ``testbed up`` and ``testbed batch``, SIGKILL.
+
+- SIGTERM (``kill PID``) and Ctrl-C (SIGINT to the whole process group, as a terminal sends
+  it) tear the run down within 5 s: no process the run recorded in ``resources.json`` is
+  still running, no ``tb-<run>-*`` namespace is left.
+- SIGKILL of the harness: its children die with it (PDEATHSIG); only kernel objects remain,
+  the next ``testbed up`` warns about them, and ``testbed clean`` removes exactly what the
+  dead run recorded, leaving an unrelated ``tb-unrelated-*`` namespace and process alone.
+
+Each test uses its own index of live runs (``TESTBED_STATE_DIR``), so it never sees or
+cleans other runs on the machine, and signals only the processes it started.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from testbed import kernel, resources
+
+from emulator_helpers import netns_or_skip, write_paths, write_topology
+
+pytestmark = pytest.mark.slow
+
+REPO = Path(__file__).resolve().parent.parent
+TEARDOWN_BOUND_S = 5.0
+
+
+def _isolation(name: str) -> str:
+    if name == "netns":
+        netns_or_skip()
+    return name
+
+
+def _env(state: Path) -> dict[str, str]:
+    return {**os.environ, resources.STATE_ENV: str(state), "PYTHONUNBUFFERED": "1"}
+
+
+def _record(run_dir: Path) -> dict[str, Any]:
+    return json.loads((run_dir / "resources.json").read_text())
+
+
+def _same(pid: int, create_time: float | None) -> bool:
+    now = resources.process_create_time(pid)
+    return now is not None and create_time is not None and abs(now - create_time) <= 1.0
+
+
+def _running(record: dict[str, Any]) -> list[dict[str, Any]]:
+    return [p for p in record["pids"] if _same(p["pid"], p["create_time"])]
+
+
+def _namespaces(run_id: str) -> set[str]:
+    return {n for n in kernel.list_namespaces() if n.startswith(f"tb-{run_id}-")}
+
+
+def _testbed(args: list[str], state: Path, **kw: Any) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "testbed", *args], cwd=REPO, env=_env(state),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True, **kw)
+
+
+def _up(tmp_path: Path, isolation: str, state: Path, name: str = "run", max_steps: int = 60) -> subprocess.Popen:
+    """A long ``testbed up`` (t1 never visited: it would run max_steps x 0.3 s)."""
+    topo = write_topology(tmp_path / "chain.yaml", targets=[{"name": "t1", "pos": [2, 2]}], clock={"max_steps": max_steps})
+    paths = write_paths(tmp_path / "paths.json", {"u1": [[8, 0]]})
+    return _testbed(["up", str(topo), "--isolation", isolation, "--out", str(tmp_path / name), "--paths", str(paths)], state)
+
+
+def _wait_for_step(proc: subprocess.Popen, step: int, timeout_s: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    seen = []
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            raise AssertionError(f"testbed ended early: {seen} {proc.stderr.read()}")
+        seen.append(line)
+        if line.startswith(f"step {step:3d}:"):
+            return
+    raise AssertionError(f"no step {step} within {timeout_s} s")
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait()
+
+
+def _signal_and_time(proc: subprocess.Popen, sig: int, group: bool) -> float:
+    """Send ``sig`` (to the whole group, as a terminal's Ctrl-C does); wall seconds until exit."""
+    sent = time.monotonic()
+    if group:
+        os.killpg(proc.pid, sig)  # the group of the session this test started
+    else:
+        proc.send_signal(sig)
+    proc.wait(timeout=30)
+    return time.monotonic() - sent
+
+
+SIGNALS = {"sigterm": (signal.SIGTERM, False), "ctrl-c": (signal.SIGINT, True)}
+
+
+@pytest.mark.parametrize("isolation", ["process", "netns"])
+@pytest.mark.parametrize("how", sorted(SIGNALS))
+def test_signal_to_up_tears_everything_down_within_5s(tmp_path, isolation, how):
+    isolation = _isolation(isolation)
+    state = tmp_path / "state"
+    proc = _up(tmp_path, isolation, state)
+    out = tmp_path / "run"
+    try:
+        _wait_for_step(proc, 1)
+        record = _record(out)
+        assert {p["label"] for p in _running(record)} >= {"zygote", "broker", "base", "r1", "u1"}
+        took = _signal_and_time(proc, *SIGNALS[how])
+        _, stderr = proc.communicate()
+    finally:
+        _stop(proc)
+    print(f"teardown {how}: {took:.2f} s")
+    assert took < TEARDOWN_BOUND_S, f"teardown took {took:.1f} s"
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr
+    assert [line for line in stderr.splitlines() if line.startswith("testbed up:")] == ["testbed up: interrupted"]
+    record = _record(out)
+    assert _running(record) == []
+    assert _namespaces(record["run_id"]) == set()
+    assert record["closed"] is True and list(state.glob("*.json")) == []  # a clean teardown: no leftovers recorded
+
+
+def _batch_scenario(tmp_path: Path) -> Path:
+    """A mission with agents whose steps take a wall second each: a batch run lasts long enough."""
+    return write_topology(tmp_path / "chain.yaml", uavs=[{"name": "u1", "start": [0, 0]}],
+                          clock={"step_seconds": 3.0, "time_scale": 3.0, "max_steps": 14})
+
+
+@pytest.mark.parametrize("how, isolation", [("sigterm", "netns"), ("ctrl-c", "process")])
+def test_signal_to_batch_tears_the_running_mission_down_within_5s(tmp_path, how, isolation):
+    isolation = _isolation(isolation)
+    state = tmp_path / "state"
+    out = tmp_path / "batch"
+    proc = _testbed(["batch", str(_batch_scenario(tmp_path)), "--strategies", "aware", "--isolation", isolation,
+                     "--out", str(out)], state)
+    try:
+        deadline = time.monotonic() + 60
+        record: dict[str, Any] = {}
+        while time.monotonic() < deadline:  # until the mission's nodes are up and its steps run
+            found = list(out.glob("*/nodes/clock.jsonl"))
+            if found:
+                record = _record(found[0].parent.parent)
+                if {"broker", "base", "r1", "u1"} <= {p["label"] for p in _running(record)}:
+                    break
+            assert proc.poll() is None, proc.communicate()
+            time.sleep(0.1)
+        else:
+            raise AssertionError("the batch's mission did not start")
+        time.sleep(1.0)
+        took = _signal_and_time(proc, *SIGNALS[how])
+        _, stderr = proc.communicate()
+    finally:
+        _stop(proc)
+    print(f"teardown {how}: {took:.2f} s")
+    assert took < TEARDOWN_BOUND_S, f"teardown took {took:.1f} s"
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr
+    run_dir = Path(record["run_dir"])
+    after = _record(run_dir)
+    assert _running(after) == [] and _running(record) == []
+    assert _namespaces(record["run_id"]) == set()
+    assert after["closed"] is True and list(state.glob("*.json")) == []
+    rows = json.loads((out / "results.json").read_text())["runs"]
+    assert len(rows) == 1 and rows[0]["failed"] and rows[0]["error"].startswith("interrupted")
+
+
+@pytest.mark.parametrize("isolation", ["process", "netns"])
+def test_sigkill_of_the_harness_then_clean_removes_exactly_what_it_recorded(tmp_path, isolation):
+    isolation = _isolation(isolation)
+    state = tmp_path / "state"
+    unrelated_ns = f"tb-unrelated-{secrets.token_hex(4)}"
+    unrelated_proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"])
+    proc = _up(tmp_path, isolation, state)
+    out = tmp_path / "run"
+    record: dict[str, Any] = {}
+    try:
+        if isolation == "netns":
+            kernel.create_namespace(unrelated_ns)
+        _wait_for_step(proc, 1)
+        record = _record(out)
+        recorded_ns = {n["name"] for n in record["namespaces"] if not n["removed"]}
+        assert recorded_ns == _namespaces(record["run_id"])
+        assert len(recorded_ns) == (4 if isolation == "netns" else 0)  # air, base, r1, u1
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+
+        # PDEATHSIG: the zygote dies with the harness, the broker and nodes with the zygote
+        deadline = time.monotonic() + 10
+        while _running(record) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert _running(record) == [], "children outlived a SIGKILLed harness"
+        assert _namespaces(record["run_id"]) == recorded_ns  # only kernel objects remain
+        (dead,) = resources.leftovers(state)
+        assert dead.run_id == record["run_id"]
+
+        # the next run warns about them (and runs: a 2-step mission)
+        nxt = _up(tmp_path, "process", state, name="next", max_steps=1)
+        _, err = nxt.communicate(timeout=60)
+        assert nxt.returncode == 1, err  # t1 is never photographed: mission failed
+        assert "warning: 1 crashed run(s) left namespaces or processes; `testbed clean` removes them" in err
+
+        clean = subprocess.run([sys.executable, "-m", "testbed", "clean"], cwd=REPO, env=_env(state),
+                               capture_output=True, text=True, timeout=60)
+        assert clean.returncode == 0, clean.stderr
+        deleted = {line.split()[-1] for line in clean.stdout.splitlines() if line.strip().startswith("delete namespace")}
+        assert deleted == recorded_ns
+        veths = {line.split()[-1] for line in clean.stdout.splitlines() if line.strip().startswith("delete veth")}
+        assert veths <= {v["name"] for v in record["veths"]}
+        assert "kill pid" not in clean.stdout  # PDEATHSIG already took every process
+        assert f"cleaned 1 of 1 crashed run(s)" in clean.stdout
+        assert _namespaces(record["run_id"]) == set()
+        if isolation == "netns":
+            assert unrelated_ns in kernel.list_namespaces()
+        assert unrelated_proc.poll() is None
+        assert resources.leftovers(state) == []
+        assert _record(out)["closed"] is True
+    finally:
+        _stop(proc)
+        for p in _running(record) if record else []:  # only this run's processes, if still them
+            os.kill(p["pid"], signal.SIGKILL)
+        for ns in _namespaces(record["run_id"]) if record else set():
+            kernel.delete_namespace(ns)
+        if isolation == "netns":
+            kernel.delete_namespace(unrelated_ns)
+        unrelated_proc.kill()
+        unrelated_proc.wait()
