@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import logging
+import os
+import stat
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -17,11 +20,40 @@ logger = logging.getLogger(__name__)
 
 STRATEGIES = ("aware", "unaware", "optimistic")
 ISOLATIONS = ("auto", "netns", "process")
+MAX_PATHS_FILE_BYTES = 16 * 1024 * 1024  # a plan of the largest map is far below this
+
+
+def read_paths_file(path: str | Path) -> Any:
+    """The JSON of a ``--paths`` file: a regular file of bounded size, else a one-line InputError.
+
+    Opened without blocking and checked on the open descriptor, so that a FIFO or a device
+    (``/dev/zero``) given by mistake is refused instead of hanging or filling the memory.
+    """
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    except FileNotFoundError:
+        raise InputError(f"{path}: no paths file here") from None
+    except OSError as err:
+        raise InputError(f"{path}: cannot open the paths file ({err.strerror})") from None
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise InputError(f"{path}: not a regular file (a paths file is JSON text)")
+    with os.fdopen(fd, "rb") as fh:
+        try:
+            raw = fh.read(MAX_PATHS_FILE_BYTES + 1)
+        except OSError as err:
+            raise InputError(f"{path}: cannot read the paths file ({err.strerror})") from None
+    if len(raw) > MAX_PATHS_FILE_BYTES:
+        raise InputError(f"{path}: larger than {MAX_PATHS_FILE_BYTES // (1024 * 1024)} MiB: not a paths file")
+    try:
+        return json.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as err:
+        raise InputError(f"{path}: not a readable paths file ({err.__class__.__name__})") from None
 
 
 def load_paths(path: str | Path, topo: topology.Topology) -> dict[str, list[tuple[int, int]]]:
     """Read a ``paths`` object (as ``testbed plan --json`` prints it, or the whole plan)."""
-    data = rundir.read_json(path, "paths file")
+    data = read_paths_file(path)
     if isinstance(data, dict) and "paths" in data:
         data = data["paths"]
     if not isinstance(data, dict):
@@ -94,7 +126,7 @@ def run(
 
 def _plan_of(paths_file: str | Path) -> dict[str, Any] | None:
     """The plan a paths file came from, when it is a whole ``testbed plan --json`` output."""
-    data = rundir.read_json(paths_file, "paths file")
+    data = read_paths_file(paths_file)
     return data if isinstance(data, dict) and "mission_length" in data and "targets" in data else None
 
 
