@@ -237,4 +237,6 @@ def test_broker_crash_ends_the_run_with_one_line_and_leaves_nothing(tmp_path, is
     # the logs are kept, and readable
     assert events(out, "base", "link_up")
     assert cli.main(["logs", str(out), "base", "--event", "link_up"]) == 0
+    assert cli.main(["render", str(out), "--out", str(tmp_path / "partial.png")]) == 0  # the steps it ran
+    assert (tmp_path / "partial.png").stat().st_size > 0
     assert_nothing_left(out)
