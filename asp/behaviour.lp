@@ -19,6 +19,7 @@
 o(A,S) :- hpd(A,S).
 
 exogenous(break(R)) :- relay(R).
+exogenous(repair(R)) :- relay(R).
 exogenous(aborted(U)) :- uav(U), not me(U).
 exogenous(unpredictable(U)) :- uav(U), not me(U).
 

@@ -2,9 +2,10 @@
 % diagnosis.lp -- Explain_Observations(H): the simplest exogenous actions that make the
 % whole history agree with the reality check.
 %
-% Candidates: a relay breaks, another UAV aborts (then, like every aborted UAV, it stays
-% where it was), or another UAV becomes unpredictable (then it may move anywhere, one
-% waypoint per step, and its inferred moves are part of the explanation). A UAV has at most
+% Candidates: a relay breaks (and may work again later: repair), another UAV aborts (then,
+% like every aborted UAV, it stays where it was), or another UAV becomes unpredictable (then
+% it may move anywhere, one waypoint per step, and its inferred moves are part of the
+% explanation). A UAV has at most
 % one of the last two. Side effects of the inferred course of events follow from the
 % domain: a UAV that must have flown over t3 holds t3's picture, and shares it.
 %
@@ -23,6 +24,10 @@
 % ==========================================================================================
 
 { o(break(R),S) : step(S), S < N } 1 :- relay(R), now(N).
+% A relay seen again after it broke was repaired (a recover event): without this, no
+% explanation of the whole history exists once a relay comes back.
+{ o(repair(R),S) : step(S), S < N } 1 :- relay(R), now(N).
+:- o(repair(R),S), not h(down(R),S).
 { o(aborted(U),S) : step(S), S < N } 1 :- uav(U), not me(U), now(N).
 { o(unpredictable(U),S) : step(S), S < N } 1 :- uav(U), not me(U), now(N).
 :- o(aborted(U),_), o(unpredictable(U),_).
