@@ -1,17 +1,30 @@
 #!/usr/bin/env python3
-"""Goodput of one picture over one hop against bandwidth_kbps, over a SIMULATED link.
+"""Goodput of one picture over one hop against bandwidth_kbps, over a SIMULATED link and in the emulator.
 
-This measures the transfer protocol (testbed.transfer Sender/Inbox) and the transmit
+Simulated (always): the transfer protocol (testbed.transfer Sender/Inbox) and the transmit
 scheduler (testbed.middleware.Scheduler pacing each side at bandwidth_kbps) over an
 in-process, event-driven link model: per-frame loss (seeded), delay_ms latency, and the
 real frame overhead (19-byte frame header + 8-byte network header + 16-byte MAC per
-message). It does not run the emulator (broker, node processes); that measurement is added
-by the node runtime.
+message).
 
-goodput = picture bytes * 8 / (time from the first transmission to the verified copy at the
-receiver) / bandwidth. Goals (issue 4): >= 90 % without loss, >= 80 % at 5 % loss.
+Emulator (``--emulator``): the same over one real hop of the emulator, with the broker and
+two node processes (``testbed.mission.run`` in paths mode): home ``base`` and UAV ``u1``
+within range. u1 starts one waypoint from its target, still in range of base, so routing
+has converged when it reaches the target at step 1 and takes the picture; the time runs
+from u1's ``picture_taken`` event to base's ``picture_stored`` event (emulated seconds from
+the node logs), so it includes the sharing protocol's inventory exchange and offer. Loss is
+the topology's ``radio.loss`` (on every frame, HELLOs included). Each point is the median of
+``--emulator-repeat`` runs (seeds 0, 1, ...). The clock runs in real time (``--time-scale``,
+default 1): every wall millisecond a node or the broker lags costs ``time_scale`` emulated
+milliseconds, and a 48 kB picture at 2048 kbit/s takes only 0.19 emulated seconds, so at the
+scenarios' usual time_scale 10 the figure measures the event loops' lag more than the
+protocol (measured: 78 % at 512 and 29 % at 2048 kbit/s with time_scale 10).
 
-    python scripts/bench_transfer.py [--json] [--size-kb 48] [--seeds 10]
+goodput = picture bytes * 8 / (time from the first transmission, or picture_taken, to the
+verified copy at the receiver) / bandwidth. Goals (issue 4): >= 90 % without loss, >= 80 %
+at 5 % loss.
+
+    python scripts/bench_transfer.py [--json] [--size-kb 48] [--seeds 10] [--emulator]
 """
 
 from __future__ import annotations
@@ -22,7 +35,10 @@ import json
 import random
 import statistics
 import sys
+import tempfile
 from pathlib import Path
+
+import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -34,6 +50,7 @@ OVERHEAD = 19 + 8 + 16
 BANDWIDTHS = (64, 128, 256, 512, 1024, 2048)
 LOSSES = (0.0, 0.05)
 GOALS = {0.0: 0.90, 0.05: 0.80}
+EMULATOR_BANDWIDTHS = (128, 512, 2048)
 
 
 def one_transfer(size_kb: float, rate_kbps: float, loss: float, delay_ms: float, seed: int) -> dict:
@@ -90,12 +107,85 @@ def one_transfer(size_kb: float, rate_kbps: float, loss: float, delay_ms: float,
     }
 
 
+# -- the same over one real hop of the emulator -------------------------------------------------
+def emulator_transfer(size_kb: float, rate_kbps: float, loss: float, delay_ms: float, seed: int, workdir: Path,
+                      isolation: str = "auto", time_scale: float = 1.0) -> dict:
+    """One picture from u1 to base over one hop of the emulator; figures from the node logs."""
+    from testbed import mission
+
+    # Long enough for the transfer with a wide margin (several at 5 % loss).
+    step_s = max(5.0, round(8 * size_kb * 8 / rate_kbps, 1))
+    topo = {
+        "name": "bench-one-hop", "seed": seed,
+        "map": {"width": 4, "height": 2, "spacing": 2},
+        "radio": {"range": 4.5, "bandwidth_kbps": rate_kbps, "delay_ms": delay_ms, "loss": loss},
+        "home": {"name": "base", "pos": [0, 0]},
+        "uavs": [{"name": "u1", "start": [2, 0]}],
+        "targets": [{"name": "t1", "pos": [4, 0]}],
+        "images": {"size_kb": size_kb},
+        "clock": {"step_seconds": step_s, "time_scale": time_scale, "max_steps": 3},
+    }  # fmt: skip
+    tag = f"{int(rate_kbps)}-{int(loss * 100)}-{seed}"
+    topo_file, paths_file, out = workdir / f"{tag}.yaml", workdir / f"{tag}.json", workdir / f"run-{tag}"
+    topo_file.write_text(yaml.safe_dump(topo, sort_keys=False))
+    paths_file.write_text(json.dumps({"paths": {"u1": [[2, 0], [4, 0]]}}))
+    results = mission.run(topo_file, isolation=isolation, out=out, paths_file=paths_file)
+
+    def first(node: str, event: str) -> dict | None:
+        with open(out / "nodes" / f"{node}.jsonl") as fh:
+            return next((e for e in map(json.loads, fh) if e["event"] == event), None)
+
+    taken, stored = first("u1", "picture_taken"), first("base", "picture_stored")
+    fig = {"seconds": None, "goodput": None, "isolation": results["isolation"], "step_seconds": step_s,
+           "retransmitted": results.get("transfer", {}).get("u1", {}).get("chunks_retransmitted")}  # fmt: skip
+    if taken is not None and stored is not None:
+        fig["seconds"] = stored["t"] - taken["t"]
+        fig["picture_bytes"] = taken["bytes"]
+        fig["goodput"] = taken["bytes"] * 8 / 1000.0 / fig["seconds"] / rate_kbps
+    return fig
+
+
+def emulator_rows(size_kb: float, delay_ms: float, repeat: int, isolation: str, time_scale: float,
+                  bandwidths=EMULATOR_BANDWIDTHS) -> list[dict]:
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="tb-bench-transfer-") as tmp:
+        for loss in LOSSES:
+            for bw in bandwidths:
+                runs = [emulator_transfer(size_kb, bw, loss, delay_ms, seed, Path(tmp), isolation, time_scale)
+                        for seed in range(repeat)]  # fmt: skip
+                # A picture that did not arrive counts as goodput 0 (never as a gap in the median).
+                goodputs = [r["goodput"] or 0.0 for r in runs]
+                secs = [r["seconds"] for r in runs if r["seconds"] is not None]
+                rows.append({
+                    "bandwidth_kbps": bw,
+                    "loss": loss,
+                    "goodput_median": round(statistics.median(goodputs), 4),
+                    "goodput_min": round(min(goodputs), 4),
+                    "goodput_runs": [round(g, 4) for g in goodputs],
+                    "seconds_median": round(statistics.median(secs), 4) if secs else None,
+                    "retransmitted_median": statistics.median(r["retransmitted"] or 0 for r in runs),
+                    "delivered": len(secs),
+                    "runs": len(runs),
+                    "step_seconds": runs[0]["step_seconds"],
+                    "isolation": runs[0]["isolation"],
+                    "goal": GOALS[loss],
+                    "meets_goal": statistics.median(goodputs) >= GOALS[loss],
+                })  # fmt: skip
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     ap.add_argument("--size-kb", type=float, default=48.0, help="picture size (default 48, the topology default)")
     ap.add_argument("--seeds", type=int, default=10, help="runs per point, averaged (default 10)")
     ap.add_argument("--delay-ms", type=float, default=5.0, help="one-hop latency (default 5)")
+    ap.add_argument("--emulator", action="store_true", help="also measure over one real hop of the emulator")
+    ap.add_argument("--emulator-repeat", type=int, default=3, help="emulator runs per point, median (default 3)")
+    ap.add_argument("--emulator-bandwidths", default=",".join(map(str, EMULATOR_BANDWIDTHS)),
+                    help="kbit/s, comma separated (default %(default)s)")
+    ap.add_argument("--isolation", choices=("auto", "netns", "process"), default="auto", help="emulator isolation")
+    ap.add_argument("--time-scale", type=float, default=1.0, help="emulator time_scale (default 1: real time)")
     args = ap.parse_args(argv)
     rows = []
     for loss in LOSSES:
@@ -122,6 +212,17 @@ def main(argv: list[str] | None = None) -> int:
         "rows": rows,
         "all_goals_met": all(r["meets_goal"] for r in rows),
     }
+    if args.emulator:
+        bws = tuple(float(b) if "." in b else int(b) for b in args.emulator_bandwidths.split(","))
+        emu = emulator_rows(args.size_kb, args.delay_ms, args.emulator_repeat, args.isolation, args.time_scale, bws)
+        result["emulator"] = {
+            "what": "one picture u1 -> base over ONE REAL HOP of the emulator (broker + node processes), "
+                    "picture_taken to picture_stored, emulated seconds",
+            "time_scale": args.time_scale,
+            "repeat": args.emulator_repeat,
+            "rows": emu,
+            "all_goals_met": all(r["meets_goal"] for r in emu),
+        }  # fmt: skip
     if args.json:
         print(json.dumps(result))
         return 0
@@ -133,6 +234,22 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{r['bandwidth_kbps']:>16} {r['loss']:>5.0%} {r['goodput_mean']:>8.1%} {r['goodput_min']:>6.1%} "
               f"{r['seconds_mean']:>8.3f} {r['retransmitted_mean']:>5.1f} {r['goal']:>5.0%}  {'yes' if r['meets_goal'] else 'NO'}")
     print("all goals met" if result["all_goals_met"] else "SOME GOALS NOT MET")
+    if args.emulator:
+        emu = result["emulator"]
+        sim = {(r["bandwidth_kbps"], r["loss"]): r for r in rows}
+        print()
+        print(f"The same over ONE REAL HOP of the emulator (broker + node processes, {emu['rows'][0]['isolation']}, "
+              f"time_scale {emu['time_scale']:g}, median of {emu['repeat']}), beside the simulated figure.")  # fmt: skip
+        print(f"{'bandwidth kbit/s':>16} {'loss':>5} {'emulator':>8} {'min':>6} {'seconds':>8} {'retx':>5} "
+              f"{'simulated':>9} {'goal':>5}  ok")  # fmt: skip
+        for r in emu["rows"]:
+            s_row = sim.get((r["bandwidth_kbps"], r["loss"]))
+            simulated = f"{s_row['goodput_mean']:.1%}" if s_row else "-"
+            secs = f"{r['seconds_median']:.3f}" if r["seconds_median"] is not None else "-"
+            print(f"{r['bandwidth_kbps']:>16} {r['loss']:>5.0%} {r['goodput_median']:>8.1%} {r['goodput_min']:>6.1%} "
+                  f"{secs:>8} {r['retransmitted_median']:>5} {simulated:>9} {r['goal']:>5.0%}  "
+                  f"{'yes' if r['meets_goal'] else 'NO'}")  # fmt: skip
+        print("all emulator goals met" if emu["all_goals_met"] else "SOME EMULATOR GOALS NOT MET")
     return 0
 
 

@@ -53,6 +53,8 @@ class SharingService:
                     self.taken[target] = {"taken_step": step, "taken_by": node.name}
                     rundir.write_bytes(self.images / f"{target}.png", pic.data)
                     node.emit("picture_taken", target=target, sha256=pic.sha256, bytes=pic.size)
+                    if node.up:  # offer it at once (queued now, sent when the data phase runs)
+                        self._send(self.sharing.poll(node.clock.now(), self._peers()))
         node.scheduler.set_mission_window(step in self.mission_steps)
         self._drain_events()
 
