@@ -13,9 +13,11 @@ one-shot grounding rather than clingo's incremental ``#program step(t)``: domain
 one-shot program shared with diagnosis and replanning, grounding is the smaller part of
 the time, and a horizon equal to the optimum keeps every proof small (measured on an early
 exp2 layout, optimum 18: proving it took 0.8 s at horizon 18, 1.6 s at 20, 2.5 s at 24).
-When the budget runs out before any plan, one anytime solve follows at the horizon of a
-greedy plan, steered towards that plan (asp/hint.lp), and reports its best plan as not
-proven optimal unless branch-and-bound finishes.
+When half the budget is gone before any plan, anytime solves follow, steered towards a
+greedy plan (asp/hint.lp): at a horizon between k and the greedy plan's length, then at
+that length; the best plan is reported as not proven optimal unless branch-and-bound
+finishes. After a proof, a multi-shot step on the same control (asp/tidy.lp) removes
+needless moves without changing the proven metrics.
 """
 
 from __future__ import annotations
@@ -160,23 +162,31 @@ def plan_mission(
     else:
         raise NoPlanError(f"{topo.name}: no plan brings every picture home within the horizon of {horizon} steps")
 
-    # Fallback: one anytime solve at the horizon of the greedy plan, steered to find that
-    # plan first. A greedy plan of length <= fallback exists, so the optimum within this
-    # horizon is the optimum: if branch-and-bound finishes, the plan is proven optimal.
-    fallback = min(horizon, max(upper, k))
-    logger.info("%s: no plan at length %d within %.1fs; anytime search at horizon %d", topo.name, k, limit, fallback)
-    solver = _solver(topo, strategy, fallback, deterministic, hint=greedy_paths(topo))
-    ground_s += solver.ground()
-    started = elapsed()
-    out = solver.solve(max(limit - elapsed(), 0.0))
-    solve_s += out.solve_seconds
-    if not out.has_model:
+    # Fallback: anytime solves steered towards the greedy plan (asp/hint.lp), first at a
+    # horizon a third of the way from k to the greedy plan's length (smaller, so faster to
+    # improve; measured on the 3 UAV x 5 target 24 x 24 benchmark: a plan of length 16 at
+    # horizon 20 where horizon 28 reached 18), then at the greedy length, which a plan meets.
+    # Any plan found bounds the optimum by the horizon, so if branch-and-bound finishes the
+    # plan is proven optimal.
+    greedy = greedy_paths(topo)
+    top = min(horizon, max(upper, k))
+    for fallback in dict.fromkeys((min(top, k + max(1, (top - k) // 3)), top)):
+        left = limit - elapsed()
+        if left <= 0:
+            break
+        logger.info("%s: no plan at length %d yet; anytime search at horizon %d", topo.name, k, fallback)
+        solver = _solver(topo, strategy, fallback, deterministic, hint=greedy)
+        ground_s += solver.ground()
+        started = elapsed()
+        out = solver.solve(limit - elapsed(), first_model_limit_s=None if fallback == top else left / 4)
+        solve_s += out.solve_seconds
+        if out.has_model:
+            stats["fallback_horizon"] = fallback
+            _record_search(stats, out, started, elapsed())
+            return _plan(topo, strategy, out, ground_s, solve_s, optimal=out.status == "optimal", stats=stats)
         if out.status == "unsat" and fallback == horizon:
             raise NoPlanError(f"{topo.name}: no plan brings every picture home within the horizon of {horizon} steps")
-        raise NoPlanError(f"{topo.name}: no plan found within the time limit of {limit:g} s")
-    stats["fallback_horizon"] = fallback
-    _record_search(stats, out, started, elapsed())
-    return _plan(topo, strategy, out, ground_s, solve_s, optimal=out.status == "optimal", stats=stats)
+    raise NoPlanError(f"{topo.name}: no plan found within the time limit of {limit:g} s")
 
 
 def _record_search(stats: dict[str, Any], out: Outcome, started: float, ended: float) -> None:
