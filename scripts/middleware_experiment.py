@@ -164,8 +164,13 @@ def experiment(repeat: int = 3, isolation: str = "auto", keep: Path | None = Non
         out[f"{label}_delivered_runs"] = sum(f["seconds"] is not None for f in figs)
     ua, aw = out["unaware_seconds"], out["aware_seconds"]
     out["speedup"] = round(ua / aw, 2) if ua and aw else None
+    if ua is None and aw:
+        # Plan-unaware never delivered (in most runs): at least the time it was given.
+        p = {"step_seconds": 10.0, "max_steps": 30, "arrive_step": 0, **params}
+        given = p["step_seconds"] * (p["max_steps"] + 1 - p["arrive_step"])
+        out["speedup_at_least"] = round(given / aw, 2)
     out["goal_speedup"] = GOAL_SPEEDUP
-    out["meets_goal"] = out["speedup"] is not None and out["speedup"] >= GOAL_SPEEDUP
+    out["meets_goal"] = (out["speedup"] or out.get("speedup_at_least") or 0) >= GOAL_SPEEDUP
     out["paper"] = PAPER
     out["repeat"] = repeat
     out["params"] = {"relays": 4, "video_kbps": 480.0, "size_kb": 48.0, "step_seconds": 10.0, "time_scale": 10.0,
@@ -211,6 +216,8 @@ def main(argv: list[str] | None = None) -> int:
         secs = ", ".join(str(r["seconds"]) for r in result["runs"][label])
         print(f"{label:12} {str(result[label + '_seconds']):>8} {str(result[label + '_staleness_steps']):>10} "
               f"{PAPER[label + '_seconds']:>6g}  {secs}  ({result[label + '_delivered_runs']} delivered)")  # fmt: skip
+    if "speedup_at_least" in result:
+        print(f"plan-unaware never delivered in most runs: speedup at least {result['speedup_at_least']}")
     print(f"speedup {result['speedup']} (goal >= {GOAL_SPEEDUP:g}): {'met' if result['meets_goal'] else 'NOT MET'}")
     return 0
 
