@@ -16,12 +16,24 @@ from agent.world import Observation, Pos
 from testbed.topology import Topology
 
 
-def obs_atoms(topo: Topology, me: str, o: Observation) -> list[str]:
+# Steps a picture may take to reach a node after the model says it is shared (see obs_atoms).
+PICTURE_LAG = 2
+
+
+def obs_atoms(topo: Topology, me: str, o: Observation, home_known: frozenset[str] = frozenset()) -> list[str]:
     """The observations of one step as ``obs/3`` atoms, sorted.
 
     Partial on purpose: contact with every radio (true or false), which UAVs are heard
     directly and where they are, own pictures, and home's list only when home is
     reachable. Never whether a relay works.
+
+    A picture a node holds is certain; one it lacks may still be on its way: the model
+    shares pictures within the step, the network carries them hop by hop during the data
+    phases (and home's published list reaches the agent a little later still). So a
+    picture missing at step S is recorded as missing at S-PICTURE_LAG, which is certain (a
+    picture once held stays), and that much transfer lag contradicts nothing. An own picture that home is
+    known to hold (``home_known``) is not recorded missing at all: nodes stop offering such
+    pictures to one another, so lacking it says nothing about the course of events.
     """
     s, m = o.step, term(me)
     atoms = [f"obs(at({m},{loc(o.pos)}),true,{s})"]
@@ -36,12 +48,19 @@ def obs_atoms(topo: Topology, me: str, o: Observation) -> list[str]:
         if v != me:
             atoms.append(f"obs(at({term(v)},{loc(p)}),true,{s})")
     targets = sorted(topo.target_positions)
+    known = home_known | (o.home_received or frozenset())
     for t in targets:
-        atoms.append(f"obs(has({m},{term(t)}),{_tv(t in o.own_pictures)},{s})")
+        if t in o.own_pictures:
+            atoms.append(f"obs(has({m},{term(t)}),true,{s})")
+        elif s >= PICTURE_LAG and t not in known:
+            atoms.append(f"obs(has({m},{term(t)}),false,{s - PICTURE_LAG})")
     if o.home_received is not None:
         home = term(topo.home.name)
         for t in targets:
-            atoms.append(f"obs(has({home},{term(t)}),{_tv(t in o.home_received)},{s})")
+            if t in o.home_received:
+                atoms.append(f"obs(has({home},{term(t)}),true,{s})")
+            elif s >= PICTURE_LAG:
+                atoms.append(f"obs(has({home},{term(t)}),false,{s - PICTURE_LAG})")
     return sorted(atoms)
 
 
@@ -60,12 +79,14 @@ class History:
     moves: dict[int, Pos] = field(default_factory=dict)  # own moves: step -> waypoint
     explanation: list[str] = field(default_factory=list)
     positions: dict[int, Pos] = field(default_factory=dict)  # own observed positions
+    home_known: set[str] = field(default_factory=set)  # pictures home was seen to hold
 
     def record_observation(self, o: Observation) -> list[str]:
         if o.step <= self.step:
             raise ValueError(f"{self.me}: observation of step {o.step} after step {self.step}")
-        atoms = obs_atoms(self.topo, self.me, o)
+        atoms = obs_atoms(self.topo, self.me, o, frozenset(self.home_known))
         self.observations.extend(atoms)
+        self.home_known |= o.home_received or frozenset()
         pos = (int(o.pos[0]), int(o.pos[1]))
         prev = self.positions.get(o.step - 1)
         # The world may not have executed the chosen move (an override, a lost command):

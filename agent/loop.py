@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
+from dataclasses import replace
 from typing import TYPE_CHECKING
 
 from agent.diagnosis import Explanation, Timing, explain, monitor, plan_paths
@@ -59,6 +60,8 @@ class Agent:
         self.explanation: Explanation | None = None
         self._log = log if log is not None else (lambda event, **fields: None)
         self._goal = False
+        self._latest: list[str] = []  # the observation atoms of the newest step
+        self._home_seen: frozenset[str] | None = None  # home's list at the newest step, if seen
 
     @property
     def goal_achieved(self) -> bool:
@@ -67,13 +70,17 @@ class Agent:
     # -- one iteration -----------------------------------------------------------------------
     def decide(self, obs: Observation) -> Pos | None:
         """Record the observations of ``obs.step`` and choose the move for that step."""
-        self._log("obs", obs=self.history.record_observation(obs))  # New_Observations
+        self._latest = self.history.record_observation(obs)  # New_Observations
+        self._log("obs", obs=self._latest)
         check = monitor(self.topo, self.name, self._paths, self.history, self.deterministic)
         self._solver("monitor", check.timing)
         goal = check.goal_achieved and not check.unexpected
+        self._home_seen = obs.home_received
         if check.unexpected:
             self._log("unexpected", atoms=list(check.unexpected))
             goal = self._explain_and_replan(obs.step)
+        if obs.home_received is not None and not set(self.topo.target_positions) <= obs.home_received:
+            goal = False  # home's own list says otherwise: a picture is still on its way
         if goal and not self._goal:
             self._log("goal")
         self._goal = goal
@@ -96,6 +103,9 @@ class Agent:
         """H := Explain_Observations(H); P := Compute_Plan(G, H, P). Returns Goal_Achieved."""
         since = 0
         e = explain(self.topo, self.name, self._paths, self.history, self.deterministic, DIAGNOSIS_LIMIT_S)
+        discarded: list[str] = []
+        if e is None:
+            e, discarded = self._explain_without_noise()
         if e is None:
             # Nothing the model can assume explains all of H (a relay that came back: the
             # domain has no repair). Explain what is seen now, the past left to the plan.
@@ -107,15 +117,24 @@ class Agent:
         self._solver("diagnosis", e.timing)
         self.explanation = e
         self.history.explanation = e.atoms
+        fields = {"discarded": discarded} if discarded else {}
         self._log(
             "diagnosis", explanation=list(e.exogenous), moves=list(e.moves), seconds=round(e.timing.seconds, 4),
-            optimal=e.optimal, since=since,
+            optimal=e.optimal, since=since, **fields,
         )
-        if e.goal_achieved:
+        if e.goal_achieved and (self._home_seen is None or set(self.topo.target_positions) <= self._home_seen):
             return True
+        state = e.state
+        if self._home_seen is not None:
+            # What home holds is observed: a picture the model has already shared may still
+            # be on its way there, so plan from home's own list (the model shares it again
+            # from whoever holds it).
+            has = dict(state.has)
+            has[self.topo.home.name] = frozenset(self._home_seen)
+            state = replace(state, has=has)
         try:
             p = compute_plan(
-                self.topo, self.name, self.mission, e.state, step, e.off_plan, self.deterministic, REPLAN_LIMIT_S,
+                self.topo, self.name, self.mission, state, step, e.off_plan, self.deterministic, REPLAN_LIMIT_S,
                 previous=self.plan,
             )
         except NoPlanError as err:
@@ -127,6 +146,28 @@ class Agent:
         self.plan = p
         self._log("plan", plan=p.atoms(), seconds=round(p.timing.seconds, 4), optimal=p.optimal)
         return False
+
+    def _explain_without_noise(self) -> tuple[Explanation | None, list[str]]:
+        """Explain the whole history without the newest observations no course of events fits.
+
+        The history up to the previous step was explained; when the newest observations make
+        it unexplainable, they are the network's view lagging the model (a route that has
+        not converged yet at the end of a data phase, or one kept a little after its link
+        went), not the world. They are set aside -- the lost contacts first, then the whole
+        step -- and removed from H, so that later diagnoses explain the rest.
+        """
+        latest = set(self._latest)
+        lost = {a for a in latest if a.startswith(("obs(in_contact(", "obs(linked(")) and ",false," in a}
+        for drop in (lost, latest):
+            if not drop:
+                continue
+            kept = [a for a in self.history.observations if a not in drop]
+            trial = replace(self.history, observations=kept)
+            e = explain(self.topo, self.name, self._paths, trial, self.deterministic, DIAGNOSIS_LIMIT_S)
+            if e is not None:
+                self.history.observations = kept
+                return e, sorted(drop)
+        return None, []
 
     def _solver(self, call: str, t: Timing) -> None:
         self._log("solver", call=call, ground_seconds=round(t.ground_seconds, 4), solve_seconds=round(t.solve_seconds, 4))

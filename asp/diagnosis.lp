@@ -23,10 +23,12 @@
 %          goal_achieved
 % ==========================================================================================
 
-{ o(break(R),S) : step(S), S < N } 1 :- relay(R), now(N).
-% A relay seen again after it broke was repaired (a recover event): without this, no
-% explanation of the whole history exists once a relay comes back.
-{ o(repair(R),S) : step(S), S < N } 1 :- relay(R), now(N).
+% A relay seen again after it broke was repaired (a recover event): without repairs, no
+% explanation of the whole history exists once a relay comes back. A relay may break and
+% come back more than once (each time costs an action, so the simplest story wins).
+{ o(break(R),S) : step(S), S < N } :- relay(R), now(N).
+{ o(repair(R),S) : step(S), S < N } :- relay(R), now(N).
+:- o(break(R),S), h(down(R),S).
 :- o(repair(R),S), not h(down(R),S).
 { o(aborted(U),S) : step(S), S < N } 1 :- uav(U), not me(U), now(N).
 { o(unpredictable(U),S) : step(S), S < N } 1 :- uav(U), not me(U), now(N).
