@@ -1,0 +1,137 @@
+"""Whole missions in the pure simulator, every scenario in topologies/, both strategies.
+
+What issue 5 asks the missions to show, checked on the reference semantics (the emulator
+runs the same agents on the same topologies): every mission completes; the network-aware
+plan beats the unaware one on total staleness and is never longer; a fault-free mission
+executes exactly what its plan predicted; Exp-1's aware staleness is 0; and Exp-4 tells the
+paper's Example Instance 2 story in the agents' own logs (diagnosis of the three breaks,
+replanning, hypotheses kept or revised as later observations come in).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+import pytest
+
+from agent.simulator import SimResult, simulate
+from testbed.topology import load
+
+TOPOLOGIES = sorted(p.stem for p in (Path(__file__).resolve().parent.parent / "topologies").glob("*.yaml"))
+EXPERIMENTS = ("exp1-static-mule", "exp2-data-mule", "exp3-five-targets", "exp4-relay-failure")
+STRATEGIES = ("aware", "unaware")
+BREAKS = ["hpd(break(r5),5)", "hpd(break(r6),5)", "hpd(break(r7),5)"]
+
+
+@lru_cache(maxsize=None)
+def topo(name: str):
+    return load(Path(__file__).resolve().parent.parent / "topologies" / f"{name}.yaml")
+
+
+@lru_cache(maxsize=None)
+def run(name: str, strategy: str) -> SimResult:
+    return simulate(topo(name), strategy, deterministic=True)
+
+
+def events(r: SimResult, uav: str, kind: str) -> list[dict]:
+    return [e for e in r.logs.get(uav, []) if e["event"] == kind]
+
+
+def test_the_four_experiments_are_there():
+    assert set(EXPERIMENTS) <= set(TOPOLOGIES)
+
+
+@pytest.mark.parametrize("strategy", STRATEGIES)
+@pytest.mark.parametrize("name", TOPOLOGIES)
+def test_every_mission_completes(name, strategy):
+    r = run(name, strategy)
+    assert not r.failed, f"{name}/{strategy}: {r.targets}"
+    assert all(t.received_step is not None for t in r.targets.values())
+
+
+@pytest.mark.parametrize("name", TOPOLOGIES)
+def test_aware_has_less_staleness_than_unaware_and_is_never_longer(name):
+    aware, unaware = run(name, "aware"), run(name, "unaware")
+    assert aware.mission_length <= unaware.mission_length
+    if unaware.total_staleness > 0:
+        assert aware.total_staleness < unaware.total_staleness
+    else:  # nothing to beat: every picture reached home the step it was taken
+        assert aware.total_staleness == 0
+
+
+@pytest.mark.parametrize("name", EXPERIMENTS)
+def test_on_the_experiments_aware_is_strictly_better_on_staleness(name):
+    assert run(name, "aware").total_staleness < run(name, "unaware").total_staleness
+
+
+def test_exp1_aware_total_staleness_is_zero():
+    assert run("exp1-static-mule", "aware").total_staleness == 0
+
+
+@pytest.mark.parametrize("name", TOPOLOGIES)
+def test_a_fault_free_aware_mission_executes_its_plan(name):
+    if topo(name).events:
+        pytest.skip("faults: the plan cannot foresee them")
+    r = run(name, "aware")
+    plan = r.plan
+    assert (r.mission_length, r.total_staleness) == (plan.mission_length, plan.total_staleness)
+    for t, p in plan.targets.items():
+        assert (r.targets[t].taken_step, r.targets[t].received_step) == (p.taken_step, p.received_step), t
+    # nobody had anything to explain: the agents flew the mission plan
+    for u in topo(name).uav_names:
+        assert not events(r, u, "diagnosis"), u
+        assert [tuple(p) for p in r.paths[u]] == [tuple(p) for p in plan.paths[u]][: len(r.paths[u])]
+
+
+# --- Exp-4, the paper's Example Instance 2 -----------------------------------------------------
+@pytest.fixture(scope="module")
+def exp4():
+    return run("exp4-relay-failure", "aware")
+
+
+def test_exp4_u2_diagnoses_exactly_the_three_breaks(exp4):
+    first = events(exp4, "u2", "diagnosis")[0]
+    assert (first["step"], first["explanation"], first["moves"]) == (6, BREAKS, [])
+
+
+def test_exp4_u1_diagnoses_the_breaks_too_and_both_replan_at_once(exp4):
+    first = events(exp4, "u1", "diagnosis")[0]
+    assert (first["step"], first["explanation"]) == (6, BREAKS)
+    for u in ("u1", "u2"):
+        plans = events(exp4, u, "plan")
+        assert plans and plans[0]["step"] == 6 and plans[0]["plan"], u
+
+
+def test_exp4_every_later_diagnosis_explains_the_whole_history(exp4):
+    # Whole history: never the fallback that explains only the newest steps, never a
+    # diagnosis without an explanation, and the breaks stay dated when they happened.
+    for u in ("u1", "u2"):
+        for d in events(exp4, u, "diagnosis"):
+            assert d["explanation"] is not None and d["since"] == 0 and not d.get("discarded"), (u, d)
+            assert set(BREAKS) <= set(d["explanation"]), (u, d)
+
+
+def test_exp4_a_partner_off_the_mission_plan_is_explained_by_what_it_did(exp4):
+    # After the failure each agent flies its own new plan; the other sees it leave the
+    # mission plan and explains it (unpredictable, with the moves it must have made).
+    later = [d for u in ("u1", "u2") for d in events(exp4, u, "diagnosis")[1:]]
+    assert later
+    for d in later:
+        assert any(a.startswith("hpd(unpredictable(") for a in d["explanation"]), d
+        assert d["moves"], d
+
+
+def test_exp4_the_mission_completes_and_beats_unaware(exp4):
+    unaware = run("exp4-relay-failure", "unaware")
+    assert not exp4.failed and not unaware.failed
+    assert exp4.mission_length <= unaware.mission_length
+    assert exp4.total_staleness < unaware.total_staleness
+
+
+def test_every_reasoning_call_is_fast_enough(exp4):
+    # The goals of issue 3 (diagnosis <= 50 ms, full cycle <= 1 s), with slack for a loaded
+    # machine: no single call near the loop's own time limits.
+    for u in ("u1", "u2"):
+        for e in events(exp4, u, "solver"):
+            assert e["ground_seconds"] + e["solve_seconds"] < 1.0, e
