@@ -34,8 +34,11 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
-DIAGNOSIS_LIMIT_S = 5.0  # a diagnosis cut short still yields its best explanation so far
-REPLAN_LIMIT_S = 10.0  # the same for the optimisation of a new plan
+# Safety nets, far above what the calls take (diagnosis ~20-50 ms, a whole cycle ~0.2 s of
+# CPU on the example topologies, scripts/bench_agent.py): a call cut short still yields its
+# best explanation or plan so far, so a cycle stays within a few seconds on a loaded machine.
+DIAGNOSIS_LIMIT_S = 1.0
+REPLAN_LIMIT_S = 2.0
 
 
 class Agent:
