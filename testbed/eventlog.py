@@ -31,7 +31,7 @@ EVENTS: dict[str, str] = {
     "plan_received": "this UAV received the mission plan (field: steps)",
     "obs": "observations the agent recorded (field: obs, a list of ASP atoms)",
     "unexpected": "observations that contradict the expectation (field: atoms)",
-    "diagnosis": "explanation of unexpected observations (fields: explanation, seconds)",
+    "diagnosis": "explanation of unexpected observations (fields: explanation, moves, seconds, since; discarded: observations set aside as the network lagging the model)",
     "plan": "a new plan (fields: plan, seconds, optimal)",
     "action": "the action the agent chose (field: action)",
     "goal": "the agent believes the goal achieved",
