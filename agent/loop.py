@@ -60,6 +60,9 @@ class Agent:
         self._paths = plan_paths(plan)
         own = tuple((int(x), int(y)) for x, y in plan.paths[name])
         self.plan = OwnPlan(name, 0, own, {}, bool(plan.optimal), Timing(0.0, 0.0))  # P := M
+        # Among equally good new plans, the one closest to this UAV's part of M: M is what the
+        # others expect of it (until they see it leave M), not its own last replan.
+        self._mission_own = self.plan
         self.explanation: Explanation | None = None
         self._log = log if log is not None else (lambda event, **fields: None)
         self._goal = False
@@ -138,7 +141,7 @@ class Agent:
         try:
             p = compute_plan(
                 self.topo, self.name, self.mission, state, step, e.off_plan, self.deterministic, REPLAN_LIMIT_S,
-                previous=self.plan,
+                previous=self._mission_own,
             )
         except NoPlanError as err:
             # No way to the goal from here: hover (an empty plan) rather than fly the old one.

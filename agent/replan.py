@@ -124,7 +124,7 @@ def _facts(topo: Topology, me: str, paths: Paths, state: State, now: int, off_pl
 
 
 def _previous(previous: OwnPlan | None, now: int, k: int) -> list[str]:
-    """prev_at(L,S): where the current plan P puts this UAV, in the replan's relative time."""
+    """prev_at(L,S): where the given plan (the loop passes M) puts this UAV, in the replan's relative time."""
     if previous is None or not previous.path:
         return []
     out = []

@@ -7,8 +7,8 @@
 % by the caller) unless the history says otherwise: the caller gives no planned moves for an
 % aborted or unpredictable UAV, which then stays where it was last explained to be.
 %
-% Among equally good plans it keeps closest to the current plan P (prev_at/2), so that a
-% replan changes no more of what the other UAVs expect than it must.
+% Among equally good plans it keeps closest to prev_at/2, this UAV's part of the mission plan
+% M (agent.loop), so that a replan changes no more of what the other UAVs expect than it must.
 %
 % Expects: init/1, step/1 (0..H), me(U), reach(U,L,D) for this UAV (agent.facts), planned/2,
 %          prev_at(L,S) where P puts this UAV at S (agent.replan), and domain.lp,
