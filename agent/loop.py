@@ -36,9 +36,10 @@ logger = logging.getLogger(__name__)
 
 # Safety nets, far above what the calls take (diagnosis ~20-50 ms, a whole cycle ~0.2 s of
 # CPU on the example topologies, scripts/bench_agent.py): a call cut short still yields its
-# best explanation or plan so far, so a cycle stays within a few seconds on a loaded machine.
-DIAGNOSIS_LIMIT_S = 1.0
-REPLAN_LIMIT_S = 2.0
+# best explanation or plan so far (a replan with none keeps P), so that a cycle stays within
+# seconds even on a machine loaded many times over.
+DIAGNOSIS_LIMIT_S = 2.0
+REPLAN_LIMIT_S = 5.0
 
 
 class Agent:
@@ -144,6 +145,10 @@ class Agent:
                 previous=self._mission_own,
             )
         except NoPlanError as err:
+            if getattr(err, "timed_out", False):
+                # Out of time before any plan (a loaded machine): keep flying P.
+                self._log("plan", plan=self.plan.atoms(), seconds=0.0, optimal=False, reason=str(err))
+                return False
             # No way to the goal from here: hover (an empty plan) rather than fly the old one.
             self.plan = OwnPlan(self.name, step, (e.state.positions[self.name],), {}, False, Timing(0.0, 0.0))
             self._log("plan", plan=[], seconds=0.0, optimal=False, reason=str(err))

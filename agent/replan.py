@@ -108,7 +108,9 @@ def compute_plan(
         if out.has_model:
             return _own_plan(me, now, state.positions[me], out, out.status == "optimal", Timing(ground_s, solve_s))
         if out.status == "unknown":
-            raise NoPlanError(f"{me}: no plan found within {time_limit_s} s")
+            err = NoPlanError(f"{me}: no plan found within {time_limit_s} s")
+            err.timed_out = True
+            raise err
     raise NoPlanError(f"{me}: no plan delivers every picture by step {now + remaining}")
 
 
