@@ -22,6 +22,9 @@ from collections.abc import Callable
 from dataclasses import replace
 from typing import TYPE_CHECKING
 
+import clingo
+
+from agent import facts as F
 from agent.diagnosis import Explanation, Timing, explain, monitor, plan_paths
 from agent.errors import NoPlanError
 from agent.history import History
@@ -143,6 +146,8 @@ class Agent:
             p = compute_plan(
                 self.topo, self.name, self.mission, state, step, e.off_plan, self.deterministic, REPLAN_LIMIT_S,
                 previous=self._mission_own,
+                resuming=frozenset(F.name_of(clingo.parse_term(a).arguments[0].arguments[0])
+                                   for a in e.exogenous if a.startswith("hpd(unpredictable(")),
             )
         except NoPlanError as err:
             if getattr(err, "timed_out", False):

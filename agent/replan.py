@@ -62,14 +62,32 @@ def _init_facts(topo: Topology, state: State) -> list[str]:
     return out
 
 
-def _shifted_plan(me: str, paths: Paths, now: int, off_plan: frozenset[str]) -> list[str]:
+def _shifted_plan(
+    me: str, paths: Paths, now: int, off_plan: frozenset[str], state: State | None = None,
+    resuming: frozenset[str] = frozenset(),
+) -> list[str]:
+    """planned/2 for the others, in the replan's relative time.
+
+    A UAV that follows M goes on with M from ``now``. One explained as unpredictable
+    (``resuming``) but now standing on its own M path -- typically M delayed by a few steps,
+    or a detour it has come back from -- is assumed to go on with M from that point of its
+    path (the one nearest ``now``): it is then doing its job, and planning as if it hovered
+    would make this UAV do that job too. Any other UAV off M stays where it was explained.
+    """
     out = []
     for u, path in paths:
-        if u == me or u in off_plan:
+        if u == me:
             continue
-        for s in range(max(now, 0), len(path) - 1):
+        start = now
+        if u in off_plan:
+            pos = state.positions.get(u) if state is not None and u in resuming else None
+            on_path = [i for i, p in enumerate(path) if p == pos]
+            if not on_path:
+                continue
+            start = min(on_path, key=lambda i: (abs(i - now), -i))
+        for s in range(max(start, 0), len(path) - 1):
             if path[s + 1] != path[s]:
-                out.append(f"planned(move({F.term(u)},{F.loc(path[s + 1])}),{s - now})")
+                out.append(f"planned(move({F.term(u)},{F.loc(path[s + 1])}),{s - start})")
     return out
 
 
@@ -84,6 +102,7 @@ def compute_plan(
     time_limit_s: float | None = None,
     horizon: int | None = None,
     previous: OwnPlan | None = None,
+    resuming: frozenset[str] = frozenset(),
 ) -> OwnPlan:
     """The best own plan from ``state`` at step ``now``; raise NoPlanError if there is none.
 
@@ -100,7 +119,7 @@ def compute_plan(
     left = max(1, int(plan.mission_length) - now)
     ground_s = solve_s = 0.0
     for k in sorted({min(remaining, 2 * left + 4), remaining}):
-        facts = _facts(topo, me, paths, state, now, off_plan, k) + _previous(previous, now, k)
+        facts = _facts(topo, me, paths, state, now, off_plan, k, resuming) + _previous(previous, now, k)
         solver = Solver(ENCODINGS, facts, deterministic=deterministic)
         out = solver.solve(time_limit_s)
         ground_s += solver.ground_seconds
@@ -114,13 +133,16 @@ def compute_plan(
     raise NoPlanError(f"{me}: no plan delivers every picture by step {now + remaining}")
 
 
-def _facts(topo: Topology, me: str, paths: Paths, state: State, now: int, off_plan: frozenset[str], k: int) -> list[str]:
+def _facts(
+    topo: Topology, me: str, paths: Paths, state: State, now: int, off_plan: frozenset[str], k: int,
+    resuming: frozenset[str] = frozenset(),
+) -> list[str]:
     dynamic = [
         *F.step_facts(k),
         f"me({F.term(me)})",
         *_init_facts(topo, state),
         *F.reach_facts(topo, k, {me: state.positions[me]}),
-        *_shifted_plan(me, paths, now, off_plan),
+        *_shifted_plan(me, paths, now, off_plan, state, resuming),
     ]
     return [*_static(topo), *sorted(dynamic)]
 

@@ -135,3 +135,20 @@ def test_every_reasoning_call_is_fast_enough(exp4):
     for u in ("u1", "u2"):
         for e in events(exp4, u, "solver"):
             assert e["ground_seconds"] + e["solve_seconds"] < 1.0, e
+
+
+def test_a_partner_back_on_its_mission_path_is_assumed_to_go_on_with_it():
+    # u2 explained as unpredictable (it fell a step behind M) but standing on its M path:
+    # the replan assumes it goes on with M from there, instead of hovering forever (which
+    # made both UAVs plan to do the same job). An aborted UAV still stays where it is.
+    from agent.diagnosis import State
+    from agent.replan import _shifted_plan
+
+    paths = (("u1", ((0, 0), (0, 2))), ("u2", ((0, 0), (2, 0), (4, 0), (6, 0), (8, 0))))
+    state = State({"u1": (0, 2), "u2": (2, 0)}, frozenset(), {})
+    resumed = _shifted_plan("u1", paths, 3, frozenset({"u2"}), state, frozenset({"u2"}))
+    assert sorted(resumed) == ["planned(move(u2,(4,0)),0)", "planned(move(u2,(6,0)),1)", "planned(move(u2,(8,0)),2)"]
+    assert _shifted_plan("u1", paths, 3, frozenset({"u2"}), state, frozenset()) == []
+    assert _shifted_plan("u1", paths, 1, frozenset(), state) == ["planned(move(u2,(4,0)),0)",
+                                                                 "planned(move(u2,(6,0)),1)",
+                                                                 "planned(move(u2,(8,0)),2)"]

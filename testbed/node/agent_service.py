@@ -27,6 +27,8 @@ class AgentService:
         self.pictures = pictures
         self.agent: Any = None
         self.timings: list[dict[str, Any]] = []
+        # (emulated time, radios reachable, UAV positions heard), sampled during data phases
+        self._samples: list[tuple[float, frozenset[str], dict[str, tuple[int, int]]]] = []
 
     def on_plan(self, plan_json: dict[str, Any]) -> None:
         if self.agent is not None or not self.node.config.agents:
@@ -42,16 +44,46 @@ class AgentService:
             self.timings.append(fields)
         self.node.emit(event, **fields)
 
-    def observation(self, step: int) -> Observation:
+    # Observations describe the step: moves and faults happen at its start, so over the later
+    # part of its data phase the world stands still and routing has converged on it. A route
+    # or a HELLO that lapses for a moment there (a node process waiting for a core on a
+    # loaded machine misses its hold time) is not the world changing, so a radio counts as
+    # reachable, and a UAV as heard, if it was at any sample over that part of the phase.
+    WINDOW = 0.5  # the last half of the data phase
+
+    def _sample(self) -> tuple[frozenset[str], dict[str, tuple[int, int]]]:
         node = self.node
         uavs = set(node.topo.uav_names)
         heard = node.routing.heard_positions(node.clock.now()) if node.up else {}
-        reachable = node.reachable()
+        positions = {n: (round(p[0]), round(p[1])) for n, p in heard.items() if n in uavs and n != node.name}
+        return node.reachable(), positions
+
+    async def loop(self) -> None:
+        """Sample reachability and heard UAVs during data phases (the clock sleeps between)."""
+        interval = self.node.topo.routing.hello_interval
+        while True:
+            await self.node.clock.sleep(interval)
+            now = self.node.clock.now()
+            reachable, heard = self._sample()
+            self._samples.append((now, reachable, heard))
+            keep = now - self.node.topo.clock.step_seconds
+            if self._samples[0][0] < keep:
+                self._samples = [x for x in self._samples if x[0] >= keep]
+
+    def observation(self, step: int) -> Observation:
+        node = self.node
+        reachable, heard = self._sample()
+        if node.up:
+            since = node.clock.end - self.WINDOW * node.topo.clock.step_seconds
+            for t, r, h in self._samples:
+                if t >= since:
+                    reachable |= r
+                    heard = {**h, **heard}
         return Observation(
             step=step,
             pos=node.pos,
-            reachable=reachable,
-            uav_positions={n: (round(p[0]), round(p[1])) for n, p in heard.items() if n in uavs and n != node.name},
+            reachable=frozenset(reachable),
+            uav_positions=heard,
             own_pictures=self.pictures(),
             home_received=self.home_received() if node.topo.home.name in reachable else None,
         )
