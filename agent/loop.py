@@ -117,8 +117,8 @@ class Agent:
         if e is None:
             e, discarded = self._explain_without_noise()
         if e is None:
-            # Nothing the model can assume explains all of H (a relay that came back: the
-            # domain has no repair). Explain what is seen now, the past left to the plan.
+            # Last resort, not expected: nothing the model can assume explains H even without
+            # the newest step. Explain what is seen now, the past left to the plan.
             since = step
             e = explain(self.topo, self.name, self._paths, self.history, self.deterministic, DIAGNOSIS_LIMIT_S, since=since)
         if e is None:
