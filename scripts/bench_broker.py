@@ -15,9 +15,11 @@ Figures (issue 2, "Benchmarks"):
   pair between two network namespaces created here (``tb-bench-*``) and deleted in
   ``finally``; goodput in the bytes tbf shapes (Ethernet frames: UDP payload + 42), in wall
   time, from the second to the last packet (so tbf's initial burst does not count).
-* ``nodes_100``: start-up time, routing convergence and RSS per node for 100 radios, with
-  the real harness and node processes (someone else's part), see :func:`measure_nodes_100`;
-  left out when they cannot be used (``--no-nodes`` skips it; it takes a minute or two).
+* ``nodes_100``: start-up time, routing convergence and memory per node (rss, uss, pss) for
+  100 radios in one connected mesh, with the real harness and node processes, see
+  :func:`measure_nodes_100` (``--nodes-only`` runs only this, ``--no-nodes`` skips it; it
+  takes a minute or two; ``--nodes-time-scale``, ``--nodes-hello``, ``--nodes-tc`` and
+  ``--nodes-isolation`` change its settings, which the result reports).
 
 Traffic goes only to loopback and to the namespaces this script creates.
 """
@@ -394,7 +396,7 @@ def measure_tc_tbf(rates=RATES_KBPS, seconds: float = 4.0) -> dict:
 # -- nodes_100 ----------------------------------------------------------------------------------
 NODES_TOPOLOGY = """\
 name: bench-nodes-100
-description: 99 fixed radios on a 10 x 10 grid (4-neighbour links) and one UAV in its corner.
+description: 99 fixed radios on a 10 x 10 grid (8-neighbour links) and one UAV in its corner.
 seed: 0
 map: {{width: 27, height: 27, spacing: 3}}
 radio: {{range: 4.5}}
@@ -406,24 +408,59 @@ uavs:
 targets:
   - {{name: t1, pos: [27, 0]}}
 clock: {{time_scale: {time_scale}}}
+routing: {{hello_interval: {hello}, tc_interval: {tc}, hold_factor: 3}}
 """
 
 
-def measure_nodes_100(isolation: str = "process", time_scale: float = 10.0, budget_s: float = 30.0) -> dict | None:
-    """Start-up time, time to routing convergence and RSS per node for 100 radios.
+def _memory(pids: list[int]) -> dict:
+    """rss, uss and pss per node in MiB (mean and max): forked children share the zygote's
+    pages copy-on-write, so rss counts those shared pages in every node; uss is what each
+    node alone holds; pss splits the shared pages among their sharers."""
+    import psutil
 
-    Uses the real harness and node processes (another engineer's parts): a 10 x 10 grid of
-    radios, every one linked to its 4 grid neighbours. ``start_s``: from entering the
-    harness to every node having answered ``ready``; convergence: the emulated (and wall)
-    time until every node's routing table reaches all 99 others, checked every 0.5 emulated
-    seconds while the clock is frozen; RSS per node with psutil. Returns None (the key is
-    left out) when the harness or the node runtime cannot be used here.
+    mem = [psutil.Process(pid).memory_full_info() for pid in pids]
+    out = {}
+    for key in ("rss", "uss", "pss"):
+        values = [getattr(m, key) / 2**20 for m in mem]
+        out[f"{key}_mb_mean"], out[f"{key}_mb_max"] = round(statistics.mean(values), 1), round(max(values), 1)
+    return out
+
+
+def measure_nodes_100(
+    isolation: str = "process",
+    time_scale: float = 1.0,
+    hello_interval: float = 1.0,
+    tc_interval: float = 2.0,
+    budget_s: float = 120.0,
+    starts: int = 3,
+    keep: Path | None = None,
+) -> dict | None:
+    """Start-up time, time to routing convergence and memory per node for 100 radios.
+
+    The real harness and node processes: a 10 x 10 grid of radios 3 apart with range 4.5,
+    so every radio is linked to its 8 grid neighbours and the 100 form one connected mesh
+    (diameter 9 hops). ``start_s``: from entering the harness (zygote, broker, every node
+    forked and configured; in netns isolation also the 100 namespaces and veth pairs) to
+    every node having answered ``ready``; the median of ``starts`` start-ups (the last one
+    goes on to measure convergence). Convergence: the data phase runs in slices of one
+    emulated second, each closed by the lockstep barrier (``sync``), then every node
+    reports its routing table while the clocks are frozen; converged when every node has
+    routes to all 99 others. ``convergence_emulated_s`` is then refined from the logs: the
+    latest time at which a node's routing table last changed before that check.
+
+    What the CPU can carry: with the default OLSR timers (HELLO 0.2 s, TC 0.4 s) at
+    time_scale 10, 100 nodes offer tens of thousands of frame receptions per wall second,
+    far more than two cores of Python handle; node event loops then lag, HELLOs go out late,
+    neighbour entries expire and nothing converges. The defaults here run the clock in real
+    time with slower timers (HELLO 1 s, TC 2 s, hold factor 3, as OLSR deployments use), and
+    the result says which setting was used. Returns None when psutil or the harness cannot
+    be imported.
     """
     import shutil as _shutil
     import tempfile
 
     try:
-        import psutil
+        import psutil  # noqa: F401
 
         from testbed import harness as harness_mod
         from testbed import topology as topology_mod
@@ -432,52 +469,124 @@ def measure_nodes_100(isolation: str = "process", time_scale: float = 10.0, budg
     n_side = 10
     cells = [(3 * (i % n_side), 3 * (i // n_side)) for i in range(n_side * n_side)]
     relays = "\n".join(f"  - {{name: r{i:02d}, pos: [{x}, {y}]}}" for i, (x, y) in enumerate(cells) if 0 < i < len(cells) - 1)
-    tmp = Path(tempfile.mkdtemp(prefix="tb-bench-nodes-"))
+    tmp = Path(tempfile.mkdtemp(prefix="tb-bench-nodes-")) if keep is None else keep
+    tmp.mkdir(parents=True, exist_ok=True)
+    load_before = os.getloadavg()
     try:
         topo_file = tmp / "nodes100.yaml"
-        topo_file.write_text(NODES_TOPOLOGY.format(relays=relays, time_scale=time_scale))
+        topo_file.write_text(NODES_TOPOLOGY.format(relays=relays, time_scale=time_scale, hello=hello_interval,
+                                                   tc=tc_interval))  # fmt: skip
         topo = topology_mod.load(topo_file)
-        radios = topo.radios
+        radios = list(topo.radios)
         positions = {**{k: list(v) for k, v in topo.fixed_positions.items()}, **{k: list(v) for k, v in topo.uav_starts.items()}}
+        start_times = []
+        for i in range(max(1, starts) - 1):  # start-ups only; the last one also converges
+            started = time.monotonic()
+            with harness_mod.Harness(topo, topo_file, tmp / f"start-{i}", isolation=isolation, agents=False):
+                start_times.append(time.monotonic() - started)
+        run_dir = tmp / "run"
         started = time.monotonic()
-        with harness_mod.Harness(topo, topo_file, tmp / "run", isolation=isolation, agents=False) as h:
-            start_s = time.monotonic() - started
-            rss = [psutil.Process(c.proc.pid).memory_info().rss / 2**20 for c in h.nodes.values()]
+        with harness_mod.Harness(topo, topo_file, run_dir, isolation=isolation, agents=False) as h:
+            start_times.append(time.monotonic() - started)
+            pids = [c.proc.pid for c in h.nodes.values()]
+            mem_start = _memory(pids)
             h.send("broker", {"op": "state", "step": 0, "positions": positions, "up": {n: True for n in radios}})
             for name in radios:
                 msg = {"op": "state", "step": 0, "up": True}
                 if name in topo.uav_names:
                     msg["pos"] = positions[name]
                 h.send(name, msg)
-            t, dt, converged = 0.0, 0.5, None
+            t, dt, converged, full = 0.0, 1.0, None, 0
             wall0 = time.monotonic()
             while time.monotonic() - wall0 < budget_s:
                 for name in ["broker", *radios]:
                     h.send(name, {"op": "run", "step": 0, "t0": t, "t1": t + dt})
-                time.sleep(dt / time_scale + 0.05)
+                time.sleep(dt / time_scale)
+                for name in ["broker", *radios]:
+                    h.send(name, {"op": "sync"})
+                for name in ["broker", *radios]:
+                    h.expect(name, "synced", 120.0)
                 t += dt
-                full = sum(len(h.request(name, {"op": "report"}, 60.0).get("routes", {})) == len(radios) - 1 for name in radios)
+                reports = {name: h.request(name, {"op": "report"}, 60.0) for name in radios}
+                full = sum(len(r.get("routes", {})) == len(radios) - 1 for r in reports.values())
                 if full == len(radios):
                     converged = (t, time.monotonic() - wall0)
                     break
-            rss_after = [psutil.Process(c.proc.pid).memory_info().rss / 2**20 for c in h.nodes.values()]
+            mem_end = _memory(pids)
+            stats = h.request("broker", {"op": "stats"}, 60.0)
             isolation_used = h.isolation_used
         out = {
             "radios": len(radios),
             "isolation": isolation_used,
-            "start_s": round(start_s, 2),
-            "rss_mb_mean": round(statistics.mean(rss_after), 1),
-            "rss_mb_max": round(max(rss_after), 1),
-            "rss_mb_at_start_mean": round(statistics.mean(rss), 1),
+            "time_scale": time_scale,
+            "routing": {"hello_interval": hello_interval, "tc_interval": tc_interval, "hold_factor": 3},
+            "start_s": round(statistics.median(start_times), 2),
+            "start_s_runs": [round(x, 2) for x in start_times],
+            "memory_at_start": mem_start,
+            "memory_converged": mem_end,
+            "rss_mb_mean": mem_end["rss_mb_mean"],
+            "rss_mb_max": mem_end["rss_mb_max"],
+            "uss_mb_mean": mem_end["uss_mb_mean"],
+            "pss_mb_mean": mem_end["pss_mb_mean"],
+            "broker_frames_forwarded": sum(r.get("forwarded_frames", 0) for r in stats.get("radios", {}).values()),
+            "broker_dropped": _dropped(stats),
+            "link_downs_logged": _count_events(run_dir, radios, "link_down"),
+            "load_before": [round(x, 2) for x in load_before],
+            "load_after": [round(x, 2) for x in os.getloadavg()],
         }
         if converged is not None:
-            out["convergence_emulated_s"], out["convergence_wall_s"] = converged[0], round(converged[1], 2)
+            last = _last_route_change(run_dir, radios, converged[0])
+            out["convergence_checked_emulated_s"] = converged[0]
+            out["convergence_emulated_s"] = round(last, 3) if last is not None else converged[0]
+            out["convergence_wall_s"] = round(converged[1], 2)
         else:
             out["convergence_emulated_s"] = None  # not within the budget: reported, not hidden
             out["converged_nodes"] = full
+            out["budget_wall_s"] = budget_s
         return out
     finally:
-        _shutil.rmtree(tmp, ignore_errors=True)
+        if keep is None:
+            _shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _dropped(stats: dict) -> dict:
+    """The broker's dropped frames by cause, summed over radios."""
+    total: dict = {}
+    for r in stats.get("radios", {}).values():
+        for cause, n in (r.get("dropped") or {}).items():
+            total[cause] = total.get(cause, 0) + n
+    return total
+
+
+def _count_events(run_dir: Path, radios: list[str], event: str) -> int:
+    needle, n = f'"{event}"', 0
+    for name in radios:
+        try:
+            with open(run_dir / "nodes" / f"{name}.jsonl") as fh:
+                n += sum(needle in line for line in fh)
+        except OSError:
+            pass
+    return n
+
+
+def _last_route_change(run_dir: Path, radios: list[str], until: float) -> float | None:
+    """The latest emulated time, over all nodes, of the last route change up to ``until``."""
+    latest = None
+    for name in radios:
+        last = None
+        try:
+            with open(run_dir / "nodes" / f"{name}.jsonl") as fh:
+                for line in fh:
+                    if '"route_change"' in line:
+                        e = json.loads(line)
+                        if e["t"] <= until:
+                            last = e["t"]
+        except OSError:
+            return None
+        if last is None:
+            return None
+        latest = last if latest is None else max(latest, last)
+    return latest
 
 
 # -- main -------------------------------------------------------------------------------------
@@ -487,8 +596,22 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--window", type=float, default=30.0, help="emulated seconds per bandwidth measurement")
     p.add_argument("--no-tc", action="store_true", help="skip the tc tbf comparison")
     p.add_argument("--no-nodes", action="store_true", help="skip the 100-node measurement")
+    p.add_argument("--nodes-only", action="store_true", help="only the 100-node measurement")
+    p.add_argument("--nodes-isolation", choices=("process", "netns"), default="process")
+    p.add_argument("--nodes-time-scale", type=float, default=1.0, help="time_scale of the 100-node run (default 1)")
+    p.add_argument("--nodes-hello", type=float, default=1.0, help="HELLO interval, emulated s (default 1)")
+    p.add_argument("--nodes-tc", type=float, default=2.0, help="TC interval, emulated s (default 2)")
+    p.add_argument("--nodes-starts", type=int, default=3, help="start-ups measured, median (default 3)")
     args = p.parse_args(argv)
 
+    if args.nodes_only:
+        nodes = measure_nodes_100(args.nodes_isolation, args.nodes_time_scale, args.nodes_hello, args.nodes_tc,
+                                  starts=args.nodes_starts)  # fmt: skip
+        if args.json:
+            print(json.dumps({"nodes_100": nodes}))
+        else:
+            _print_nodes(nodes)
+        return 0
     out: dict = {}
     fw = broker_vs_raw()
     out["broker_vs_raw"] = fw.pop("broker_vs_raw")
@@ -505,7 +628,8 @@ def main(argv: list[str] | None = None) -> int:
             out["tc_tbf_error"] = f"{err.__class__.__name__}: {err}"
     if not args.no_nodes:
         try:
-            nodes = measure_nodes_100()
+            nodes = measure_nodes_100(args.nodes_isolation, args.nodes_time_scale, args.nodes_hello, args.nodes_tc,
+                                      starts=args.nodes_starts)  # fmt: skip
         except Exception as err:  # another part's failure must not hide the broker's figures
             nodes = None
             out["nodes_100_unavailable"] = f"{err.__class__.__name__}: {err}"
@@ -531,13 +655,27 @@ def main(argv: list[str] | None = None) -> int:
     elif "tc_tbf_error" in out:
         print(f"{'tc_tbf':34} {'failed':>12}  {out['tc_tbf_error']}")
     if "nodes_100" in out:
-        nd = out["nodes_100"]
-        print(f"{'nodes_100 start_s':34} {nd['start_s']:>12}  <= 5  ({nd['radios']} radios, {nd['isolation']})")
-        print(f"{'nodes_100 convergence (emulated s)':34} {str(nd['convergence_emulated_s']):>12}")
-        print(f"{'nodes_100 RSS per node MB (mean/max)':34} {nd['rss_mb_mean']:>6}/{nd['rss_mb_max']:<5}  <= 40")
+        _print_nodes(out["nodes_100"])
     else:
         print(f"{'nodes_100':34} {'n/a':>12}  {out.get('nodes_100_unavailable', '')}")
     return 0
+
+
+def _print_nodes(nd: dict | None) -> None:
+    if nd is None:
+        print(f"{'nodes_100':34} {'n/a':>12}")
+        return
+    r = nd["routing"]
+    print(f"{'nodes_100 start_s (median)':34} {nd['start_s']:>12}  <= 5  ({nd['radios']} radios, {nd['isolation']}; "
+          f"runs {nd['start_s_runs']})")  # fmt: skip
+    print(f"{'nodes_100 convergence (emulated s)':34} {str(nd['convergence_emulated_s']):>12}   (time_scale "
+          f"{nd['time_scale']:g}, HELLO {r['hello_interval']:g} s, TC {r['tc_interval']:g} s; wall "
+          f"{nd.get('convergence_wall_s')} s)")  # fmt: skip
+    m = nd["memory_converged"]
+    print(f"{'nodes_100 RSS per node MB mean/max':34} {m['rss_mb_mean']:>6}/{m['rss_mb_max']:<5}  <= 40")
+    print(f"{'nodes_100 USS per node MB mean/max':34} {m['uss_mb_mean']:>6}/{m['uss_mb_max']:<5}  (own pages only)")
+    print(f"{'nodes_100 PSS per node MB mean/max':34} {m['pss_mb_mean']:>6}/{m['pss_mb_max']:<5}  (shared pages split)")
+    print(f"{'nodes_100 load average before/after':34} {nd['load_before'][0]:>6}/{nd['load_after'][0]:<5}")
 
 
 if __name__ == "__main__":
