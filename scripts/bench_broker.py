@@ -428,7 +428,7 @@ def _memory(pids: list[int]) -> dict:
 
 def measure_nodes_100(
     isolation: str = "process",
-    time_scale: float = 1.0,
+    time_scale: float = 0.5,
     hello_interval: float = 1.0,
     tc_interval: float = 2.0,
     budget_s: float = 120.0,
@@ -451,9 +451,11 @@ def measure_nodes_100(
     What the CPU can carry: with the default OLSR timers (HELLO 0.2 s, TC 0.4 s) at
     time_scale 10, 100 nodes offer tens of thousands of frame receptions per wall second,
     far more than two cores of Python handle; node event loops then lag, HELLOs go out late,
-    neighbour entries expire and nothing converges. The defaults here run the clock in real
-    time with slower timers (HELLO 1 s, TC 2 s, hold factor 3, as OLSR deployments use), and
-    the result says which setting was used. Returns None when psutil or the harness cannot
+    neighbour entries expire and nothing converges (and the TC floods of 100 nodes then fill
+    a good part of each 512 kbit/s radio too). The defaults here use slower timers (HELLO
+    1 s, TC 2 s, hold factor 3; RFC 3626 suggests 2 s and 5 s) and a clock at half real time
+    (time_scale 0.5; at 1 it converged once in 37 emulated seconds and once not within the
+    budget on this loaded 2-core machine), and the result says which setting was used. Returns None when psutil or the harness cannot
     be imported.
     """
     import shutil as _shutil
@@ -598,7 +600,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-nodes", action="store_true", help="skip the 100-node measurement")
     p.add_argument("--nodes-only", action="store_true", help="only the 100-node measurement")
     p.add_argument("--nodes-isolation", choices=("process", "netns"), default="process")
-    p.add_argument("--nodes-time-scale", type=float, default=1.0, help="time_scale of the 100-node run (default 1)")
+    p.add_argument("--nodes-time-scale", type=float, default=0.5, help="time_scale of the 100-node run (default 0.5)")
     p.add_argument("--nodes-hello", type=float, default=1.0, help="HELLO interval, emulated s (default 1)")
     p.add_argument("--nodes-tc", type=float, default=2.0, help="TC interval, emulated s (default 2)")
     p.add_argument("--nodes-starts", type=int, default=3, help="start-ups measured, median (default 3)")
