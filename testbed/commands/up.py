@@ -26,12 +26,34 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", "-q", action="store_true", help="no live display, only the summary")
 
 
+_stop_signal: int | None = None  # set by the first SIGTERM / SIGINT
+
+
 def _terminate(signum: int, frame: Any) -> None:
+    global _stop_signal
+    _stop_signal = signum
     raise KeyboardInterrupt  # unwinds through every context manager: teardown runs
 
 
+def _check_stop() -> None:
+    """Raise again if a stop signal came: a KeyboardInterrupt raised while Python runs a
+    ``__del__`` or a callback is printed and dropped, and the run would go on to its end."""
+    if _stop_signal is not None:
+        raise KeyboardInterrupt
+
+
 def run(args: argparse.Namespace) -> int:
-    signal.signal(signal.SIGTERM, _terminate)
+    global _stop_signal
+    _stop_signal = None
+    previous = {sig: signal.signal(sig, _terminate) for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        return _run(args)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _run(args: argparse.Namespace) -> int:
     console = Console(stderr=False)
     err = Console(stderr=True, soft_wrap=True)  # a warning or status stays one line, whatever the width
     left = resources.leftovers()
@@ -42,6 +64,7 @@ def run(args: argparse.Namespace) -> int:
 
     def on_start(h: Harness) -> None:
         nonlocal live, current
+        _check_stop()
         current = h
         err.print(f"run {h.run_id}: isolation {h.isolation_used} ({h.isolation_reason}), {len(h.nodes)} nodes, out {h.out}")
         if not args.quiet and console.is_terminal:
@@ -50,6 +73,7 @@ def run(args: argparse.Namespace) -> int:
 
     def on_step(rec: StepRecord, out: MissionOutcome) -> None:
         assert current is not None
+        _check_stop()
         if live is not None:
             live.update(_progress(rec, out, current))
         elif not args.quiet:
