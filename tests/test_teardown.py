@@ -237,3 +237,38 @@ def test_sigkill_of_the_harness_then_clean_removes_exactly_what_it_recorded(tmp_
             kernel.delete_namespace(unrelated_ns)
         unrelated_proc.kill()
         unrelated_proc.wait()
+
+
+def test_a_stop_signal_whose_interrupt_was_swallowed_still_stops_the_run(tmp_path, monkeypatch, capsys):
+    """Python drops an exception raised while it runs a ``__del__`` or a callback ("Exception
+    ignored in ..."); a SIGTERM landing there must still end the run, at the next step."""
+    from testbed import cli, mission
+    from testbed.commands import up
+
+    monkeypatch.setenv(resources.STATE_ENV, str(tmp_path / "state"))
+    topo = write_topology(tmp_path / "chain.yaml", targets=[{"name": "t1", "pos": [2, 2]}], clock={"max_steps": 30})
+    paths = write_paths(tmp_path / "paths.json", {"u1": [[8, 0]]})
+    real_run = mission.run
+    steps: list[int] = []
+
+    def run(*args, **kwargs):
+        on_step = args[6]
+
+        def wrapped(rec, out):
+            steps.append(rec.step)
+            if rec.step == 1:
+                try:  # the handler's KeyboardInterrupt, lost as in a __del__
+                    up._terminate(signal.SIGTERM, None)
+                except KeyboardInterrupt:
+                    pass
+            on_step(rec, out)
+        return real_run(*args[:6], wrapped, **kwargs)
+
+    monkeypatch.setattr(mission, "run", run)
+    before = signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)
+    code = cli.main(["up", str(topo), "--isolation", "process", "--out", str(tmp_path / "run"), "--paths", str(paths), "-q"])
+    assert code == 130 and "testbed up: interrupted" in capsys.readouterr().err
+    assert steps == [0, 1]  # stopped in step 1's own progress callback, not at the end of the mission
+    record = _record(tmp_path / "run")
+    assert _running(record) == [] and record["closed"] is True
+    assert (signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)) == before  # handlers restored
