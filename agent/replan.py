@@ -27,6 +27,14 @@ if TYPE_CHECKING:
 logger = logging.getLogger(__name__)
 
 ENCODINGS = ("domain.lp", "behaviour.lp", "replan.lp")
+# A baseline's agents replan with the baseline's own model of the network, as its planner
+# did (otherwise an "unaware" team would repair its plans with network-aware reasoning).
+_BASELINES = {"unaware": "unaware.lp", "optimistic": "optimistic.lp"}
+
+
+def encodings(strategy: str) -> tuple[str, ...]:
+    extra = _BASELINES.get(strategy)
+    return ENCODINGS if extra is None else ("domain.lp", extra, "behaviour.lp", "replan.lp")
 
 
 @dataclass(frozen=True)
@@ -119,8 +127,8 @@ def compute_plan(
     left = max(1, int(plan.mission_length) - now)
     ground_s = solve_s = 0.0
     for k in sorted({min(remaining, 2 * left + 4), remaining}):
-        facts = _facts(topo, me, paths, state, now, off_plan, k, resuming) + _previous(previous, now, k)
-        solver = Solver(ENCODINGS, facts, deterministic=deterministic)
+        facts = _facts(topo, me, paths, state, now, off_plan, k, resuming, plan.strategy) + _previous(previous, now, k)
+        solver = Solver(encodings(plan.strategy), facts, deterministic=deterministic)
         out = solver.solve(time_limit_s)
         ground_s += solver.ground_seconds
         solve_s += out.solve_seconds
@@ -135,7 +143,7 @@ def compute_plan(
 
 def _facts(
     topo: Topology, me: str, paths: Paths, state: State, now: int, off_plan: frozenset[str], k: int,
-    resuming: frozenset[str] = frozenset(),
+    resuming: frozenset[str] = frozenset(), strategy: str = "aware",
 ) -> list[str]:
     dynamic = [
         *F.step_facts(k),
@@ -144,7 +152,7 @@ def _facts(
         *F.reach_facts(topo, k, {me: state.positions[me]}),
         *_shifted_plan(me, paths, now, off_plan, state, resuming),
     ]
-    return [*_static(topo), *sorted(dynamic)]
+    return [*_static(topo, "geometry" if strategy not in _BASELINES else "none"), *sorted(dynamic)]
 
 
 def _previous(previous: OwnPlan | None, now: int, k: int) -> list[str]:
@@ -159,8 +167,8 @@ def _previous(previous: OwnPlan | None, now: int, k: int) -> list[str]:
 
 
 @lru_cache(maxsize=16)
-def _static(topo: Topology) -> tuple[str, ...]:
-    return tuple(F.static_facts(topo))
+def _static(topo: Topology, network: str = "geometry") -> tuple[str, ...]:
+    return tuple(F.static_facts(topo, network=network))
 
 
 def _own_plan(me: str, now: int, pos: Pos, out: Outcome, optimal: bool, timing: Timing) -> OwnPlan:

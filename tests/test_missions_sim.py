@@ -69,10 +69,8 @@ def test_exp1_aware_total_staleness_is_zero():
     assert run("exp1-static-mule", "aware").total_staleness == 0
 
 
-@pytest.mark.parametrize("name", TOPOLOGIES)
+@pytest.mark.parametrize("name", [n for n in TOPOLOGIES if not topo(n).events])  # faults: unforeseeable
 def test_a_fault_free_aware_mission_executes_its_plan(name):
-    if topo(name).events:
-        pytest.skip("faults: the plan cannot foresee them")
     r = run(name, "aware")
     plan = r.plan
     assert (r.mission_length, r.total_staleness) == (plan.mission_length, plan.total_staleness)
