@@ -182,12 +182,20 @@ class Node:
         self.radio.send(frames.Kind.DATA, self.ids[nxt], packet.hop().encode(), packet.tclass)
 
     # -- periodic work -------------------------------------------------------------------
+    def _send_hello(self) -> None:
+        payload = self.routing.make_hello(self.clock.now(), self.pos)
+        self.radio.send(frames.Kind.HELLO, frames.BROADCAST, payload, TrafficClass.CONTROL)
+
+    def _send_tc(self) -> None:
+        payload = self.routing.make_tc(self.clock.now())
+        if payload is not None:
+            self.radio.send(frames.Kind.TC, frames.BROADCAST, payload, TrafficClass.CONTROL)
+
     async def _hello_loop(self) -> None:
         interval = self.topo.routing.hello_interval
         while True:
             if self.up:
-                payload = self.routing.make_hello(self.clock.now(), self.pos)
-                self.radio.send(frames.Kind.HELLO, frames.BROADCAST, payload, TrafficClass.CONTROL)
+                self._send_hello()
             await self.clock.sleep(interval)
 
     async def _tc_loop(self) -> None:
@@ -195,18 +203,23 @@ class Node:
         await self.clock.sleep(interval / 2)  # desynchronise TC from HELLO
         while True:
             if self.up:
-                payload = self.routing.make_tc(self.clock.now())
-                if payload is not None:
-                    self.radio.send(frames.Kind.TC, frames.BROADCAST, payload, TrafficClass.CONTROL)
+                self._send_tc()
             await self.clock.sleep(interval)
 
     async def _watch_loop(self) -> None:
-        """Log link, MPR and route changes as the link-state table evolves."""
+        """Log link, MPR and route changes; a changed neighbourhood triggers a TC at once.
+
+        Triggered TCs (as OLSR allows) spread a UAV's new links in one flood instead of up to
+        one ``tc_interval`` later, so routes converge early in each data phase.
+        """
         while True:
             await self.clock.sleep(self.topo.routing.hello_interval / 2)
             if self.up:
-                for change in self.routing.pop_changes(self.clock.now()):
+                changes = self.routing.pop_changes(self.clock.now())
+                for change in changes:
                     self.log.emit(change.event, t=change.t, step=self.step, **change.fields)
+                if any(c.event in ("link_up", "link_down") for c in changes):
+                    self._send_tc()
 
     # -- control channel -----------------------------------------------------------------
     async def serve(self) -> None:
@@ -283,9 +296,12 @@ class Node:
         self.step = step
         if pos is not None:
             new = (int(pos[0]), int(pos[1]))
-            if new != self.pos or step == 0:
+            moved = new != self.pos
+            if moved or step == 0:
                 self.emit("position", pos=list(new))
             self.pos = new
+            if moved and self.up:
+                self._send_hello()  # queued now, first out when the data phase starts
         if up != self.up:
             self.emit("fault", kind="recover" if up else "fail")
             if not up:
