@@ -113,8 +113,8 @@ def emulator_transfer(size_kb: float, rate_kbps: float, loss: float, delay_ms: f
     """One picture from u1 to base over one hop of the emulator; figures from the node logs."""
     from testbed import mission
 
-    # Long enough for the transfer with a wide margin (several at 5 % loss).
-    step_s = max(5.0, round(8 * size_kb * 8 / rate_kbps, 1))
+    # Four times the transfer at the full rate: room for retransmissions at 5 % loss.
+    step_s = max(5.0, round(4 * size_kb * 8 / rate_kbps, 1))
     topo = {
         "name": "bench-one-hop", "seed": seed,
         "map": {"width": 4, "height": 2, "spacing": 2},
