@@ -42,14 +42,17 @@ def test_the_chain_scenario_is_valid_and_has_at_least_four_hops(tmp_path):
 
 def test_mission_aware_is_faster_at_reduced_size():
     # Three relays (four hops), a 24 kB picture, 5 s steps: a few seconds of wall time per run.
+    # The UAV reaches its target at step 2, when the video has filled the chain's queues (a
+    # small picture taken at t = 0 can race in before the queues fill).
     proc = subprocess.run(
         [sys.executable, str(SCRIPT), "--json", "--repeat", "1", "--isolation", "process", "--relays", "3",
-         "--size-kb", "24", "--step-seconds", "5", "--max-steps", "12"],
+         "--size-kb", "24", "--step-seconds", "5", "--max-steps", "10", "--arrive-step", "2"],
         capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     result = json.loads(proc.stdout)
     assert result["hops"] == 4
+    assert result["runs"]["aware"][0]["taken_step"] == 2
     assert result["aware_seconds"] is not None and result["aware_seconds"] > 0
     # Plan-unaware may not deliver at all within max_steps (routing flaps behind the video).
     unaware = result["unaware_seconds"] if result["unaware_seconds"] is not None else float("inf")
