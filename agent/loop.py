@@ -44,6 +44,14 @@ logger = logging.getLogger(__name__)
 DIAGNOSIS_LIMIT_S = 2.0
 REPLAN_LIMIT_S = 5.0
 
+# Stalled: this UAV has nothing left to do (its plan has no next move), the mission plan's
+# last step has passed, and home has not been seen to receive a picture for this many steps
+# although some are still missing. The model said they would arrive (over links, or by
+# another UAV); the network or the other UAVs have not delivered, so the agent stops relying
+# on them, one level at a time: plan as if alone, then carry the pictures home itself.
+STALL_STEPS = 6
+FALLBACKS = ("normal", "alone", "carry")
+
 
 class Agent:
     """One UAV's observe-explain-replan loop; ``log(event, **fields)`` receives its events."""
@@ -72,6 +80,9 @@ class Agent:
         self._goal = False
         self._latest: list[str] = []  # the observation atoms of the newest step
         self._home_seen: frozenset[str] | None = None  # home's list at the newest step, if seen
+        self._mode = 0  # index into FALLBACKS: how little the replans rely on the others
+        self._idle = 0  # consecutive stalled steps (see STALL_STEPS)
+        self._home_count = 0  # how many pictures home was seen to hold, when _idle last reset
 
     @property
     def goal_achieved(self) -> bool:
@@ -95,6 +106,15 @@ class Agent:
             self._log("goal")
         self._goal = goal
         move = None if goal else self.plan.next_waypoint(obs.step)  # Next_Action
+        if not goal and move is None and self._stalled(obs.step):
+            self._mode += 1
+            self._idle = 0
+            self._log("stalled", mode=FALLBACKS[self._mode], missing=sorted(
+                set(self.topo.target_positions) - self.history.home_known))
+            self._explain_and_replan(obs.step)
+            move = self.plan.next_waypoint(obs.step)
+        elif move is not None:
+            self._idle = 0
         self.history.record_action(move, obs.step)  # Record_Execution
         self._log("action", action=self.history.action_atom(obs.step) if move is not None else None)
         return move
@@ -107,6 +127,17 @@ class Agent:
             if self._goal or obs.step >= self.topo.clock.max_steps:
                 return
             world.execute(move)  # Execute
+
+    def _stalled(self, step: int) -> bool:
+        """Idle at ``step`` with pictures missing at home, and no progress for STALL_STEPS steps."""
+        known = len(self.history.home_known)
+        if known != self._home_count or step < self.mission.mission_length:
+            self._home_count, self._idle = known, 0
+            return False
+        if self._mode + 1 >= len(FALLBACKS) or set(self.topo.target_positions) <= self.history.home_known:
+            return False
+        self._idle += 1
+        return self._idle >= STALL_STEPS
 
     # -- the reasoning calls -----------------------------------------------------------------
     def _explain_and_replan(self, step: int) -> bool:
@@ -145,7 +176,7 @@ class Agent:
         try:
             p = compute_plan(
                 self.topo, self.name, self.mission, state, step, e.off_plan, self.deterministic, REPLAN_LIMIT_S,
-                previous=self._mission_own,
+                previous=self._mission_own, mode=FALLBACKS[self._mode],
                 resuming=frozenset(F.name_of(clingo.parse_term(a).arguments[0].arguments[0])
                                    for a in e.exogenous if a.startswith("hpd(unpredictable(")),
             )

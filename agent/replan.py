@@ -5,6 +5,12 @@ so its grounding covers only the future. The other UAVs follow the mission plan,
 the same time origin, except those the explanation says left it (aborted: they stay;
 unpredictable: assumed to stay where last explained). Same objective as the planner:
 mission length first, then total staleness.
+
+``mode`` is the loop's fallback when the network has not delivered what this model said it
+would (agent.loop, "stalled"): ``alone`` plans as if this UAV were the only one (no other
+UAV is credited with a move, a link or a picture), ``carry`` moreover counts a picture as
+delivered only when this UAV brings it to home's waypoint (the unaware model), which needs
+nothing of the network at all.
 """
 
 from __future__ import annotations
@@ -30,6 +36,7 @@ ENCODINGS = ("domain.lp", "behaviour.lp", "replan.lp")
 # A baseline's agents replan with the baseline's own model of the network, as its planner
 # did (otherwise an "unaware" team would repair its plans with network-aware reasoning).
 _BASELINES = {"unaware": "unaware.lp", "optimistic": "optimistic.lp"}
+MODES = ("normal", "alone", "carry")
 
 
 def encodings(strategy: str) -> tuple[str, ...]:
@@ -111,6 +118,7 @@ def compute_plan(
     horizon: int | None = None,
     previous: OwnPlan | None = None,
     resuming: frozenset[str] = frozenset(),
+    mode: str = "normal",
 ) -> OwnPlan:
     """The best own plan from ``state`` at step ``now``; raise NoPlanError if there is none.
 
@@ -120,15 +128,23 @@ def compute_plan(
     longer plan could only be worse). Measured on the example topologies this is several
     times faster than searching the shortest horizon with feasibility solves.
     """
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
     remaining = (topo.horizon if horizon is None else horizon) - now
     if remaining < 1:
         raise NoPlanError(f"{me}: no steps left at step {now} (horizon {topo.horizon})")
     paths = plan_paths(plan)
+    strategy = plan.strategy
+    if mode != "normal":
+        state = _alone(topo, me, state)
+        paths = tuple((u, p) for u, p in paths if u == me)
+        if mode == "carry":
+            strategy = "unaware"
     left = max(1, int(plan.mission_length) - now)
     ground_s = solve_s = 0.0
     for k in sorted({min(remaining, 2 * left + 4), remaining}):
-        facts = _facts(topo, me, paths, state, now, off_plan, k, resuming, plan.strategy) + _previous(previous, now, k)
-        solver = Solver(encodings(plan.strategy), facts, deterministic=deterministic)
+        facts = _facts(topo, me, paths, state, now, off_plan, k, resuming, strategy) + _previous(previous, now, k)
+        solver = Solver(encodings(strategy), facts, deterministic=deterministic)
         out = solver.solve(time_limit_s)
         ground_s += solver.ground_seconds
         solve_s += out.solve_seconds
@@ -139,6 +155,16 @@ def compute_plan(
             err.timed_out = True
             raise err
     raise NoPlanError(f"{me}: no plan delivers every picture by step {now + remaining}")
+
+
+def _alone(topo: Topology, me: str, state: State) -> State:
+    """``state`` without the other UAVs: no position (so no link) and no picture of theirs."""
+    others = set(topo.uav_names) - {me}
+    return State(
+        {u: p for u, p in state.positions.items() if u not in others},
+        state.down,
+        {n: ts for n, ts in state.has.items() if n not in others},
+    )
 
 
 def _facts(

@@ -34,6 +34,7 @@ EVENTS: dict[str, str] = {
     "diagnosis": "explanation of unexpected observations (fields: explanation, moves, seconds, since; discarded: observations set aside as the network lagging the model)",
     "plan": "a new plan (fields: plan, seconds, optimal)",
     "action": "the action the agent chose (field: action)",
+    "stalled": "idle with pictures missing at home and no progress: replans rely less on the others (fields: mode alone|carry, missing)",
     "goal": "the agent believes the goal achieved",
     "solver": "one reasoning call (fields: call, ground_seconds, solve_seconds)",
     "error": "a recoverable error inside the node (field: message)",

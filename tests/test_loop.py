@@ -3,6 +3,8 @@ abort and a divert on the corridor, the loop over a World, and the events it log
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 
 from agent.loop import Agent
@@ -148,3 +150,45 @@ def test_decide_follows_the_plan_when_nothing_is_unexpected():
     assert not agent.goal_achieved
     with pytest.raises(ValueError):
         agent.decide(sim.observe("u1"))  # the same step twice
+
+
+class UndeliveredWorld(OneUavWorld):
+    """The simulator, except that the network never delivers: home's list stays empty (while
+    routes still reach it) until the UAV brings its picture to home's waypoint itself."""
+
+    def __init__(self, sim, uav):
+        super().__init__(sim, uav)
+        self.carried: set[str] = set()
+
+    def observe(self):
+        o = super().observe()
+        if o.pos == self.sim.topo.home.pos:
+            self.carried |= set(o.own_pictures)
+        return replace(o, home_received=frozenset(self.carried))
+
+
+def test_an_agent_stalled_by_a_network_that_does_not_deliver_carries_its_pictures_home():
+    # The model says t1 reaches home over r2, r1 as soon as u1 is at t1: u1's replans are
+    # empty (nothing left to do) while home's own list goes on lacking t1. Instead of
+    # hovering to the end, the agent gives up on the others, then on the network.
+    topo = parse(
+        {
+            "name": "corridor-stall",
+            "map": {"width": 12, "height": 4, "spacing": 2},
+            "radio": {"range": 4.0},
+            "home": {"name": "base", "pos": [0, 0]},
+            "relays": [{"name": "r1", "pos": [4, 0]}, {"name": "r2", "pos": [8, 0]}],
+            "uavs": [{"name": "u1"}],
+            "targets": [{"name": "t1", "pos": [12, 0]}],
+            "clock": {"max_steps": 40},
+        }
+    )
+    plan = plan_from_paths(topo, {"u1": PATHS["u1"]})
+    events = []
+    agent = Agent(topo, "u1", plan, log=lambda event, **f: events.append((event, f)), deterministic=True)
+    world = UndeliveredWorld(Simulation(topo), "u1")
+    agent.run(world)
+    stalls = [f["mode"] for e, f in events if e == "stalled"]
+    assert stalls == ["alone", "carry"]
+    assert agent.goal_achieved and world.carried == {"t1"}
+    assert world.step < topo.clock.max_steps
