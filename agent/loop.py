@@ -102,6 +102,8 @@ class Agent:
             goal = self._explain_and_replan(obs.step)
         if obs.home_received is not None and not set(self.topo.target_positions) <= obs.home_received:
             goal = False  # home's own list says otherwise: a picture is still on its way
+        if self._mode and not set(self.topo.target_positions) <= self.history.home_known:
+            goal = False  # stalled before: the model's word that pictures are home is not enough
         if goal and not self._goal:
             self._log("goal")
         self._goal = goal
@@ -163,7 +165,9 @@ class Agent:
             "diagnosis", explanation=list(e.exogenous), moves=list(e.moves), seconds=round(e.timing.seconds, 4),
             optimal=e.optimal, since=since, **fields,
         )
-        if e.goal_achieved and (self._home_seen is None or set(self.topo.target_positions) <= self._home_seen):
+        targets = set(self.topo.target_positions)
+        seen = self.history.home_known if self._mode else self._home_seen
+        if e.goal_achieved and (seen is None or targets <= seen):
             return True
         state = e.state
         if self._home_seen is not None:
