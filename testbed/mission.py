@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
-import stat
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -24,27 +22,17 @@ MAX_PATHS_FILE_BYTES = 16 * 1024 * 1024  # a plan of the largest map is far belo
 
 
 def read_paths_file(path: str | Path) -> Any:
-    """The JSON of a ``--paths`` file: a regular file of bounded size, else a one-line InputError.
-
-    Opened without blocking and checked on the open descriptor, so that a FIFO or a device
-    (``/dev/zero``) given by mistake is refused instead of hanging or filling the memory.
-    """
+    """The JSON of a ``--paths`` file: a regular file of bounded size, else a one-line InputError."""
     try:
-        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+        raw = rundir.read_bounded(path, MAX_PATHS_FILE_BYTES)
     except FileNotFoundError:
         raise InputError(f"{path}: no paths file here") from None
+    except rundir.NotRegularFile:
+        raise InputError(f"{path}: not a regular file (a paths file is JSON text)") from None
+    except ValueError:
+        raise InputError(f"{path}: larger than {MAX_PATHS_FILE_BYTES // (1024 * 1024)} MiB: not a paths file") from None
     except OSError as err:
-        raise InputError(f"{path}: cannot open the paths file ({err.strerror})") from None
-    if not stat.S_ISREG(os.fstat(fd).st_mode):
-        os.close(fd)
-        raise InputError(f"{path}: not a regular file (a paths file is JSON text)")
-    with os.fdopen(fd, "rb") as fh:
-        try:
-            raw = fh.read(MAX_PATHS_FILE_BYTES + 1)
-        except OSError as err:
-            raise InputError(f"{path}: cannot read the paths file ({err.strerror})") from None
-    if len(raw) > MAX_PATHS_FILE_BYTES:
-        raise InputError(f"{path}: larger than {MAX_PATHS_FILE_BYTES // (1024 * 1024)} MiB: not a paths file")
+        raise InputError(f"{path}: cannot read the paths file ({err.strerror})") from None
     try:
         return json.loads(raw.decode("utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as err:

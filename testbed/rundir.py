@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import stat
 import tempfile
 import time
 from pathlib import Path
@@ -69,12 +70,43 @@ def _default(obj: object) -> object:
     raise TypeError(f"cannot serialise {type(obj).__name__}")
 
 
+MAX_INPUT_BYTES = 16 * 1024 * 1024
+
+
+class NotRegularFile(OSError):
+    """A FIFO, a device or a directory where a file of data was expected."""
+
+
+def read_bounded(path: str | Path, max_bytes: int = MAX_INPUT_BYTES) -> bytes:
+    """The bytes of a regular file of at most ``max_bytes``.
+
+    Opened without blocking and checked on the open descriptor, so that a FIFO or a device
+    (``/dev/zero``) given by mistake is refused instead of hanging or filling the memory.
+    Raises FileNotFoundError, NotRegularFile, or ValueError when the file is too large.
+    """
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise NotRegularFile(f"{path} is not a regular file")
+        with os.fdopen(fd, "rb") as fh:
+            fd = -1
+            raw = fh.read(max_bytes + 1)
+    finally:
+        if fd >= 0:
+            os.close(fd)
+    if len(raw) > max_bytes:
+        raise ValueError(f"larger than {max_bytes // (1024 * 1024)} MiB")
+    return raw
+
+
 def read_json(path: str | Path, what: str) -> Any:
     """Read a JSON file of a run, with a one-line InputError when it is missing or corrupt."""
     path = Path(path)
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
+        return json.loads(read_bounded(path).decode("utf-8"))
     except FileNotFoundError:
         raise InputError(f"{path}: no {what} here") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+    except NotRegularFile:
+        raise InputError(f"{path}: not a regular file (a {what} is JSON text)") from None
+    except (OSError, ValueError, RecursionError) as err:
         raise InputError(f"{path}: not a readable {what} ({err.__class__.__name__})") from None

@@ -206,14 +206,20 @@ class Topology(_Model):
 # ---------------------------------------------------------------------------------------
 def load(path: str | Path) -> Topology:
     """Read and validate a topology file; raise :class:`TopologyError` on any problem."""
+    from testbed.rundir import NotRegularFile, read_bounded
+
     file = str(path)
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        text = read_bounded(path).decode("utf-8")
     except FileNotFoundError:
         raise TopologyError(file, "", file, "an existing topology file") from None
+    except NotRegularFile:
+        raise TopologyError(file, "", file, "a regular file (not a FIFO, device or directory)") from None
     except UnicodeDecodeError as err:
         byte = err.object[err.start]
         raise TopologyError(file, "", f"byte 0x{byte:02x} at offset {err.start}", "a UTF-8 text file") from None
+    except ValueError as err:  # too large to be a scenario
+        raise TopologyError(file, "", file, f"a topology file, not one {err}") from None
     except OSError as err:
         raise TopologyError(file, "", file, f"a readable file ({err.strerror or err.__class__.__name__})") from None
     try:

@@ -220,7 +220,7 @@ def test_sigkill_of_the_harness_then_clean_removes_exactly_what_it_recorded(tmp_
         veths = {line.split()[-1] for line in clean.stdout.splitlines() if line.strip().startswith("delete veth")}
         assert veths <= {v["name"] for v in record["veths"]}
         assert "kill pid" not in clean.stdout  # PDEATHSIG already took every process
-        assert f"cleaned 1 of 1 crashed run(s)" in clean.stdout
+        assert "cleaned 1 of 1 crashed run(s)" in clean.stdout
         assert _namespaces(record["run_id"]) == set()
         if isolation == "netns":
             assert unrelated_ns in kernel.list_namespaces()
