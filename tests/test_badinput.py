@@ -10,6 +10,8 @@ starts a mission: each input is refused before anything runs.
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 import os
 from pathlib import Path
 
@@ -199,3 +201,18 @@ def test_render_of_a_run_dir_whose_files_are_devices(which, tmp_path, capsys):
     message = one_error(capsys, ["render", str(run)], "render")
     assert "not a run directory" in message
     assert snapshot(tmp_path) == before
+
+
+@pytest.mark.parametrize("special", ["/dev/zero", "/dev/null", "DIR", "FIFO"])
+def test_topology_that_is_not_a_regular_file_is_refused_at_once(tmp_path, special):
+    if special == "DIR":
+        special = str(tmp_path)
+    elif special == "FIFO":
+        special = str(tmp_path / "fifo")
+        os.mkfifo(special)
+    proc = subprocess.run([sys.executable, "-m", "testbed", "validate", special], capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        f"testbed validate: {special}: got {special!r}, expected a regular file (not a FIFO, device or directory)"
+    ]
