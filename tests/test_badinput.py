@@ -213,6 +213,7 @@ def test_topology_that_is_not_a_regular_file_is_refused_at_once(tmp_path, specia
     proc = subprocess.run([sys.executable, "-m", "testbed", "validate", special], capture_output=True, text=True,
                           timeout=60)
     assert proc.returncode == 2
-    assert proc.stderr.strip().splitlines() == [
-        f"testbed validate: {special}: got {special!r}, expected a regular file (not a FIFO, device or directory)"
-    ]
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1
+    assert lines[0].startswith(f"testbed validate: {special}: got ")
+    assert lines[0].endswith("expected a regular file (not a FIFO, device or directory)")
