@@ -170,12 +170,14 @@ class Agent:
         if e.goal_achieved and (seen is None or targets <= seen):
             return True
         state = e.state
-        if self._home_seen is not None:
+        home = self._home_seen if not self._mode else frozenset(self.history.home_known)
+        if home is not None:
             # What home holds is observed: a picture the model has already shared may still
             # be on its way there, so plan from home's own list (the model shares it again
-            # from whoever holds it).
+            # from whoever holds it). Once stalled, from what home was last seen to hold even
+            # when it is out of reach now: the model's flooding is what stalled.
             has = dict(state.has)
-            has[self.topo.home.name] = frozenset(self._home_seen)
+            has[self.topo.home.name] = frozenset(home)
             state = replace(state, has=has)
         try:
             p = compute_plan(
