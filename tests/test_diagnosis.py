@@ -13,7 +13,7 @@ import pytest
 from agent.diagnosis import explain, monitor, plan_paths
 from agent.replan import compute_plan
 from agent.simulator import plan_from_paths, scripted_history
-from testbed.topology import parse
+from corridor import corridor
 
 PATHS = {
     "u1": [(0, 0), (2, 0), (4, 0), (6, 0), (8, 0), (10, 0), (12, 0)],
@@ -21,24 +21,6 @@ PATHS = {
 }
 
 
-def corridor(*events: dict):
-    return parse(
-        {
-            "name": "corridor",
-            "map": {"width": 12, "height": 4, "spacing": 2},
-            "radio": {"range": 4.0},
-            "home": {"name": "base", "pos": [0, 0]},
-            "relays": [{"name": "r1", "pos": [4, 0]}, {"name": "r2", "pos": [8, 0]}],
-            "uavs": [{"name": "u1"}, {"name": "u2"}],
-            "targets": [
-                {"name": "t1", "pos": [12, 0]},
-                {"name": "t2", "pos": [12, 4]},
-                {"name": "t3", "pos": [6, 4]},
-            ],
-            "clock": {"max_steps": 20},
-            "events": list(events),
-        }
-    )
 
 
 PLAN = plan_from_paths(corridor(), PATHS)

@@ -13,6 +13,8 @@ from agent.simulator import Simulation, plan_from_paths, simulate
 from testbed.eventlog import EVENTS
 from testbed.topology import load, parse
 
+from corridor import corridor
+
 BREAKS = ["hpd(break(r5),5)", "hpd(break(r6),5)", "hpd(break(r7),5)"]
 PATHS = {
     "u1": [(0, 0), (2, 0), (4, 0), (6, 0), (8, 0), (10, 0), (12, 0)],
@@ -20,20 +22,6 @@ PATHS = {
 }
 
 
-def corridor(*events: dict, uavs=("u1", "u2"), targets=(("t1", 12, 0), ("t2", 12, 4), ("t3", 6, 4))):
-    return parse(
-        {
-            "name": "corridor",
-            "map": {"width": 12, "height": 4, "spacing": 2},
-            "radio": {"range": 4.0},
-            "home": {"name": "base", "pos": [0, 0]},
-            "relays": [{"name": "r1", "pos": [4, 0]}, {"name": "r2", "pos": [8, 0]}],
-            "uavs": [{"name": u} for u in uavs],
-            "targets": [{"name": n, "pos": [x, y]} for n, x, y in targets],
-            "clock": {"max_steps": 20},
-            "events": list(events),
-        }
-    )
 
 
 def diagnoses(result, uav):

@@ -6,23 +6,14 @@ import pytest
 
 from agent.planner import plan_mission
 from agent.simulator import Simulation, simulate
-from testbed.topology import load, parse
+from testbed.topology import load
+
+from corridor import THREE_TARGETS
+from corridor import corridor as shared_corridor
 
 
 def corridor(*events: dict):
-    return parse(
-        {
-            "name": "corridor",
-            "map": {"width": 12, "height": 4, "spacing": 2},
-            "radio": {"range": 4.0},
-            "home": {"name": "base", "pos": [0, 0]},
-            "relays": [{"name": "r1", "pos": [4, 0]}, {"name": "r2", "pos": [8, 0]}],
-            "uavs": [{"name": "u1"}, {"name": "u2"}],
-            "targets": [{"name": "t1", "pos": [12, 0]}, {"name": "t2", "pos": [12, 4]}],
-            "clock": {"max_steps": 20},
-            "events": list(events),
-        }
-    )
+    return shared_corridor(*events, targets=THREE_TARGETS[:2])
 
 
 def fly(sim: Simulation, path: list[tuple[int, int]], uav: str = "u1") -> None:
