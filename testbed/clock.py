@@ -93,7 +93,7 @@ def run_mission(
             _broadcast_state(h, step, positions, up, out)
             t_end = t + step_s
             h.send("broker", {"op": "run", "step": step, "t0": t, "t1": t_end})
-            for name in _live(h, up):
+            for name in _live(h):
                 _tolerant(h, name, out, lambda n=name: h.send(n, {"op": "run", "step": step, "t0": t, "t1": t_end}))
             time.sleep(step_s / scale)
             t = t_end
@@ -148,7 +148,7 @@ def _barrier(h: Harness, up: dict[str, bool], out: MissionOutcome) -> None:
     observations early would make results depend on machine speed.
     """
     h.send("broker", {"op": "sync"})
-    names = [n for n in _live(h, up) if _tolerant(h, n, out, lambda n=n: h.send(n, {"op": "sync"}) or True)]
+    names = [n for n in _live(h) if _tolerant(h, n, out, lambda n=n: h.send(n, {"op": "sync"}) or True)]
     h.expect("broker", "synced", SYNC_TIMEOUT_S)
     for name in names:
         _tolerant(h, name, out, lambda n=name: h.expect(n, "synced", SYNC_TIMEOUT_S))
@@ -183,7 +183,8 @@ def _tolerant(h: Harness, name: str, out: MissionOutcome, call: Callable[[], Any
         return None
 
 
-def _live(h: Harness, up: dict[str, bool]) -> list[str]:
+def _live(h: Harness) -> list[str]:
+    """Nodes whose process is alive (a failed radio is alive but down: it still gets ticks)."""
     return [name for name in h.nodes if h.alive(name)]
 
 
@@ -201,7 +202,7 @@ def _effective_up(h: Harness, up: dict[str, bool], out: MissionOutcome) -> dict[
 def _broadcast_state(h: Harness, step: int, positions: dict[str, Pos], up: dict[str, bool], out: MissionOutcome) -> None:
     all_positions = {**{k: list(v) for k, v in h.topo.fixed_positions.items()}, **{k: list(v) for k, v in positions.items()}}
     h.send("broker", {"op": "state", "step": step, "positions": all_positions, "up": up})
-    for name in _live(h, up):
+    for name in _live(h):
         msg: dict[str, Any] = {"op": "state", "step": step, "up": up[name]}
         if name in positions:
             msg["pos"] = list(positions[name])
@@ -232,7 +233,7 @@ def _decide(
     if realtime:
         # The air keeps running while the agents reason: one step's worth of emulated time.
         h.send("broker", {"op": "run", "step": step, "t0": t, "t1": t + step_s})
-        for name in _live(h, up):
+        for name in _live(h):
             _tolerant(h, name, out, lambda n=name: h.send(n, {"op": "run", "step": step, "t0": t, "t1": t + step_s}))
     asked = [u for u in asked if _tolerant(h, u, out, lambda u=u: h.send(u, {"op": "observe", "step": step}) or True)]
     deadline = step_s / scale if realtime else h.topo.planner.time_limit_s + 60
