@@ -98,9 +98,9 @@ def run_mission(
             time.sleep(step_s / scale)
             t = t_end
             if not h.alive("broker"):
-                raise RunError(f"the broker died (noticed at step {step}); logs and partial results are kept")
+                raise BrokerDied(step)
             if not realtime:
-                _barrier(h, up, out)
+                _barrier(h, out)
             home_report: dict[str, Any] = {}
             if up.get(home) and h.alive(home):
                 home_report = _tolerant(h, home, out, lambda: h.request(home, {"op": "report"}, 30.0)) or {}
@@ -131,9 +131,9 @@ def run_mission(
                     out.reports[name] = report
     except RunError as err:
         broker = h.broker
-        if broker is not None and not str(err).startswith("the broker died") and _died(broker.proc):
+        if broker is not None and not isinstance(err, BrokerDied) and _died(broker.proc):
             # however its death showed (a closed channel, a missing answer): one clear message
-            raise RunError(f"the broker died (noticed at step {len(out.steps)}); logs and partial results are kept") from None
+            raise BrokerDied(len(out.steps)) from None
         raise
     finally:
         out.wall_seconds = time.monotonic() - started
@@ -141,7 +141,12 @@ def run_mission(
     return out
 
 
-def _barrier(h: Harness, up: dict[str, bool], out: MissionOutcome) -> None:
+class BrokerDied(RunError):
+    def __init__(self, step: int) -> None:
+        super().__init__(f"the broker died (noticed at step {step}); logs and partial results are kept")
+
+
+def _barrier(h: Harness, out: MissionOutcome) -> None:
     """Wait until the broker and every node have run the whole data phase (lockstep).
 
     A process that a loaded machine starved of CPU finishes its phase late; reading its

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from functools import cache
 
-from testbed.topology import MapSpec, Pos, Topology
+from testbed.topology import MapSpec, Pos
 
 
 def dist2(a: Pos, b: Pos) -> int:
@@ -73,9 +73,3 @@ def shortest_path(m: MapSpec, start: Pos, goal: Pos) -> list[Pos]:
                 queue.append(q)
     return []
 
-
-def lattice_steps(topo: Topology, a: Pos, b: Pos) -> int:
-    """Lower bound on the number of moves from a to b, ignoring blocked points."""
-    s = topo.map.spacing
-    dx, dy = abs(a[0] - b[0]) // s, abs(a[1] - b[1]) // s
-    return max(dx, dy) if topo.map.moves == 8 else dx + dy
