@@ -11,6 +11,7 @@ import json
 from pathlib import Path
 
 import pytest
+import yaml
 
 from agent.planner import plan_mission
 from testbed import mission, topology
@@ -67,3 +68,18 @@ def test_lockstep_results_equal_across_isolation_and_repeats(tmp_path):
     # ... and they are the plan's own predictions.
     assert first["mission_length"] == plan.mission_length
     assert first["total_staleness"] == plan.total_staleness
+
+
+def test_realtime_mode_runs_a_mission_with_agents(tmp_path):
+    # The clock never stops: agents reason while the air keeps running; a late one hovers.
+    topo = topology.load(TOPOLOGIES / "exp1-static-mule.yaml")
+    data = yaml.safe_load((TOPOLOGIES / "exp1-static-mule.yaml").read_text())
+    data["clock"] = {**data.get("clock", {}), "mode": "realtime"}
+    path = tmp_path / "realtime.yaml"
+    path.write_text(yaml.safe_dump(data))
+    results = mission.run(path, "aware", "process", tmp_path / "run")
+    assert results["mode"] == "realtime"
+    assert not results["failed"], results.get("error")
+    assert results["planned_mission_length"] == plan_mission(topo, "aware", deterministic=True).mission_length
+    for uav in ("u1", "u2"):
+        assert events(tmp_path / "run", uav, "action")
