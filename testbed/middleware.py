@@ -4,7 +4,11 @@ Pure: time is passed in (emulated seconds). The node enqueues every frame it wan
 transmit with its traffic class, and sends what ``dequeue(now)`` returns; it can sleep until
 ``next_departure(now)``. Frames leave paced at ``rate_kbps`` (departure-time pacing: a frame
 of B bytes occupies the radio for ``8 * B / (1000 * rate_kbps)`` seconds), so the broker's
-own per-radio queue stays short and the order of departure is decided here.
+own per-radio queue stays short and the order of departure is decided here. ``burst_bytes``
+lets a frame leave that much air time early: a node's timers fire late (the event loop is
+busy, the CPU is shared), and without that slack every late wake-up is air time lost for
+good, which across several hops costs a sizeable share of the rate. The broker still
+carries frames at the configured rate, so the slack only keeps its queue from running dry.
 
 Two policies (``middleware.mission_aware`` in the topology):
 
@@ -87,13 +91,17 @@ class Scheduler:
         mission_aware: bool,
         *,
         background_share: float = 0.1,
+        burst_bytes: int = 0,
     ) -> None:
         if rate_kbps <= 0 or queue_bytes <= 0:
             raise ValueError("rate_kbps and queue_bytes must be positive")
+        if burst_bytes < 0:
+            raise ValueError("burst_bytes must not be negative")
         if not 0.0 <= background_share <= 1.0:
             raise ValueError("background_share must be within [0, 1]")
         self.rate_kbps, self.queue_bytes, self.mission_aware = float(rate_kbps), int(queue_bytes), mission_aware
         self.background_share = background_share
+        self.burst_s = self.tx_seconds(burst_bytes)
         self.mission_window = False
         self.stats = SchedulerStats()
         self._queues: dict[TrafficClass, deque[_Frame]] = {c: deque() for c in TrafficClass}
@@ -138,7 +146,7 @@ class Scheduler:
 
     def dequeue(self, now: float) -> bytes | None:
         """The next frame to transmit now, or None (nothing queued, or the radio is busy)."""
-        if now < self._free_at:
+        if now < self._free_at - self.burst_s:
             return None
         frame = self._pick(now)
         if frame is None:
@@ -160,17 +168,18 @@ class Scheduler:
     def next_departure(self, now: float) -> float | None:
         """When ``dequeue`` will next return a frame (>= now), or None if nothing is queued
         (or only background, paused by a zero share)."""
+        free = self._free_at - self.burst_s
         if self.mission_aware:
             if self._queues[TrafficClass.CONTROL] or self._queues[TrafficClass.MISSION]:
-                return max(now, self._free_at)
+                return max(now, free)
             if not self._queues[TrafficClass.BACKGROUND]:
                 return None
             if self._throttled():
                 if self.background_share == 0:
                     return None
-                return max(now, self._free_at, self._background_at)
-            return max(now, self._free_at)
-        return max(now, self._free_at) if self._fifo else None
+                return max(now, free, self._background_at)
+            return max(now, free)
+        return max(now, free) if self._fifo else None
 
     def drain(self, now: float) -> list[bytes]:
         """Every frame that may leave by ``now`` (a convenience for simulations)."""

@@ -53,6 +53,47 @@ def test_idle_time_is_not_saved_up_as_a_burst():
     assert s.dequeue(10.0) is not None and s.dequeue(10.0) is None
 
 
+def late_polls(s: Scheduler, frames: int, lateness: float) -> float:
+    """Poll like a node whose timer wakes ``lateness`` after each departure it asked for;
+    return when the scheduler offered the last of ``frames`` queued frames."""
+    t, sent = 0.0, 0
+    while sent < frames:
+        while s.dequeue(t) is not None:
+            sent += 1
+        nxt = s.next_departure(t)
+        if nxt is None:
+            break
+        t = nxt + lateness
+    return t - lateness
+
+
+def test_burst_slack_recovers_the_air_time_late_timers_lose():
+    # 1250-byte frames take 0.1 s at 100 kbit/s; the timer always fires 0.15 s late, longer
+    # than a frame's air time (at 512 kbit/s a full frame takes 22 ms, and 2 ms of wall time
+    # late is 20 ms emulated at time_scale 10). Being late by less than one frame costs
+    # nothing even without slack.
+    exact, slack = Scheduler(100.0, 100_000, False), Scheduler(100.0, 100_000, False, burst_bytes=2500)
+    for s in (exact, slack):
+        for _ in range(50):
+            s.enqueue(bytes(1250), M)
+    # Without slack each late wake-up restarts the schedule (0.25 s per frame instead of 0.1);
+    # with it the 50 frames leave back to back in 5 s of air time.
+    assert late_polls(exact, 50, 0.15) > 12.0
+    assert late_polls(slack, 50, 0.15) <= 49 * 0.1 + 1e-9
+
+
+def test_burst_slack_never_runs_ahead_of_the_rate_by_more_than_the_burst():
+    s = Scheduler(100.0, 100_000, False, burst_bytes=2500)
+    for _ in range(20):
+        s.enqueue(bytes(1250), M)
+    sent = drain_times(s, 1.0, 0.001)
+    # 1 s of air carries 10 frames (+1 starting at 1.0); the slack adds at most 2 frames.
+    assert 11 <= len(sent) <= 13
+    assert s.next_departure(1.0) == pytest.approx(len(sent) * 0.1 - 0.2)
+    with pytest.raises(ValueError):
+        Scheduler(100.0, 1000, False, burst_bytes=-1)
+
+
 def test_fifo_is_one_queue_in_arrival_order_with_drop_tail():
     s = Scheduler(1000.0, 3000, False)
     assert s.enqueue(b"b" * 1000, B, flow="video")

@@ -30,6 +30,8 @@ from testbed.routing import OlsrState
 
 logger = logging.getLogger(__name__)
 
+BURST_FRAMES = 2  # frames the transmit scheduler may send ahead of its pacing schedule
+
 Handler = Callable[[str, Packet], None]
 
 
@@ -88,7 +90,14 @@ class Node:
 
     def _new_scheduler(self) -> Scheduler:
         radio = self.topo.radio
-        return Scheduler(radio.bandwidth_kbps, int(radio.queue_kb * 1000), self.topo.middleware.mission_aware)
+        # Two frames of slack absorb late timer wake-ups (see Scheduler) without letting the
+        # node run ahead of the broker's rate by more than two frames.
+        return Scheduler(
+            radio.bandwidth_kbps,
+            int(radio.queue_kb * 1000),
+            self.topo.middleware.mission_aware,
+            burst_bytes=BURST_FRAMES * frames.MAX_FRAME,
+        )
 
     def _drop_queue(self) -> None:
         """A failed radio loses what it had queued; its counters carry on."""
