@@ -1,13 +1,16 @@
 name: middleware-chain
 description: >
-  The paper's middleware set-up. A UAV parked at its target at the end of a relay chain
-  u1 - r4 - r3 - r2 - r1 - base (five radio hops, four relays) takes its picture at step 0,
-  while a video stream from the far-end relay r4 to home nearly saturates the 512 kbit/s
-  radios of the chain. Plan-unaware (mission_aware false) the picture queues behind the
-  video at every hop; mission-aware, mission payloads go first. Run it in paths mode
-  (u1 stays where it is): scripts/middleware_experiment.py runs both variants.
+  The paper's middleware set-up. A relay chain base - r1 - r2 - r3 - r4 with 512 kbit/s
+  radios, and a video stream from the far-end relay r4 to home at the radio rate, which
+  saturates the chain for the whole run. u1 waits at the chain's end, flies one waypoint out to t1 (out
+  of everyone's range), and brings the picture back at step 2: five radio hops to home
+  through queues the video has filled. Plan-unaware (middleware.mission_aware false) the
+  picture and even the routing messages queue behind the video at every hop; mission-aware,
+  control and mission traffic go first, and every node throttles the video in the steps the
+  plan (which home sends to all of them) moves a picture across it.
+  scripts/middleware_experiment.py runs both variants side by side.
 seed: 1
-map: {width: 20, height: 4, spacing: 4, moves: 4}
+map: {width: 24, height: 4, spacing: 4, moves: 4}
 radio: {range: 4.5, bandwidth_kbps: 512}
 home: {name: base, pos: [0, 0]}
 relays:
@@ -18,9 +21,9 @@ relays:
 uavs:
   - {name: u1, start: [20, 0]}
 targets:
-  - {name: t1, pos: [20, 0]}
+  - {name: t1, pos: [24, 0]}
 images: {size_kb: 48}
 clock: {step_seconds: 10.0, time_scale: 10.0, max_steps: 30}
 traffic:
-  - {name: video, from: r4, to: base, kbps: 480}
+  - {name: video, from: r4, to: base, kbps: 512}
 middleware: {mission_aware: true}

@@ -53,6 +53,7 @@ class Radio:
         self._seq = 0
         self._loop: asyncio.AbstractEventLoop | None = None
         self._timer: asyncio.TimerHandle | None = None
+        self._armed_for = float("inf")  # the emulated departure time the timer is set for
 
     async def open(self, bind: tuple[str, int]) -> tuple[str, int]:
         loop = asyncio.get_running_loop()
@@ -76,13 +77,20 @@ class Radio:
     # frame is queued and whenever the emulated clock starts or freezes (no polling loop).
     def start(self) -> None:
         self._loop = asyncio.get_running_loop()
-        self.clock.add_listener(self._rearm)
+        self.clock.add_listener(self.reschedule)
 
     def _kick(self) -> None:
         if self._timer is None:
             self._arm()
+            return
+        # A frame of a higher class may leave before the one the timer waits for (e.g. a
+        # picture chunk queued behind throttled background): wake up earlier for it.
+        departure = self.scheduler.next_departure(self.clock.now())
+        if departure is not None and departure < self._armed_for:
+            self.reschedule()
 
-    def _rearm(self) -> None:
+    def reschedule(self) -> None:
+        """Recompute the next departure (the clock or the scheduler's policy changed)."""
         if self._timer is not None:
             self._timer.cancel()
             self._timer = None
@@ -97,6 +105,7 @@ class Radio:
         wall = self.clock.wall_deadline(departure)
         if wall is not None:
             self._timer = self._loop.call_at(wall, self._fire)
+            self._armed_for = departure
 
     def _fire(self) -> None:
         self._timer = None

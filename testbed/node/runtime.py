@@ -105,7 +105,7 @@ class Node:
         fresh.stats = self.scheduler.stats
         fresh.mission_window = self.scheduler.mission_window
         self.scheduler = self.radio.scheduler = fresh
-        self.radio._rearm()
+        self.radio.reschedule()
 
     def _new_routing(self) -> OlsrState:
         r = self.topo.routing

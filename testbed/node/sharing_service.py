@@ -55,7 +55,7 @@ class SharingService:
                     node.emit("picture_taken", target=target, sha256=pic.sha256, bytes=pic.size)
                     if node.up:  # offer it at once (queued now, sent when the data phase runs)
                         self._send(self.sharing.poll(node.clock.now(), self._peers()))
-        node.scheduler.set_mission_window(step in self.mission_steps)
+        self._set_window(step in self.mission_steps)
         self._drain_events()
 
     def on_plan(self, plan: dict[str, Any]) -> None:
@@ -66,6 +66,15 @@ class SharingService:
             self.mission_steps = mission_transfer_steps(paths, self.node.topo, self.node.name, linger=1)
         except (KeyError, TypeError, ValueError) as err:
             logger.warning("cannot derive mission transfer steps from the plan: %s", err)
+            return
+        self.node.emit("mission_window", steps=sorted(self.mission_steps))
+        # The plan usually arrives during a step: apply it now, not from the next step on.
+        self._set_window(self.node.step in self.mission_steps)
+
+    def _set_window(self, active: bool) -> None:
+        if active != self.node.scheduler.mission_window:
+            self.node.scheduler.set_mission_window(active)
+            self.node.radio.reschedule()  # background may now leave earlier (or later)
 
     def _on_message(self, origin: str, packet: Packet) -> None:
         now = self.node.clock.now()
