@@ -51,6 +51,23 @@ def test_exp1_with_agents_in_namespaces_executes_its_plan(tmp_path):
     assert namespaces_left(tmp_path / "run") == set()
 
 
+def test_exp3_five_targets_with_agents_executes_its_plan(tmp_path):
+    # Four pictures cross three relay hops in the last 5 s data phase: the plan's timing holds
+    # only if the transmit scheduler keeps the rate across hops (late timers cost air time).
+    # At half the usual time scale, so that a busy test machine does not decide the outcome.
+    data = yaml.safe_load((TOPOLOGIES / "exp3-five-targets.yaml").read_text())
+    data["clock"] = {**data.get("clock", {}), "time_scale": 5.0}
+    topo_file = tmp_path / "exp3.yaml"
+    topo_file.write_text(yaml.safe_dump(data))
+    results = mission.run(topo_file, "aware", "process", tmp_path / "run")
+    assert not results["failed"], results.get("error")
+    assert results["mission_length"] == results["planned_mission_length"]
+    assert results["total_staleness"] == results["planned_total_staleness"]
+    for name, row in results["targets"].items():
+        planned = results["planned_targets"][name]
+        assert (row["taken_step"], row["received_step"]) == (planned["taken_step"], planned["received_step"]), name
+
+
 def test_lockstep_results_equal_across_isolation_and_repeats(tmp_path):
     netns_or_skip()
     topo_file = TOPOLOGIES / "exp2-data-mule.yaml"
