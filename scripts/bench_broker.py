@@ -19,7 +19,10 @@ Figures (issue 2, "Benchmarks"):
   100 radios in one connected mesh, with the real harness and node processes, see
   :func:`measure_nodes_100` (``--nodes-only`` runs only this, ``--no-nodes`` skips it; it
   takes a minute or two; ``--nodes-time-scale``, ``--nodes-hello``, ``--nodes-tc`` and
-  ``--nodes-isolation`` change its settings, which the result reports).
+  ``--nodes-isolation`` change its settings, which the result reports). Beside the per-node
+  mean, ``memory_converged_by_role`` gives relays (forked from the base zygote) apart from
+  home and the UAVs (forked from the reasoning zygote, with clingo and Pillow), and the two
+  zygotes' own figures.
 
 Traffic goes only to loopback and to the namespaces this script creates.
 """
@@ -426,6 +429,24 @@ def _memory(pids: list[int]) -> dict:
     return out
 
 
+def _memory_by_role(h, topo) -> dict:
+    """The same per role (relays are forked from the base zygote, home and the UAVs from the
+    reasoning zygote, which adds clingo and Pillow), and each zygote's own figures: the
+    zygotes are processes of the run too, outside the per-node mean."""
+    import psutil
+
+    roles: dict[str, list[int]] = {}
+    for name, child in h.nodes.items():
+        role = "home" if name == topo.home.name else "uav" if name in topo.uav_names else "relay"
+        roles.setdefault(role, []).append(child.proc.pid)
+    out: dict = {role: {"nodes": len(pids), **_memory(pids)} for role, pids in roles.items()}
+    for label, z in (("zygote", h.zygote), ("zygote_reasoning", getattr(h, "reasoning_zygote", None))):
+        if z is not None:
+            m = psutil.Process(z.proc.pid).memory_full_info()
+            out[label] = {key: round(getattr(m, key) / 2**20, 1) for key in ("rss", "uss", "pss")}
+    return out
+
+
 def measure_nodes_100(
     isolation: str = "process",
     time_scale: float = 0.5,
@@ -515,6 +536,7 @@ def measure_nodes_100(
                     converged = (t, time.monotonic() - wall0)
                     break
             mem_end = _memory(pids)
+            mem_roles = _memory_by_role(h, topo)
             stats = h.request("broker", {"op": "stats"}, 60.0)
             isolation_used = h.isolation_used
         out = {
@@ -526,6 +548,7 @@ def measure_nodes_100(
             "start_s_runs": [round(x, 2) for x in start_times],
             "memory_at_start": mem_start,
             "memory_converged": mem_end,
+            "memory_converged_by_role": mem_roles,
             "rss_mb_mean": mem_end["rss_mb_mean"],
             "rss_mb_max": mem_end["rss_mb_max"],
             "uss_mb_mean": mem_end["uss_mb_mean"],
@@ -677,6 +700,12 @@ def _print_nodes(nd: dict | None) -> None:
     print(f"{'nodes_100 RSS per node MB mean/max':34} {m['rss_mb_mean']:>6}/{m['rss_mb_max']:<5}  <= 40")
     print(f"{'nodes_100 USS per node MB mean/max':34} {m['uss_mb_mean']:>6}/{m['uss_mb_max']:<5}  (own pages only)")
     print(f"{'nodes_100 PSS per node MB mean/max':34} {m['pss_mb_mean']:>6}/{m['pss_mb_max']:<5}  (shared pages split)")
+    for role, rm in nd.get("memory_converged_by_role", {}).items():
+        if "nodes" in rm:
+            print(f"{'  ' + role + ' (' + str(rm['nodes']) + ') RSS/USS/PSS mean MB':34} {rm['rss_mb_mean']:>12}"
+                  f"  {rm['uss_mb_mean']}/{rm['pss_mb_mean']}")  # fmt: skip
+        else:
+            print(f"{'  ' + role + ' RSS/USS/PSS MB':34} {rm['rss']:>12}  {rm['uss']}/{rm['pss']}")
     print(f"{'nodes_100 load average before/after':34} {nd['load_before'][0]:>6}/{nd['load_after'][0]:<5}")
 
 

@@ -5,6 +5,9 @@ seeded pattern) on top, then fills the rest of the image with seeded RGB noise. 
 not compress, so each noise row costs about ``3 * width + 1`` bytes of PNG, which lets the
 size be tuned to within a few hundred bytes of ``size_kb`` (kB = 1000 bytes). The same
 inputs give the same bytes (for a given Pillow/zlib build).
+
+Pillow is imported when a picture is first drawn, not with this module: relays and home only
+carry :class:`Picture` objects, and their node processes need not hold Pillow's pages.
 """
 
 from __future__ import annotations
@@ -14,8 +17,10 @@ import io
 import logging
 import random
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
-from PIL import Image, ImageDraw, ImageFont
+if TYPE_CHECKING:
+    from PIL import Image
 
 logger = logging.getLogger(__name__)
 
@@ -77,6 +82,8 @@ def take_picture(target: str, step: int, uav: str, size_kb: float, seed: int) ->
 
 def _header(target: str, step: int, uav: str, width: int, rng_seed: int) -> Image.Image:
     """The visible part: a seeded colour pattern with the labels written over it."""
+    from PIL import Image, ImageDraw, ImageFont
+
     rng = random.Random(rng_seed ^ 0x5EED)
     img = Image.new("RGB", (width, _HEADER_H), (20, 30, 40))
     draw = ImageDraw.Draw(img)
@@ -91,6 +98,8 @@ def _header(target: str, step: int, uav: str, width: int, rng_seed: int) -> Imag
 
 
 def _png(header: Image.Image, noise: bytes, width: int, rows: int) -> bytes:
+    from PIL import Image
+
     img = Image.new("RGB", (width, _HEADER_H + rows))
     img.paste(header, (0, 0))
     if rows:

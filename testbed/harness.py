@@ -64,6 +64,7 @@ class Harness:
     network: Any = field(init=False, default=None)
     registry: Any = field(init=False, default=None)
     zygote: Any = field(init=False, default=None)
+    reasoning_zygote: Any = field(init=False, default=None)
 
     # -- set-up --------------------------------------------------------------------------
     def __enter__(self) -> "Harness":
@@ -80,6 +81,7 @@ class Harness:
                     kernel.RunNetwork(self.run_id, list(self.topo.radios), self.registry)
                 )
             self._start_zygote()
+            self._start_reasoning_zygote()
             self._stack.callback(self._stop_children)
             self._start_broker()
             self._start_nodes()
@@ -105,7 +107,8 @@ class Harness:
     def _start_zygote(self) -> None:
         """The process that preloads the node code once and forks every child of the run."""
         parent_sock, child_sock = socket.socketpair()
-        argv = [sys.executable, "-m", "testbed.zygote", "--control-fd", str(child_sock.fileno())]
+        argv = [sys.executable, "-m", "testbed.zygote", "--control-fd", str(child_sock.fileno()),
+                "--topology", str(self.out / "topology.yaml")]
         with open(self.out / "nodes" / "zygote.stderr", "wb") as err:
             try:
                 proc = subprocess.Popen(argv, pass_fds=(child_sock.fileno(),), stdin=subprocess.DEVNULL,
@@ -126,11 +129,42 @@ class Harness:
 
         self._stack.callback(stop)
 
+    def _start_reasoning_zygote(self) -> None:
+        """The second-level zygote, forked from the first, that adds the agents' reasoning
+        (clingo) and Pillow and forks home and the UAVs: relays never hold those pages. It
+        imports while the broker and the relays start; it exits when its channel closes."""
+        parent_sock, child_sock = socket.socketpair()
+        label = "zygote-reasoning"
+        try:
+            proc = self.zygote.spawn(label, "zygote", None, child_sock, str(self.out / "nodes" / f"{label}.stderr"))
+        except OSError as err:
+            raise RunError(f"cannot start {label}: {err}") from None
+        finally:
+            child_sock.close()
+        self.registry.add_pid(proc.pid, label)
+        self.reasoning_zygote = Zygote(proc, parent_sock)
+
+        def stop() -> None:
+            self.reasoning_zygote.close()
+            try:
+                proc.wait(STOP_TIMEOUT_S)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+            self.registry.remove_pid(proc.pid)
+
+        self._stack.callback(stop)
+
+    def _reasons(self, name: str) -> bool:
+        """Home plans, UAVs reason and take pictures: forked from the reasoning zygote."""
+        return name == self.topo.home.name or name in self.topo.uav_names
+
     def _spawn(self, name: str, module: str, namespace: str | None) -> Child:
         parent_sock, child_sock = socket.socketpair()
         stderr_path = self.out / "nodes" / f"{name}.stderr"
+        zygote = self.reasoning_zygote if module == "node" and self._reasons(name) else self.zygote
         try:
-            proc = self.zygote.spawn(name, module, namespace, child_sock, str(stderr_path))
+            proc = zygote.spawn(name, module, namespace, child_sock, str(stderr_path))
         except OSError as err:
             raise RunError(f"cannot start {name}: {err}") from None
         finally:
@@ -168,11 +202,12 @@ class Harness:
 
     def _start_nodes(self) -> None:
         netns = self.isolation_used == "netns"
-        children = {}
-        for name in self.topo.radios:
+        spawned = {}
+        # relays first: the reasoning zygote is still importing while they fork
+        for name in sorted(self.topo.radios, key=self._reasons):
             ns = self.network.namespace(name) if netns else None
-            children[name] = self._spawn(name, "node", ns)
-        self.nodes = children
+            spawned[name] = self._spawn(name, "node", ns)
+        self.nodes = children = {name: spawned[name] for name in self.topo.radios}
         for name, child in children.items():
             broker = [self.network.air_addr(name), BROKER_PORT] if netns else list(self.broker_addr)
             child.control.send(

@@ -1,23 +1,40 @@
-"""The zygote: one process per run that imports the node and broker code once, then forks them.
+"""The zygotes: per run, processes that import the node and broker code once, then fork them.
 
 Starting a node as a fresh interpreter costs about a second of CPU (pydantic models,
 networkx, clingo, Pillow); a run of 13 nodes spent more time importing than emulating. The
-harness starts one zygote, which preloads everything and forks each broker and node process
-on request, entering the requested network namespace in the child (so namespaces work the
-same as with ``kernel.spawn``). Children share the preloaded pages copy-on-write.
+harness starts one zygote, which preloads the code every process needs and forks each broker
+and node process on request, entering the requested network namespace in the child (so
+namespaces work the same as with ``kernel.spawn``). Children share the preloaded pages
+copy-on-write.
 
-Protocol on the zygote's control socket (JSON lines, the child's control socket passed
-with SCM_RIGHTS alongside the request): ``{"op": "spawn", "name", "module": "node" |
-"broker", "netns": name | null, "stderr": path}`` -> ``{"op": "spawned", "pid"}``.
-The zygote reaps its children; the harness watches them through pidfds
-(:class:`ForkedProcess`), which stay valid whoever reaps them.
+Two levels, so that a process carries only the code it runs: every page a zygote has
+touched counts in the RSS of each child it forks. The *base* zygote preloads the node
+runtime and its services (networkx, pydantic, asyncio; not ssl, which asyncio would import
+for TLS that no process of a run speaks). Relays and the broker are forked from it (the
+broker, a single process, imports its own module after the fork). The *reasoning* zygote is
+forked from the base one (``module: "zygote"``), then adds the agents' reasoning (clingo,
+``agent.loop``, ``agent.planner``) and Pillow (the camera), and forks home and the UAVs, the
+only nodes that plan, reason or take pictures. Each zygote warms what its children would
+otherwise build on first use, privately (see :func:`_preload`), then collects its garbage,
+freezes what is left out of the cyclic collector (so that a child's collections do not
+write to, and so copy, the shared pages) and gives freed heap back to the kernel
+(``malloc_trim``). A child enters its network namespace with ``setns`` itself
+(:func:`_enter_namespace`), without importing pyroute2.
+
+Protocol on a zygote's control socket (JSON lines, the child's control socket passed with
+SCM_RIGHTS alongside the request): ``{"op": "spawn", "name", "module": "node" | "broker" |
+"zygote", "netns": name | null, "stderr": path}`` -> ``{"op": "spawned", "pid"}``. A
+``zygote`` child serves the same protocol on the socket it was given. Each zygote reaps its
+own children; the harness watches them through pidfds (:class:`ForkedProcess`), which stay
+valid whoever reaps them.
 """
 
 from __future__ import annotations
 
 import argparse
 import array
-import asyncio
+import ctypes
+import gc
 import json
 import os
 import select
@@ -73,7 +90,7 @@ class ForkedProcess:
 class Zygote:
     """Harness side of the zygote: ``spawn`` returns a :class:`ForkedProcess`."""
 
-    def __init__(self, proc: subprocess.Popen, sock: socket.socket) -> None:
+    def __init__(self, proc: "subprocess.Popen | ForkedProcess", sock: socket.socket) -> None:
         self.proc, self.sock = proc, sock
         self._buf = b""
 
@@ -97,15 +114,60 @@ class Zygote:
 
 
 # -- zygote side -------------------------------------------------------------------------
-def _preload() -> None:
-    import testbed.broker  # noqa: F401
-    import testbed.node.runtime  # noqa: F401
-    import testbed.node.services  # noqa: F401
+BASE = "base"
+REASONING = "reasoning"
 
-    try:  # the agents' reasoning, for UAV and home nodes
-        import agent.loop  # noqa: F401
-        import agent.planner  # noqa: F401
-    except ImportError:
+
+def _preload(level: str = BASE, topology_file: str | None = None) -> None:
+    """Import what the processes forked at ``level`` run (see the module docstring), then
+    warm it: what the code builds on first use (networkx compiles a wrapper per function on
+    its first call, Pillow loads its plugins and font) is then built once, here, and shared,
+    instead of once per child, privately, and with that child's CPU."""
+    if level == BASE:
+        # asyncio imports ssl (when it can) for TLS, which no process of a run speaks: about
+        # 1 MB in every process. None in sys.modules makes ``import ssl`` fail here only.
+        sys.modules.setdefault("ssl", None)  # type: ignore[arg-type]
+        import testbed.node.runtime  # noqa: F401
+        import testbed.node.services  # noqa: F401
+
+        # the broker (one process) imports its own module after the fork: not in every node
+        _warm_base(topology_file)
+    else:
+        try:  # the agents' reasoning, for UAV and home nodes
+            import agent.loop  # noqa: F401
+            import agent.planner  # noqa: F401
+        except ImportError:
+            pass
+        from testbed.camera import take_picture
+
+        take_picture("warm", 0, "zygote", 4.0, 0)  # Pillow, its PNG plugin and default font
+    _settle()
+
+
+def _warm_base(topology_file: str | None) -> None:
+    import networkx as nx
+
+    from testbed import routing, topology
+
+    g = nx.Graph([("a", "b"), ("b", "c")])
+    routing.next_hops(g, "a")  # what routing, sharing and the middleware call
+    nx.single_source_shortest_path_length(g, "a")
+    nx.node_connected_component(g, "a")
+    nx.single_source_dijkstra(g, "a")
+    if topology_file is not None:
+        try:  # every node loads the run's topology first
+            topology.load(topology_file)
+        except Exception:  # noqa: BLE001 - the nodes report it themselves
+            pass
+
+
+def _settle() -> None:
+    """Before forking: drop import-time garbage and keep the shared pages shared."""
+    gc.collect()
+    gc.freeze()  # the survivors leave the collector's generations: children never touch their headers
+    try:
+        ctypes.CDLL(None).malloc_trim(0)  # glibc: return the freed heap pages to the kernel
+    except (OSError, AttributeError):  # not glibc
         pass
 
 
@@ -132,21 +194,48 @@ def _child(control: socket.socket, fd: int, module: str, netns: str | None, stde
     os.dup2(null, 1)
     os.close(null)
     if netns is not None:
-        from testbed import kernel
-
-        kernel.enter_namespace(netns)
+        _enter_namespace(netns)
+    if module == "zygote":
+        _preload(REASONING)
+        return serve(fd)
     if module == "broker":
-        from testbed.broker import serve
+        import asyncio
+
+        from testbed import broker
         from testbed.control import AsyncControl
 
         async def run() -> None:
-            await serve(await AsyncControl.from_fd(fd))
+            await broker.serve(await AsyncControl.from_fd(fd))
 
         asyncio.run(run())
         return 0
     from testbed.node.__main__ import run_node
 
     return run_node(fd)
+
+
+CLONE_NEWNET = 0x40000000
+
+
+def _enter_namespace(namespace: str) -> None:
+    """Move this (single-threaded, freshly forked) process into ``namespace`` for good.
+
+    What ``kernel.enter_namespace`` does, with the libc call itself: pyroute2 is 11 MB of
+    modules that a node would import after the fork, in every node, for this one call.
+    """
+    from testbed.errors import KernelError
+    from testbed.kernel import NETNS_DIR
+
+    try:
+        fd = os.open(os.path.join(NETNS_DIR, namespace), os.O_RDONLY | os.O_CLOEXEC)
+    except OSError as err:
+        raise KernelError(f"open namespace {namespace}", f"{err.strerror} (errno {err.errno})") from None
+    try:
+        if ctypes.CDLL(None, use_errno=True).setns(fd, CLONE_NEWNET) != 0:
+            code = ctypes.get_errno()
+            raise KernelError(f"enter namespace {namespace}", f"{os.strerror(code)} (errno {code})")
+    finally:
+        os.close(fd)
 
 
 def serve(fd: int) -> int:
@@ -189,8 +278,9 @@ def main() -> int:
     die_with_parent()
     parser = argparse.ArgumentParser(prog="python -m testbed.zygote")
     parser.add_argument("--control-fd", type=int, required=True)
+    parser.add_argument("--topology", help="the run's topology file, loaded once to warm the model")
     args = parser.parse_args()
-    _preload()
+    _preload(BASE, args.topology)
     return serve(args.control_fd)
 
 

@@ -1,0 +1,91 @@
+"""The run's two zygotes: relays and the broker forked from the base one, without the agents'
+reasoning (clingo) and Pillow; home and the UAVs forked from the reasoning zygote, with them.
+
+What a process has loaded is read from ``/proc/PID/maps``: clingo, Pillow and ssl are
+extension modules, so a process that imported them maps their shared libraries.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+
+from testbed import kernel, resources, topology, zygote
+from testbed.errors import KernelError
+from testbed.harness import Harness
+
+from emulator_helpers import netns_or_skip, write_topology
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(autouse=True)
+def _state(tmp_path, monkeypatch) -> None:
+    monkeypatch.setenv(resources.STATE_ENV, str(tmp_path / "state"))  # this test's own run index
+
+
+def _maps(pid: int) -> str:
+    return Path(f"/proc/{pid}/maps").read_text()
+
+
+def _ppid(pid: int) -> int:
+    return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+
+
+def _running(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except FileNotFoundError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.parametrize("isolation", ["process", "netns"])
+def test_relays_do_not_carry_the_reasoning_home_and_uavs_do(tmp_path, isolation) -> None:
+    if isolation == "netns":
+        netns_or_skip()
+    topo_file = write_topology(tmp_path / "chain.yaml")
+    topo = topology.load(topo_file)
+    run = tmp_path / "run"
+    with Harness(topo, topo_file, run, isolation=isolation) as h:
+        base, reasoning = h.zygote.proc.pid, h.reasoning_zygote.proc.pid
+        assert _ppid(reasoning) == base
+        assert _ppid(h.broker.proc.pid) == base
+        assert _ppid(h.nodes["r1"].proc.pid) == base
+        assert _ppid(h.nodes["base"].proc.pid) == reasoning
+        assert _ppid(h.nodes["u1"].proc.pid) == reasoning
+
+        relay = _maps(h.nodes["r1"].proc.pid)
+        assert "clingo" not in relay and "/PIL/" not in relay
+        for name in ("base", "u1"):
+            maps = _maps(h.nodes[name].proc.pid)
+            assert "clingo" in maps and "/PIL/" in maps, name
+        for child in [h.broker, *h.nodes.values()]:
+            assert "/_ssl." not in _maps(child.proc.pid), child.name
+
+        if isolation == "netns":  # each node entered its own namespace
+            for name, child in h.nodes.items():
+                ns = os.path.join(kernel.NETNS_DIR, h.network.namespace(name))
+                assert os.stat(f"/proc/{child.proc.pid}/ns/net").st_ino == os.stat(ns).st_ino, name
+
+        for name in ("r1", "u1"):  # the nodes serve
+            assert h.request(name, {"op": "report"}, 30.0).get("op") == "report"
+
+        record = json.loads((run / "resources.json").read_text())
+        assert {p["label"] for p in record["pids"]} >= {"zygote", "zygote-reasoning", "broker", "base", "r1", "u1"}
+        pids = [p["pid"] for p in record["pids"]]
+    assert [pid for pid in pids if _running(pid)] == []
+    assert all(p.get("removed") for p in json.loads((run / "resources.json").read_text())["pids"])
+
+
+def test_entering_a_missing_namespace_fails_as_the_kernel_module_says() -> None:
+    name = "tb-no-such-namespace"
+    with pytest.raises(KernelError) as ours:
+        zygote._enter_namespace(name)
+    with pytest.raises(KernelError) as theirs:
+        kernel.enter_namespace(name)
+    assert str(ours.value) == str(theirs.value)
+    assert str(ours.value).startswith(f"open namespace {name}: ")
