@@ -1,5 +1,6 @@
-"""The agent control loop end to end in the simulator: the paper's Example Instance 2, an
-abort and a divert on the corridor, the loop over a World, and the events it logs."""
+"""The agent control loop end to end in the simulator: an abort and a divert on the corridor,
+the loop over a World, and the events it logs (the paper's Example Instance 2 is in
+test_example2.py)."""
 
 from __future__ import annotations
 
@@ -8,59 +9,20 @@ from dataclasses import replace
 import pytest
 
 from agent.loop import Agent
-from agent.planner import plan_mission
 from agent.simulator import Simulation, plan_from_paths, simulate
 from testbed.eventlog import EVENTS
-from testbed.topology import load, parse
+from testbed.topology import parse
 
 from corridor import corridor
 
-BREAKS = ["hpd(break(r5),5)", "hpd(break(r6),5)", "hpd(break(r7),5)"]
 PATHS = {
     "u1": [(0, 0), (2, 0), (4, 0), (6, 0), (8, 0), (10, 0), (12, 0)],
     "u2": [(0, 0), (0, 2), (2, 2), (4, 2), (4, 4), (6, 4), (8, 4), (10, 4), (12, 4)],
 }
 
 
-
-
 def diagnoses(result, uav):
     return [e for e in result.logs[uav] if e["event"] == "diagnosis"]
-
-
-@pytest.fixture(scope="module")
-def example2():
-    topo = load("topologies/exp4-relay-failure.yaml")
-    return simulate(topo, plan=plan_mission(topo, deterministic=True))
-
-
-def test_example2_u2_explains_the_failure_by_exactly_the_three_breaks(example2):
-    first = diagnoses(example2, "u2")[0]
-    assert first["step"] == 6
-    assert first["explanation"] == BREAKS
-
-
-def test_example2_u1_explains_it_the_same_way_and_replans(example2):
-    first = diagnoses(example2, "u1")[0]
-    assert (first["step"], first["explanation"]) == (6, BREAKS)
-    plans = [e for e in example2.logs["u1"] if e["event"] == "plan"]
-    assert plans and plans[0]["step"] == 6 and plans[0]["plan"]
-
-
-def test_example2_later_explanations_keep_the_breaks_and_explain_the_partner(example2):
-    # After the failure one UAV leaves the mission plan to bridge the gap; the other sees it
-    # off its plan and explains that too, without withdrawing the breaks.
-    later = [d for u in ("u1", "u2") for d in diagnoses(example2, u)[1:]]
-    assert later
-    for d in later:
-        assert set(BREAKS) <= set(d["explanation"])
-        assert any("unpredictable" in a or "aborted" in a for a in d["explanation"])
-
-
-def test_example2_both_complete_the_mission(example2):
-    assert not example2.failed
-    assert all(t.received_step is not None for t in example2.targets.values())
-    assert example2.mission_length <= example2.plan.mission_length + 2
 
 
 def test_an_aborted_partner_is_explained_and_its_pictures_fetched():

@@ -93,21 +93,28 @@ def test_exp4_u2_diagnoses_exactly_the_three_breaks(exp4):
     assert (first["step"], first["explanation"], first["moves"]) == (6, BREAKS, [])
 
 
-def test_exp4_u1_diagnoses_the_breaks_too_and_both_replan_at_once(exp4):
+def test_exp4_u1_out_of_reach_first_explains_u2_missing_by_aborted_and_both_replan(exp4):
+    # u1 is far from every relay at the failure: it learns of nothing until u2 is not where
+    # the plan puts it (tests/test_example2.py tells the whole story).
     first = events(exp4, "u1", "diagnosis")[0]
-    assert (first["step"], first["explanation"]) == (6, BREAKS)
+    assert first["step"] > 6 and len(first["explanation"]) == 1
+    assert first["explanation"][0].startswith("hpd(aborted(u2),")
     for u in ("u1", "u2"):
         plans = events(exp4, u, "plan")
-        assert plans and plans[0]["step"] == 6 and plans[0]["plan"], u
+        assert plans and plans[0]["step"] == events(exp4, u, "diagnosis")[0]["step"] and plans[0]["plan"], u
 
 
 def test_exp4_every_later_diagnosis_explains_the_whole_history(exp4):
     # Whole history: never the fallback that explains only the newest steps, never a
-    # diagnosis without an explanation, and the breaks stay dated when they happened.
+    # diagnosis without an explanation; u2's breaks stay dated when they happened, and u1
+    # ends up knowing all three.
     for u in ("u1", "u2"):
         for d in events(exp4, u, "diagnosis"):
             assert d["explanation"] is not None and d["since"] == 0 and not d.get("discarded"), (u, d)
-            assert set(BREAKS) <= set(d["explanation"]), (u, d)
+    for d in events(exp4, "u2", "diagnosis"):
+        assert set(BREAKS) <= set(d["explanation"]), d
+    last = events(exp4, "u1", "diagnosis")[-1]["explanation"]
+    assert all(any(a.startswith(f"hpd(break({r}),") for a in last) for r in ("r5", "r6", "r7")), last
 
 
 def test_exp4_a_partner_off_the_mission_plan_is_explained_by_what_it_did(exp4):
