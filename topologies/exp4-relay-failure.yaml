@@ -7,8 +7,9 @@ description: >
   t1; u2 flies north along the relays, takes t3 and then meets u1 in the north-east as a
   data mule (step 11) and as a bridge to the northern relays (step 13). Between steps 5 and
   6 r5, r6 and r7 fail (the agents are not told). u2, in the north, sees home and r1-r7
-  vanish from its routing table and explains it by exactly the three breaks; it replans to
-  carry the pictures south itself, so it is not where the plan puts it at step 11. u1, out
+  vanish from its routing table and explains it by exactly the three breaks; its best new
+  plan dips south into r4's range so that t3 gets home at once, then fetches u1's pictures
+  at step 13 and carries them south, so it is not where the plan puts it at step 11. u1, out
   of range of every relay at that time, only sees that u2 is missing: its simplest
   explanation is that u2 aborted. When u1 later hears u2 elsewhere and reaches the northern
   relays without reaching home, it withdraws that hypothesis for the breaks and an
