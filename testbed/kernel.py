@@ -31,6 +31,7 @@ harness should also ask for ``PR_SET_PDEATHSIG``, see ``testbed.procutil``.)
 
 from __future__ import annotations
 
+import ctypes
 import errno
 import logging
 import os
@@ -380,17 +381,18 @@ def spawn(
 
 
 def enter_namespace(namespace: str) -> None:
-    """Move this (single-threaded, freshly forked) process into ``namespace`` for good."""
-    from pyroute2 import netns
+    """Move this (single-threaded, freshly forked) process into ``namespace`` for good.
 
+    The libc call itself rather than pyroute2's wrapper of it: every node does this right
+    after the fork, and pyroute2 would be 11 MB of modules in each of them for one call.
+    """
     try:
         fd = os.open(os.path.join(NETNS_DIR, namespace), os.O_RDONLY | os.O_CLOEXEC)
     except OSError as err:
         raise KernelError(f"open namespace {namespace}", _reason(err)) from None
     try:
-        netns.setns(fd, flags=0)
-    except Exception as err:
-        raise KernelError(f"enter namespace {namespace}", _reason(err)) from None
+        if ctypes.CDLL(None, use_errno=True).setns(fd, _CLONE_NEWNET) != 0:
+            raise KernelError(f"enter namespace {namespace}", _reason(OSError(ctypes.get_errno(), "")))
     finally:
         os.close(fd)
 

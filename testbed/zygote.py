@@ -18,8 +18,8 @@ only nodes that plan, reason or take pictures. Each zygote warms what its childr
 otherwise build on first use, privately (see :func:`_preload`), then collects its garbage,
 freezes what is left out of the cyclic collector (so that a child's collections do not
 write to, and so copy, the shared pages) and gives freed heap back to the kernel
-(``malloc_trim``). A child enters its network namespace with ``setns`` itself
-(:func:`_enter_namespace`), without importing pyroute2.
+(``malloc_trim``). A child enters its network namespace with ``setns``
+(:func:`testbed.kernel.enter_namespace`), without importing pyroute2.
 
 Protocol on a zygote's control socket (JSON lines, the child's control socket passed with
 SCM_RIGHTS alongside the request): ``{"op": "spawn", "name", "module": "node" | "broker" |
@@ -116,6 +116,7 @@ class Zygote:
 # -- zygote side -------------------------------------------------------------------------
 BASE = "base"
 REASONING = "reasoning"
+_TOPOLOGY: "tuple[str, Any] | None" = None  # (absolute path, the loaded Topology)
 
 
 def _preload(level: str = BASE, topology_file: str | None = None) -> None:
@@ -155,9 +156,10 @@ def _warm_base(topology_file: str | None) -> None:
     nx.node_connected_component(g, "a")
     nx.single_source_dijkstra(g, "a")
     if topology_file is not None:
-        try:  # every node loads the run's topology first
-            topology.load(topology_file)
-        except Exception:  # noqa: BLE001 - the nodes report it themselves
+        global _TOPOLOGY
+        try:  # every node needs the run's topology: parsed once, here, handed to each
+            _TOPOLOGY = (os.path.abspath(topology_file), topology.load(topology_file))
+        except Exception:  # noqa: BLE001 - the nodes load it themselves and report it
             pass
 
 
@@ -194,7 +196,9 @@ def _child(control: socket.socket, fd: int, module: str, netns: str | None, stde
     os.dup2(null, 1)
     os.close(null)
     if netns is not None:
-        _enter_namespace(netns)
+        from testbed import kernel  # pyroute2 stays unimported: kernel imports it lazily
+
+        kernel.enter_namespace(netns)
     if module == "zygote":
         _preload(REASONING)
         return serve(fd)
@@ -211,31 +215,7 @@ def _child(control: socket.socket, fd: int, module: str, netns: str | None, stde
         return 0
     from testbed.node.__main__ import run_node
 
-    return run_node(fd)
-
-
-CLONE_NEWNET = 0x40000000
-
-
-def _enter_namespace(namespace: str) -> None:
-    """Move this (single-threaded, freshly forked) process into ``namespace`` for good.
-
-    What ``kernel.enter_namespace`` does, with the libc call itself: pyroute2 is 11 MB of
-    modules that a node would import after the fork, in every node, for this one call.
-    """
-    from testbed.errors import KernelError
-    from testbed.kernel import NETNS_DIR
-
-    try:
-        fd = os.open(os.path.join(NETNS_DIR, namespace), os.O_RDONLY | os.O_CLOEXEC)
-    except OSError as err:
-        raise KernelError(f"open namespace {namespace}", f"{err.strerror} (errno {err.errno})") from None
-    try:
-        if ctypes.CDLL(None, use_errno=True).setns(fd, CLONE_NEWNET) != 0:
-            code = ctypes.get_errno()
-            raise KernelError(f"enter namespace {namespace}", f"{os.strerror(code)} (errno {code})")
-    finally:
-        os.close(fd)
+    return run_node(fd, preloaded=_TOPOLOGY)
 
 
 def serve(fd: int) -> int:

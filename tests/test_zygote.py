@@ -81,11 +81,14 @@ def test_relays_do_not_carry_the_reasoning_home_and_uavs_do(tmp_path, isolation)
     assert all(p.get("removed") for p in json.loads((run / "resources.json").read_text())["pids"])
 
 
-def test_entering_a_missing_namespace_fails_as_the_kernel_module_says() -> None:
+def test_entering_a_missing_namespace_is_a_one_line_kernel_error_without_pyroute2() -> None:
+    import subprocess
+    import sys
+
     name = "tb-no-such-namespace"
-    with pytest.raises(KernelError) as ours:
-        zygote._enter_namespace(name)
-    with pytest.raises(KernelError) as theirs:
+    with pytest.raises(KernelError) as err:
         kernel.enter_namespace(name)
-    assert str(ours.value) == str(theirs.value)
-    assert str(ours.value).startswith(f"open namespace {name}: ")
+    assert str(err.value).startswith(f"open namespace {name}: ") and "\n" not in str(err.value)
+    code = "import sys; from testbed import kernel\ntry: kernel.enter_namespace('x')\nexcept Exception: pass\nprint('pyroute2' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "False"

@@ -8,12 +8,13 @@ import logging
 import os
 import signal
 import sys
+from typing import Any
 
 from testbed.control import AsyncControl, ControlClosed
 from testbed.procutil import die_with_parent
 
 
-async def _main(fd: int) -> int:
+async def _main(fd: int, preloaded: tuple[str, Any] | None = None) -> int:
     from testbed.node.runtime import Node, NodeConfig
 
     control = await AsyncControl.from_fd(fd)
@@ -25,7 +26,10 @@ async def _main(fd: int) -> int:
         await control.send({"op": "error", "message": f"expected config, got {msg.get('op')!r}"})
         return 1
     try:
-        node = Node(NodeConfig.from_message(msg), control)
+        config = NodeConfig.from_message(msg)
+        # The zygote's parsed copy of the run's topology, if it is this run's file.
+        same = preloaded is not None and preloaded[0] == os.path.abspath(config.run_dir / "topology.yaml")
+        node = Node(config, control, topo=preloaded[1] if same else None)
     except Exception as err:  # tell the harness why, in one line, rather than vanish
         await control.send({"op": "error", "message": f"{type(err).__name__}: {err}"})
         raise
@@ -38,16 +42,17 @@ async def _main(fd: int) -> int:
     return 0
 
 
-def run_node(fd: int) -> int:
-    """Serve as a node on the control socket ``fd`` (also called by the zygote after fork)."""
+def run_node(fd: int, preloaded: tuple[str, Any] | None = None) -> int:
+    """Serve as a node on the control socket ``fd`` (also called by the zygote after fork,
+    with the run's topology it already parsed: ``(absolute path, Topology)``)."""
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr, format="%(name)s: %(message)s")
     profile_dir = os.environ.get("TESTBED_PROFILE_DIR")  # developers: cProfile every node
     if not profile_dir:
-        return asyncio.run(_main(fd))
+        return asyncio.run(_main(fd, preloaded))
     import cProfile
 
     with cProfile.Profile() as prof:
-        status = asyncio.run(_main(fd))
+        status = asyncio.run(_main(fd, preloaded))
     prof.dump_stats(os.path.join(profile_dir, f"node-{os.getpid()}.prof"))
     return status
 

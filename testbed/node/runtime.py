@@ -65,10 +65,10 @@ class NodeConfig:
 
 
 class Node:
-    def __init__(self, config: NodeConfig, control: AsyncControl) -> None:
+    def __init__(self, config: NodeConfig, control: AsyncControl, topo: topology.Topology | None = None) -> None:
         self.config, self.control = config, control
         self.name = config.name
-        self.topo = topology.load(config.run_dir / "topology.yaml")
+        self.topo = topo if topo is not None else topology.load(config.run_dir / "topology.yaml")
         self.ids = config.ids
         self.names = {v: k for k, v in config.ids.items()}
         self.id = self.ids[self.name]
