@@ -51,13 +51,13 @@ def test_every_mission_completes(name, strategy):
 
 
 @pytest.mark.parametrize("name", TOPOLOGIES)
-def test_aware_has_less_staleness_than_unaware_and_is_never_longer(name):
+def test_aware_is_never_longer_nor_staler_than_unaware(name):
+    # On every scenario; strictly less staleness where there is something to gain is the
+    # experiments' test below (in middleware-chain both fly the one picture back into range
+    # in one step: staleness 1 is the least possible, and both reach it).
     aware, unaware = run(name, "aware"), run(name, "unaware")
     assert aware.mission_length <= unaware.mission_length
-    if unaware.total_staleness > 0:
-        assert aware.total_staleness < unaware.total_staleness
-    else:  # nothing to beat: every picture reached home the step it was taken
-        assert aware.total_staleness == 0
+    assert aware.total_staleness <= unaware.total_staleness
 
 
 @pytest.mark.parametrize("name", EXPERIMENTS)
