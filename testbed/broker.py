@@ -65,13 +65,12 @@ from collections import Counter, deque
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping, Sequence
 
-from testbed import frames
+from testbed import frames, udp
 from testbed.control import AsyncControl, ControlClosed
 from testbed.emuclock import EmuClock
 from testbed.linkmodel import LinkParams, link_graph
 
 CAUSES = ("queue", "loss", "out_of_range", "down", "malformed", "unauthenticated", "replay", "unknown_source")
-RECV_BUF = 4 << 20  # socket receive buffer we ask for (bursts of HELLO/TC from 100 radios)
 RECV_BATCH = 512  # datagrams read per readiness callback
 _BCAST = frames.BROADCAST
 _MIN, _MAX, _MAC = frames.MIN_FRAME, frames.MAX_FRAME, frames.MAC_LEN
@@ -422,19 +421,8 @@ class Broker:
         params = AirParams.from_message(msg)
         self.clock = EmuClock(float(msg.get("time_scale", 10.0)))
         host, port = msg.get("bind") or ("127.0.0.1", 0)
-        family = socket.AF_INET6 if ":" in str(host) else socket.AF_INET
-        sock = socket.socket(family, socket.SOCK_DGRAM)
+        sock = udp.bound_socket(str(host), int(port))
         try:
-            for opt in (getattr(socket, "SO_RCVBUFFORCE", None), socket.SO_RCVBUF):
-                if opt is None:
-                    continue
-                try:
-                    sock.setsockopt(socket.SOL_SOCKET, opt, RECV_BUF)
-                    break
-                except OSError:
-                    continue
-            sock.bind((str(host), int(port)))
-            sock.setblocking(False)
             self.air = Air(msg["radios"], params, int(msg.get("seed", 0)), self.clock, self._sendto(sock))
         except BaseException:
             sock.close()

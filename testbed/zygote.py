@@ -116,6 +116,8 @@ class Zygote:
 # -- zygote side -------------------------------------------------------------------------
 BASE = "base"
 REASONING = "reasoning"
+NODE_NICE = 10  # added to a node's niceness
+BROKER_NICE = -10  # added to the broker's, where the process may (root)
 _TOPOLOGY: "tuple[str, Any] | None" = None  # (absolute path, the loaded Topology)
 
 
@@ -205,6 +207,11 @@ def _child(control: socket.socket, fd: int, module: str, netns: str | None, stde
     if module == "broker":
         import asyncio
 
+        try:
+            os.nice(BROKER_NICE)
+        except PermissionError:  # not root: the nodes' own niceness still favours the air
+            pass
+
         from testbed import broker
         from testbed.control import AsyncControl
 
@@ -213,6 +220,11 @@ def _child(control: socket.socket, fd: int, module: str, netns: str | None, stde
 
         asyncio.run(run())
         return 0
+    # The air must not starve: when the run has more work than CPU, the broker (and the
+    # harness's step clock) get it first and the nodes share the rest, so that frames wait
+    # in the nodes' own queues, where they are paced and counted, rather than overflow the
+    # broker's socket buffer, where the kernel drops them unseen.
+    os.nice(NODE_NICE)
     from testbed.node.__main__ import run_node
 
     return run_node(fd, preloaded=_TOPOLOGY)

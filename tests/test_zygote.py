@@ -71,6 +71,16 @@ def test_relays_do_not_carry_the_reasoning_home_and_uavs_do(tmp_path, isolation)
                 ns = os.path.join(kernel.NETNS_DIR, h.network.namespace(name))
                 assert os.stat(f"/proc/{child.proc.pid}/ns/net").st_ino == os.stat(ns).st_ino, name
 
+        # The air before the nodes when CPU is short: the broker runs at a higher priority
+        # (lower niceness) than every node, and no node above the harness (this process).
+        mine = os.getpriority(os.PRIO_PROCESS, 0)
+        broker_nice = os.getpriority(os.PRIO_PROCESS, h.broker.proc.pid)
+        for name, child in h.nodes.items():
+            node_nice = os.getpriority(os.PRIO_PROCESS, child.proc.pid)
+            assert node_nice == min(19, mine + zygote.NODE_NICE) and broker_nice < node_nice, name
+        if os.geteuid() == 0:
+            assert broker_nice == max(-20, mine + zygote.BROKER_NICE)
+
         for name in ("r1", "u1"):  # the nodes serve
             assert h.request(name, {"op": "report"}, 30.0).get("op") == "report"
 

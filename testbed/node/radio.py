@@ -13,7 +13,7 @@ import logging
 from collections import Counter
 from typing import Callable
 
-from testbed import frames
+from testbed import frames, udp
 from testbed.emuclock import EmuClock
 from testbed.middleware import Scheduler, TrafficClass
 
@@ -57,7 +57,8 @@ class Radio:
 
     async def open(self, bind: tuple[str, int]) -> tuple[str, int]:
         loop = asyncio.get_running_loop()
-        self.transport, _ = await loop.create_datagram_endpoint(lambda: _Protocol(self), local_addr=bind)
+        sock = udp.bound_socket(bind[0], bind[1])
+        self.transport, _ = await loop.create_datagram_endpoint(lambda: _Protocol(self), sock=sock)
         return self.transport.get_extra_info("sockname")[:2]
 
     # -- sending ----------------------------------------------------------------------
