@@ -16,7 +16,8 @@ are answered (``sync``: once the current data phase has run to its end, the lock
 * ``state``: ``{step, positions: {name: [x, y]}, up: {name: bool}}``; radios left out keep
   their previous value. The neighbour lists of the step are computed here, once.
 * ``run``: ``{step, t0, t1}`` runs the emulated clock from t0 to t1, then it freezes.
-* ``stats``: answer ``{"op": "stats", "t", "step", "radios": {name: counters}, "global": {...}}``.
+* ``stats``: answer ``{"op": "stats", "t", "step", "radios": {name: counters}, "global": {...}}``
+  (``global.kernel_dropped``: datagrams the kernel dropped at the broker's full socket).
 * ``stop``: close the socket and exit.
 
 The path of a datagram. It must parse (:func:`testbed.frames.peek_header`), name a
@@ -482,7 +483,10 @@ class Broker:
             clock.run(float(msg["t0"]), float(msg["t1"]))
             return None
         if op == "stats":
-            return air.stats()
+            stats = air.stats()
+            # Datagrams lost before the broker could read them: a run short of CPU shows here.
+            stats["global"]["kernel_dropped"] = udp.kernel_drops(self.sock) if self.sock is not None else None
+            return stats
         raise ValueError(f"unknown control op {op!r}")
 
     def close(self) -> None:

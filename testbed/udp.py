@@ -8,6 +8,7 @@ broker never sees them, so they appear in no counter, only as routing that canno
 
 from __future__ import annotations
 
+import os
 import socket
 
 RECV_BUF = 4 << 20  # bytes asked for; the kernel caps SO_RCVBUF at net.core.rmem_max
@@ -33,3 +34,21 @@ def bound_socket(host: str, port: int, recv_buf: int = RECV_BUF) -> socket.socke
         sock.close()
         raise
     return sock
+
+
+def kernel_drops(sock: socket.socket) -> int | None:
+    """Datagrams the kernel dropped at ``sock`` (its receive buffer was full), from the
+    ``drops`` column of /proc/self/net/udp[6] (the process's own network namespace); None
+    where that is not readable."""
+    inode = os.fstat(sock.fileno()).st_ino
+    for table in ("/proc/self/net/udp", "/proc/self/net/udp6"):
+        try:
+            with open(table) as fh:
+                next(fh, None)  # the header
+                for line in fh:
+                    fields = line.split()
+                    if len(fields) > 12 and fields[9] == str(inode):
+                        return int(fields[-1])
+        except OSError:
+            continue
+    return None

@@ -37,6 +37,7 @@ def test_exp1_with_agents_in_namespaces_executes_its_plan(tmp_path):
     assert results["isolation"] == "netns"
     assert not results["failed"], results.get("error")
     assert results["total_staleness"] == 0  # the parked UAV bridges: every picture home at once
+    assert results["broker"]["global"]["kernel_dropped"] == 0  # the air lost nothing unseen
     assert results["mission_length"] == results["planned_mission_length"]
     assert results["total_staleness"] == results["planned_total_staleness"]
     for name, row in results["targets"].items():
