@@ -555,6 +555,7 @@ def measure_nodes_100(
             "pss_mb_mean": mem_end["pss_mb_mean"],
             "broker_frames_forwarded": sum(r.get("forwarded_frames", 0) for r in stats.get("radios", {}).values()),
             "broker_dropped": _dropped(stats),
+            "broker_kernel_dropped": stats.get("global", {}).get("kernel_dropped"),  # unread, lost at its socket
             "link_downs_logged": _count_events(run_dir, radios, "link_down"),
             "load_before": [round(x, 2) for x in load_before],
             "load_after": [round(x, 2) for x in os.getloadavg()],

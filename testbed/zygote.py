@@ -19,7 +19,13 @@ otherwise build on first use, privately (see :func:`_preload`), then collects it
 freezes what is left out of the cyclic collector (so that a child's collections do not
 write to, and so copy, the shared pages) and gives freed heap back to the kernel
 (``malloc_trim``). A child enters its network namespace with ``setns``
-(:func:`testbed.kernel.enter_namespace`), without importing pyroute2.
+(:func:`testbed.kernel.enter_namespace`), without importing pyroute2. The base zygote also
+parses the run's topology once (``--topology``); every node gets that frozen model.
+
+Priorities: nodes run at niceness +``NODE_NICE``, the broker at ``BROKER_NICE`` where the
+process may lower it (root). When a run has more work than CPU (100 radios on two cores)
+the air must keep up: an unread broker socket overflows and the kernel drops datagrams
+that no counter sees; paced in the nodes' own queues, frames wait where they are counted.
 
 Protocol on a zygote's control socket (JSON lines, the child's control socket passed with
 SCM_RIGHTS alongside the request): ``{"op": "spawn", "name", "module": "node" | "broker" |
