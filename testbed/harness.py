@@ -117,17 +117,7 @@ class Harness:
                 child_sock.close()
         self.registry.add_pid(proc.pid, "zygote")
         self.zygote = Zygote(proc, parent_sock)
-
-        def stop() -> None:
-            self.zygote.close()  # the zygote exits when its control channel closes
-            try:
-                proc.wait(STOP_TIMEOUT_S)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-            self.registry.remove_pid(proc.pid)
-
-        self._stack.callback(stop)
+        self._stop_at_exit(self.zygote)
 
     def _start_reasoning_zygote(self) -> None:
         """The second-level zygote, forked from the first, that adds the agents' reasoning
@@ -143,15 +133,19 @@ class Harness:
             child_sock.close()
         self.registry.add_pid(proc.pid, label)
         self.reasoning_zygote = Zygote(proc, parent_sock)
+        self._stop_at_exit(self.reasoning_zygote)
+
+    def _stop_at_exit(self, zygote: Zygote) -> None:
+        """At teardown: close the zygote's channel (it exits then), kill it if it lingers."""
 
         def stop() -> None:
-            self.reasoning_zygote.close()
+            zygote.close()
             try:
-                proc.wait(STOP_TIMEOUT_S)
+                zygote.proc.wait(STOP_TIMEOUT_S)
             except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-            self.registry.remove_pid(proc.pid)
+                zygote.proc.kill()
+                zygote.proc.wait()
+            self.registry.remove_pid(zygote.proc.pid)
 
         self._stack.callback(stop)
 

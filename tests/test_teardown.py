@@ -107,6 +107,21 @@ def _signal_and_time(proc: subprocess.Popen, sig: int, group: bool) -> float:
 SIGNALS = {"sigterm": (signal.SIGTERM, False), "ctrl-c": (signal.SIGINT, True)}
 
 
+def _interrupt(proc: subprocess.Popen, how: str) -> str:
+    """Signal the running command as ``how`` says; check it exits promptly with status 130
+    and no traceback; its stderr."""
+    try:
+        took = _signal_and_time(proc, *SIGNALS[how])
+        _, stderr = proc.communicate()
+    finally:
+        _stop(proc)
+    print(f"teardown {how}: {took:.2f} s")
+    assert took < TEARDOWN_BOUND_S, f"teardown took {took:.1f} s"
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr
+    return stderr
+
+
 @pytest.mark.parametrize("isolation", ["process", "netns"])
 @pytest.mark.parametrize("how", sorted(SIGNALS))
 def test_signal_to_up_tears_everything_down_within_5s(tmp_path, isolation, how):
@@ -118,14 +133,10 @@ def test_signal_to_up_tears_everything_down_within_5s(tmp_path, isolation, how):
         _wait_for_step(proc, 1)
         record = _record(out)
         assert {p["label"] for p in _running(record)} >= {"zygote", "broker", "base", "r1", "u1"}
-        took = _signal_and_time(proc, *SIGNALS[how])
-        _, stderr = proc.communicate()
-    finally:
+    except BaseException:
         _stop(proc)
-    print(f"teardown {how}: {took:.2f} s")
-    assert took < TEARDOWN_BOUND_S, f"teardown took {took:.1f} s"
-    assert proc.returncode == 130, stderr
-    assert "Traceback" not in stderr
+        raise
+    stderr = _interrupt(proc, how)
     assert [line for line in stderr.splitlines() if line.startswith("testbed up:")] == ["testbed up: interrupted"]
     record = _record(out)
     assert _running(record) == []
@@ -160,14 +171,10 @@ def test_signal_to_batch_tears_the_running_mission_down_within_5s(tmp_path, how,
         else:
             raise AssertionError("the batch's mission did not start")
         time.sleep(1.0)
-        took = _signal_and_time(proc, *SIGNALS[how])
-        _, stderr = proc.communicate()
-    finally:
+    except BaseException:
         _stop(proc)
-    print(f"teardown {how}: {took:.2f} s")
-    assert took < TEARDOWN_BOUND_S, f"teardown took {took:.1f} s"
-    assert proc.returncode == 130, stderr
-    assert "Traceback" not in stderr
+        raise
+    _interrupt(proc, how)
     run_dir = Path(record["run_dir"])
     after = _record(run_dir)
     assert _running(after) == [] and _running(record) == []
