@@ -475,9 +475,9 @@ def measure_nodes_100(
     neighbour entries expire and nothing converges (and the TC floods of 100 nodes then fill
     a good part of each 512 kbit/s radio too). The defaults here use slower timers (HELLO
     1 s, TC 2 s, hold factor 3; RFC 3626 suggests 2 s and 5 s) and a clock at half real time
-    (time_scale 0.5; at 1 it converged once in 37 emulated seconds and once not within the
-    budget on this loaded 2-core machine), and the result says which setting was used. Returns None when psutil or the harness cannot
-    be imported.
+    (time_scale 0.5; at 1 it converges too, in 11 emulated seconds once the broker ran at a
+    higher priority than the nodes), and the result says which setting was used. Returns
+    None when psutil or the harness cannot be imported.
     """
     import shutil as _shutil
     import tempfile
