@@ -34,6 +34,7 @@ Paths = tuple[tuple[str, tuple[Pos, ...]], ...]  # a mission plan's paths, hasha
 WORLD = ("domain.lp", "observable.lp", "behaviour.lp", "goal.lp")
 MONITOR = (*WORLD, "monitor.lp")
 DIAGNOSIS = (*WORLD, "reality_check.lp", "diagnosis.lp")
+DIAGNOSIS_OPTIONS = ("--opt-strategy=usc",)
 
 
 @dataclass(frozen=True)
@@ -151,7 +152,10 @@ def explain(
     steps since then (the loop's fallback when nothing explains the whole history).
     """
     program = [*_history_facts(topo, me, paths, h, False, since), *extra]
-    solver = Solver(DIAGNOSIS, program, deterministic=deterministic)
+    # Core-guided optimisation: a minimal explanation is a few exogenous actions among many
+    # candidates, which unsatisfiable cores find from below faster than branch-and-bound
+    # improves from above (Exp-4, u1 at step 14: 101 ms -> 14 ms of solving).
+    solver = Solver(DIAGNOSIS, program, deterministic=deterministic, args=DIAGNOSIS_OPTIONS)
     out = solver.solve(time_limit_s)
     if not out.has_model:
         return None
