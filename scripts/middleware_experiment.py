@@ -200,8 +200,9 @@ def experiment(
     ua, aw = out["unaware_seconds"], out["aware_seconds"]
     out["speedup"] = round(ua / aw, 2) if ua and aw else None
     if ua is None and aw:
-        # Plan-unaware never delivered (in most runs): at least the time it was given.
-        given = p["step_seconds"] * (p["max_steps"] + 1 - p["detour"])
+        # Plan-unaware never delivered (in most runs): at least the time it was given, from
+        # u1's return into range (step 2 * detour) to the end of the last step.
+        given = p["step_seconds"] * (p["max_steps"] + 1 - 2 * p["detour"])
         out["speedup_at_least"] = round(given / aw, 2)
     if priority_only and ua and out["priority_only_seconds"]:
         out["priority_only_speedup"] = round(ua / out["priority_only_seconds"], 2)
@@ -209,7 +210,8 @@ def experiment(
     out["meets_goal"] = (out["speedup"] or out.get("speedup_at_least") or 0) >= GOAL_SPEEDUP
     out["paper"] = PAPER
     out["repeat"] = repeat
-    out["params"] = {**p, "seed": seed0, "bandwidth_kbps": 512}
+    radio = yaml.safe_load(BASE_TOPOLOGY.read_text())["radio"]
+    out["params"] = {**p, "seed": seed0, "bandwidth_kbps": radio["bandwidth_kbps"]}
     out["hops"] = p["relays"] + 1
     out["isolation"] = runs["aware"][0]["isolation"]
     out["runs"] = runs

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import os
+import subprocess
+import time
 from pathlib import Path
 from typing import Any
 
@@ -58,3 +60,17 @@ def namespaces_left(run_dir: Path) -> set[str]:
     """This run's namespaces that still exist (other runs on the machine are not our business)."""
     run_id = json.loads((run_dir / "resources.json").read_text())["run_id"]
     return {n for n in kernel.list_namespaces() if n.startswith(f"tb-{run_id}-")}
+
+
+def wait_for_step(proc: subprocess.Popen, step: int, timeout_s: float = 60.0) -> list[str]:
+    """Read ``testbed up``'s progress lines until ``step`` is done; the lines read."""
+    lines: list[str] = []
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            raise AssertionError(f"testbed up ended early: {lines} {proc.stderr.read()}")
+        lines.append(line)
+        if line.startswith(f"step {step:3d}:"):
+            return lines
+    raise AssertionError(f"no step {step} within {timeout_s} s: {lines}")

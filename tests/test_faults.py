@@ -18,7 +18,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +27,7 @@ import pytest
 from testbed import cli, kernel, mission, resources
 from testbed.harness import Harness
 
-from emulator_helpers import events, netns_or_skip, write_paths, write_topology
+from emulator_helpers import events, netns_or_skip, wait_for_step, write_paths, write_topology
 
 pytestmark = pytest.mark.slow
 
@@ -191,20 +190,6 @@ def _up(tmp_path: Path, isolation: str, max_steps: int, state: Path) -> subproce
          "--paths", str(paths)],
         cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
     )
-
-
-def wait_for_step(proc: subprocess.Popen, step: int, timeout_s: float = 60.0) -> list[str]:
-    """Read ``testbed up``'s progress lines until ``step`` is done; the lines read."""
-    lines: list[str] = []
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        line = proc.stdout.readline()
-        if not line:
-            raise AssertionError(f"testbed up ended early: {lines} {proc.stderr.read()}")
-        lines.append(line)
-        if line.startswith(f"step {step:3d}:"):
-            return lines
-    raise AssertionError(f"no step {step} within {timeout_s} s: {lines}")
 
 
 def pid_of(run_dir: Path, label: str) -> tuple[int, float]:

@@ -27,7 +27,7 @@ import pytest
 
 from testbed import kernel, resources
 
-from emulator_helpers import netns_or_skip, write_paths, write_topology
+from emulator_helpers import netns_or_skip, wait_for_step, write_paths, write_topology
 
 pytestmark = pytest.mark.slow
 
@@ -74,18 +74,6 @@ def _up(tmp_path: Path, isolation: str, state: Path, name: str = "run", max_step
     return _testbed(["up", str(topo), "--isolation", isolation, "--out", str(tmp_path / name), "--paths", str(paths)], state)
 
 
-def _wait_for_step(proc: subprocess.Popen, step: int, timeout_s: float = 60.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    seen = []
-    while time.monotonic() < deadline:
-        line = proc.stdout.readline()
-        if not line:
-            raise AssertionError(f"testbed ended early: {seen} {proc.stderr.read()}")
-        seen.append(line)
-        if line.startswith(f"step {step:3d}:"):
-            return
-    raise AssertionError(f"no step {step} within {timeout_s} s")
-
 
 def _stop(proc: subprocess.Popen) -> None:
     if proc.poll() is None:
@@ -130,7 +118,7 @@ def test_signal_to_up_tears_everything_down_within_5s(tmp_path, isolation, how):
     proc = _up(tmp_path, isolation, state)
     out = tmp_path / "run"
     try:
-        _wait_for_step(proc, 1)
+        wait_for_step(proc, 1)
         record = _record(out)
         assert {p["label"] for p in _running(record)} >= {"zygote", "broker", "base", "r1", "u1"}
     except BaseException:
@@ -196,7 +184,7 @@ def test_sigkill_of_the_harness_then_clean_removes_exactly_what_it_recorded(tmp_
     try:
         if isolation == "netns":
             kernel.create_namespace(unrelated_ns)
-        _wait_for_step(proc, 1)
+        wait_for_step(proc, 1)
         record = _record(out)
         recorded_ns = {n["name"] for n in record["namespaces"] if not n["removed"]}
         assert recorded_ns == _namespaces(record["run_id"])

@@ -16,25 +16,16 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from testbed import batch
-
-
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a whole number >= 1") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a whole number >= 1")
-    return value
+from testbed.commands import whole_number
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("topologies", nargs="+", metavar="TOPOLOGY", help="scenario YAML files")
     p.add_argument("--strategies", default="aware,unaware",
                    help=f"comma-separated strategies among {', '.join(batch.STRATEGIES)} (default aware,unaware)")
-    p.add_argument("--repeat", type=_positive, default=1, metavar="N",
+    p.add_argument("--repeat", type=whole_number(1), default=1, metavar="N",
                    help="runs per scenario and strategy, all with the scenario's seed (default 1)")
-    p.add_argument("--workers", type=_positive, default=1, metavar="N", help="missions run in parallel processes (default 1)")
+    p.add_argument("--workers", type=whole_number(1), default=1, metavar="N", help="missions run in parallel processes (default 1)")
     p.add_argument("--out", required=True, metavar="DIR", help="batch directory: must not exist or be empty")
     p.add_argument("--isolation", default="auto", choices=batch.ISOLATIONS,
                    help="netns, process or auto, as for `testbed up` (default auto)")

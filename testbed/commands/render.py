@@ -10,21 +10,12 @@ from __future__ import annotations
 import argparse
 
 from testbed import render
-
-
-def _step(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a step number >= 0") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a step number >= 0")
-    return value
+from testbed.commands import whole_number
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("run_dir", metavar="RUN_DIR", help="a run directory written by `testbed up` or `testbed batch`")
-    p.add_argument("--step", type=_step, metavar="N", help="draw only this step (default: every step as a strip)")
+    p.add_argument("--step", type=whole_number(0, "a step number"), metavar="N", help="draw only this step (default: every step as a strip)")
     p.add_argument("--out", metavar="FILE.png", help="output PNG (default inside RUN_DIR)")
     p.add_argument("--gif", action="store_true", help="also write an animated GIF of every step")
 
