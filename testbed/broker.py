@@ -477,7 +477,7 @@ class Broker:
             return {"op": "registered"}
         if op == "state":
             air.set_state(int(msg.get("step", air.step)), msg.get("positions") or {}, msg.get("up") or {})
-            return None
+            return {"op": "stated", "step": air.step} if msg.get("ack") else None
         if op == "run":
             air.step = int(msg.get("step", air.step))
             clock.run(float(msg["t0"]), float(msg["t1"]))

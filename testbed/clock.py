@@ -90,7 +90,7 @@ def run_mission(
             for f in applied:
                 log.emit("fault", t=t, step=step, **f)
             up = _effective_up(h, faults.up, out)
-            _broadcast_state(h, step, positions, up, out)
+            _broadcast_state(h, step, positions, up, out, ack=not realtime)
             t_end = t + step_s
             h.send("broker", {"op": "run", "step": step, "t0": t, "t1": t_end})
             for name in _live(h):
@@ -204,14 +204,30 @@ def _effective_up(h: Harness, up: dict[str, bool], out: MissionOutcome) -> dict[
     return effective
 
 
-def _broadcast_state(h: Harness, step: int, positions: dict[str, Pos], up: dict[str, bool], out: MissionOutcome) -> None:
+def _broadcast_state(
+    h: Harness, step: int, positions: dict[str, Pos], up: dict[str, bool], out: MissionOutcome, ack: bool
+) -> None:
+    """Tell the broker and every node the state of ``step``; with ``ack``, wait until all applied it.
+
+    Applying a step can take a node milliseconds (a UAV at a target renders and stores its
+    picture). Each process starts its clock when its ``run`` arrives, so one still busy then
+    would start late and run behind the others for the whole step: in lockstep the data
+    phase starts only once everyone is ready. In realtime an agent may still be reasoning
+    (its node reads control messages in order), so nobody waits.
+    """
     all_positions = {**{k: list(v) for k, v in h.topo.fixed_positions.items()}, **{k: list(v) for k, v in positions.items()}}
-    h.send("broker", {"op": "state", "step": step, "positions": all_positions, "up": up})
+    h.send("broker", {"op": "state", "step": step, "positions": all_positions, "up": up, "ack": ack})
+    names = []
     for name in _live(h):
-        msg: dict[str, Any] = {"op": "state", "step": step, "up": up[name]}
+        msg: dict[str, Any] = {"op": "state", "step": step, "up": up[name], "ack": ack}
         if name in positions:
             msg["pos"] = list(positions[name])
-        _tolerant(h, name, out, lambda n=name, m=msg: h.send(n, m))
+        if _tolerant(h, name, out, lambda n=name, m=msg: h.send(n, m) or True):
+            names.append(name)
+    if ack:
+        h.expect("broker", "stated", SYNC_TIMEOUT_S)
+        for name in names:
+            _tolerant(h, name, out, lambda n=name: h.expect(n, "stated", SYNC_TIMEOUT_S))
 
 
 def _decide(

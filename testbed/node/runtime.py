@@ -266,7 +266,7 @@ class Node:
             for s in self.services:
                 if hasattr(s, "on_step"):
                     s.on_step(self.step)
-            return None
+            return {"op": "stated", "step": self.step} if msg.get("ack") else None
         if op == "run":
             self.clock.run(float(msg["t0"]), float(msg["t1"]))
             return None
