@@ -122,7 +122,7 @@ def _history_facts(topo: Topology, me: str, paths: Paths, h: History, with_expla
 def monitor(topo: Topology, me: str, paths: Paths, h: History, deterministic: bool = True) -> Check:
     """Unexpected_Observations(H) and Goal_Achieved(H, G) in one call."""
     solver = Solver(MONITOR, _history_facts(topo, me, paths, h, True), deterministic=deterministic)
-    out = solver.solve()
+    out = solver.solve(statistics=False)
     if not out.has_model:  # the domain's move constraints only; a malformed history
         return Check(("inconsistent",), False, Timing.of(solver, out))
     unexpected = tuple(sorted(_obs_text(s) for s in out.symbols if s.name == "unexpected"))
@@ -156,7 +156,7 @@ def explain(
     # candidates, which unsatisfiable cores find from below faster than branch-and-bound
     # improves from above (Exp-4, u1 at step 14: 101 ms -> 14 ms of solving).
     solver = Solver(DIAGNOSIS, program, deterministic=deterministic, args=DIAGNOSIS_OPTIONS)
-    out = solver.solve(time_limit_s)
+    out = solver.solve(time_limit_s, statistics=False)
     if not out.has_model:
         return None
     exo, moves, off = [], [], set()

@@ -58,7 +58,8 @@ def range2(topo: Topology) -> int:
 def static_facts(topo: Topology, network: str = "geometry") -> list[str]:
     """Nodes, targets, the move graph and, per ``network``, the radio geometry.
 
-    ``geometry``: fixed_link/2, covers/2, near/2 (the efficient domain); ``none``: no radio
+    ``geometry``: near_offset/2, from which asp/domain.lp derives fixed_link/2, covers/2 and
+    near/2 once per grounding (the efficient domain); ``none``: no radio
     geometry (the baselines model the network their own way); ``naive``: dist2/3 between
     every pair of waypoints and fixed positions, for asp/naive_domain.lp.
     """
@@ -79,28 +80,25 @@ def static_facts(topo: Topology, network: str = "geometry") -> list[str]:
     for p, qs in geometry.neighbours(m).items():
         facts += [f"next({loc(p)},{loc(q)})" for q in qs]
     if network == "geometry":
-        facts += _geometry(topo, wps)
+        facts += _geometry(topo)
     elif network == "naive":
         points = sorted(set(wps) | set(fixed.values()))
         facts += [f"dist2({loc(a)},{loc(b)},{geometry.dist2(a, b)})" for a in points for b in points]
     return sorted(facts)
 
 
-def _geometry(topo: Topology, wps: Iterable[Pos]) -> list[str]:
-    r2 = range2(topo)
-    wps = list(wps)
-    fixed = topo.fixed_positions
-    facts = [
-        f"fixed_link({term(a)},{term(b)})"
-        for a, pa in fixed.items()
-        for b, pb in fixed.items()
-        if a != b and geometry.dist2(pa, pb) <= r2
+def _geometry(topo: Topology) -> list[str]:
+    """The lattice offsets within range: domain.lp turns them into near/2, covers/2 and
+    fixed_link/2 (every radio sits on the lattice). A handful of facts instead of one per
+    pair in range (about 1000 on Exp-4), which clingo would parse on every call."""
+    r2, s = range2(topo), topo.map.spacing
+    k = math.isqrt(r2) // s
+    return [
+        f"near_offset({i * s},{j * s})"
+        for i in range(-k, k + 1)
+        for j in range(-k, k + 1)
+        if (i * s) ** 2 + (j * s) ** 2 <= r2
     ]
-    facts += [
-        f"covers({term(r)},{loc(w)})" for r, p in fixed.items() for w in wps if geometry.dist2(p, w) <= r2
-    ]
-    facts += [f"near({loc(a)},{loc(b)})" for a in wps for b in wps if geometry.dist2(a, b) <= r2]
-    return facts
 
 
 # --- dynamic facts -------------------------------------------------------------------------

@@ -94,12 +94,15 @@ class Solver:
         first_model_limit_s: float | None = None,
         assumptions: Sequence[tuple[clingo.Symbol, bool]] = (),
         conflict_limit: int | None = None,
+        statistics: bool = True,
     ) -> Outcome:
         """Solve (optimising if the program has #minimize) within ``time_limit_s`` seconds.
 
         ``first_model_limit_s``: give up earlier when no model at all has been found by then
         (the caller has a better use for the rest of the budget). ``conflict_limit``: stop
         after that many conflicts -- unlike a time limit, the same on every machine.
+        ``statistics``: fill ``Outcome.stats`` (clingo builds its whole statistics tree for it,
+        about 1 ms: the agent's per-step calls leave it out).
         """
         self.ground()
         limit = "umax" if conflict_limit is None else f"{conflict_limit},umax"
@@ -130,7 +133,8 @@ class Solver:
             status = "optimal" if finished and (result.exhausted or not best[0][1]) else "sat"
         symbols, cost = best[0] if best else ((), ())
         logger.debug("solve: %s cost=%s models=%d in %.3fs", status, cost, count[0], seconds)
-        return Outcome(status, symbols, cost, count[0], seconds, self.statistics(), tuple(trace))
+        stats = self.statistics() if statistics else {}
+        return Outcome(status, symbols, cost, count[0], seconds, stats, tuple(trace))
 
     def statistics(self) -> dict[str, float]:
         s = self.control.statistics

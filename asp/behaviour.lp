@@ -23,7 +23,8 @@ exogenous(repair(R)) :- relay(R).
 exogenous(aborted(U)) :- uav(U), not me(U).
 exogenous(unpredictable(U)) :- uav(U), not me(U).
 
-off_plan(U,S) :- o(aborted(U),S0), step(S), S >= S0.
-off_plan(U,S) :- o(unpredictable(U),S0), step(S), S >= S0.
+off_plan(U,S) :- o(aborted(U),S).
+off_plan(U,S) :- o(unpredictable(U),S).
+off_plan(U,S+1) :- off_plan(U,S), step(S+1).  % a chain: linear in the steps, not quadratic
 
 o(move(U,L),S) :- planned(move(U,L),S), step(S), not off_plan(U,S).

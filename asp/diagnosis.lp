@@ -15,9 +15,11 @@
 %   @1 fewest pictures held by unpredictable UAVs: a side effect only when it is forced;
 %   @0 deviations as late as the observations allow: normal for as long as possible.
 %
-% Expects: now(N), step/1 (0..N), next/2, relay/1, uav/1, me/1, and the domain, behaviour,
-%          observable, reality_check and goal encodings (agent.diagnosis loads them)
+% Expects: now(N), step/1 (0..N), next/2, waypoint/1, init/1, obs/3, relay/1, uav/1, me/1,
+%          and the domain, behaviour, observable, reality_check and goal encodings
+%          (agent.diagnosis loads them)
 % Defines: wild(U,S)    U is unpredictable at S
+%          walk(U,L,S)  U (not me) may be at L at S, as far as its seen places tell
 % Shows:   hpd(A,S)     the explanation: exogenous actions and the unpredictable UAVs' moves
 %          h(F,N)       the explained state at N: at/2, down/1, has/2
 %          goal_achieved
@@ -34,8 +36,28 @@
 { o(unpredictable(U),S) : step(S), S < N } 1 :- uav(U), not me(U), now(N).
 :- o(aborted(U),_), o(unpredictable(U),_).
 
-wild(U,S) :- o(unpredictable(U),S0), step(S), S >= S0.
-{ o(move(U,L2),S) : next(L1,L2) } 1 :- wild(U,S), h(at(U,L1),S), now(N), S < N.
+wild(U,S) :- o(unpredictable(U),S).
+wild(U,S+1) :- wild(U,S), step(S+1).
+% Its moves range over the places it can be at by then, on some walk from its start (a
+% neighbour or stay per step) through every place it was seen at, and never within range
+% of this agent when it was not heard (UAV radios do not break here): computed statically,
+% forwards from step 0, then backwards from now. Any other place would contradict an
+% observation, so the answers are the same, and the grounding holds only these places.
+% Depending on h/2 instead (the neighbours of where it is) would also put every UAV's
+% position into one component with the choice, and the grounder would no longer know even
+% this agent's own positions as facts. The domain's constraint keeps each move to a
+% neighbour.
+seen(U,S) :- obs(at(U,_),true,S), uav(U), not me(U).
+stay_or_next(L,L) :- waypoint(L).
+stay_or_next(L1,L2) :- next(L1,L2).
+way(U,L,0) :- init(at(U,L)), uav(U), not me(U).
+way(U,L2,S+1) :- way(U,L1,S), stay_or_next(L1,L2), step(S+1), not seen(U,S+1), not unheard(U,L2,S+1).
+unheard(U,L,S) :- obs(linked(M,U),false,S), me(M), obs(at(M,LM),true,S), near(LM,L),
+                  not init(down(U)), not init(down(M)).
+way(U,L,S+1) :- way(U,L1,S), stay_or_next(L1,L), obs(at(U,L),true,S+1).
+walk(U,L,N) :- way(U,L,N), now(N).
+walk(U,L1,S) :- walk(U,L2,S+1), stay_or_next(L1,L2), way(U,L1,S).
+{ o(move(U,L),S) : walk(U,L,S+1) } 1 :- wild(U,S), now(N), S < N.
 
 #minimize { 1@3,A,S : o(A,S), exogenous(A) }.
 #minimize { 1@2,U : o(unpredictable(U),_) }.

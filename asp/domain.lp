@@ -14,11 +14,13 @@
 %   next(L1,L2)        L2 is a neighbouring non-blocked waypoint of L1 (4 or 8 moves)
 %   contact_source(X)  radios whose in_contact(X,_) is wanted (home and the UAVs)
 %   init(F)            fluents that hold at step 0 (at(U,L), optionally down(R), has(N,T))
-%   geometry, computed once in Python (left out for the baselines, see unaware.lp /
-%   optimistic.lp):
-%     fixed_link(R1,R2)  fixed radios (home, relays) within range of each other, both orders
-%     covers(R,L)        fixed radio R is within range of waypoint L
-%     near(L1,L2)        waypoints within range of each other (L1 = L2 included), both orders
+%   fixed_at(R,L)      home and relays (on lattice points, blocked ones too)
+%   near_offset(DX,DY) the lattice offsets within range ((0,0) included), computed once in
+%                      Python; left out for the baselines (see unaware.lp, optimistic.lp)
+% Defines (static, from those offsets; no distance is ever compared here):
+%   fixed_link(R1,R2)  fixed radios (home, relays) within range of each other, both orders
+%   covers(R,L)        fixed radio R is within range of waypoint L
+%   near(L1,L2)        waypoints within range of each other (L1 = L2 included), both orders
 % Expects (actions, from the caller's programs):
 %   o(move(U,L),S)     planner.lp (choice), or the agent's history/diagnosis
 %   o(break(R),S)      exogenous, from diagnosis: radio R stops working from S+1 on
@@ -27,7 +29,8 @@
 % Defines (fluents, h/2 holds, -h/2 does not):
 %   h(at(U,L),S)             UAV U is at waypoint L               (inertial)
 %   h(down(R),S)  -h(..)     radio R does not work                (inertial; closed world)
-%   h(linked(R1,R2),S) -h(..) R1, R2 both work and are in range    (defined; both orders)
+%   h(linked(R1,R2),S)       R1, R2 both work and are in range    (defined; both orders; its
+%                            -h only where observed, see asp/observable.lp)
 %   h(in_contact(X,R),S) -h(..)  a path of links joins source X and R  (defined, recursive;
 %                             closed world); only for contact_source(X), never all pairs
 %   h(has(N,T),S)            radio node N holds the picture of T  (inertial)
@@ -39,9 +42,8 @@
 
 #defined o/2.
 #defined init/1.
-#defined fixed_link/2.
-#defined covers/2.
-#defined near/2.
+#defined fixed_at/2.
+#defined near_offset/2.
 #defined contact_source/1.
 
 h(F,0) :- init(F).
@@ -62,13 +64,17 @@ h(down(R),S+1) :- h(down(R),S), step(S+1), not o(repair(R),S).
 -h(down(R),S) :- radio(R), step(S), not h(down(R),S).
 
 % --- links, from the static geometry: no distance is computed per step ---------------------
+% Pairs in range: each radio position plus each offset of the (small) disc of range, so the
+% grounding is linear in the pairs found, and no pair is passed as text.
+near((X,Y),(X+DX,Y+DY)) :- waypoint((X,Y)), near_offset(DX,DY), waypoint((X+DX,Y+DY)).
+covers(R,(X+DX,Y+DY)) :- fixed_at(R,(X,Y)), near_offset(DX,DY), waypoint((X+DX,Y+DY)).
+fixed_link(R1,R2) :- fixed_at(R1,(X,Y)), near_offset(DX,DY), fixed_at(R2,(X+DX,Y+DY)), R1 != R2.
 h(linked(R1,R2),S) :- fixed_link(R1,R2), step(S), -h(down(R1),S), -h(down(R2),S).
 h(linked(R,U),S) :- covers(R,L), h(at(U,L),S), -h(down(R),S), -h(down(U),S).
-h(linked(U,R),S) :- covers(R,L), h(at(U,L),S), -h(down(R),S), -h(down(U),S).
+h(linked(U,R),S) :- h(linked(R,U),S), covers(R,_), uav(U).  % one rule per link, not per place
 h(linked(U1,U2),S) :- h(at(U1,L1),S), h(at(U2,L2),S), U1 < U2, near(L1,L2),
                       -h(down(U1),S), -h(down(U2),S).
 h(linked(U2,U1),S) :- h(linked(U1,U2),S), uav(U1), uav(U2), U1 < U2.
--h(linked(R1,R2),S) :- radio(R1), radio(R2), R1 != R2, step(S), not h(linked(R1,R2),S).
 
 % --- contact: reachability from each source over that step's links ------------------------
 h(in_contact(X,R),S) :- contact_source(X), h(linked(X,R),S).

@@ -5,6 +5,7 @@ from __future__ import annotations
 import clingo
 import pytest
 
+import asp
 from agent import facts
 from testbed import geometry
 from testbed.topology import parse
@@ -19,8 +20,10 @@ def _topo(rng: float = 2.5, **map_extra):
     })
 
 
-def _atoms(text_facts, name):
+def _atoms(text_facts, name, *encodings):
     ctl = clingo.Control()
+    for enc in encodings:
+        ctl.load(str(asp.path(enc)))
     ctl.add("base", [], facts.program(text_facts))
     ctl.ground([("base", [])])
     return {tuple(a.symbol.arguments) for a in ctl.symbolic_atoms if a.symbol.name == name}
@@ -48,13 +51,36 @@ def test_geometry_agrees_with_within_range(rng):
     topo = _topo(rng)
     wps = geometry.waypoints(topo.map)
     static = facts.static_facts(topo)
-    covers = {(facts.name_of(r), facts.pos_of(w)) for r, w in _atoms(static, "covers")}
+    covers = {(facts.name_of(r), facts.pos_of(w)) for r, w in _atoms(static, "covers", "domain.lp")}
     expected = {(r, w) for r, p in topo.fixed_positions.items() for w in wps if geometry.within_range(p, w, rng)}
     assert covers == expected
-    near = {(facts.pos_of(a), facts.pos_of(b)) for a, b in _atoms(static, "near")}
+    # The pairs come from the lattice offsets in range, applied by the domain encoding.
+    assert not any(_atoms(static, name) for name in ("near", "covers", "fixed_link"))
+    near = {(facts.pos_of(a), facts.pos_of(b)) for a, b in _atoms(static, "near", "domain.lp")}
     assert near == {(a, b) for a in wps for b in wps if geometry.within_range(a, b, rng)}
-    links = {(facts.name_of(a), facts.name_of(b)) for a, b in _atoms(static, "fixed_link")}
+    assert len(_atoms(static, "near_offset")) < len(near) / 4
+    links = {(facts.name_of(a), facts.name_of(b)) for a, b in _atoms(static, "fixed_link", "domain.lp")}
     assert links == ({("base", "relay-a"), ("relay-a", "base")} if rng >= 4 else set())
+
+
+@pytest.mark.parametrize("rng,spacing", [(2.0, 2), (4.5, 2), (6.5, 3), (9.0, 3)])
+def test_near_pairs_on_a_coarser_lattice(rng, spacing):
+    # A relay may stand on a blocked point (a roof): it covers waypoints, none covers it.
+    topo = parse({
+        "name": "coarse", "radio": {"range": rng},
+        "map": {"width": 4 * spacing, "height": 3 * spacing, "spacing": spacing, "blocked": [[2 * spacing, 0]]},
+        "home": {"name": "base", "pos": [0, 0]}, "relays": [{"name": "r1", "pos": [2 * spacing, 0]}],
+        "uavs": [{"name": "u1"}], "targets": [{"name": "t1", "pos": [spacing, spacing]}],
+    })  # fmt: skip
+    wps = geometry.waypoints(topo.map)
+    static = facts.static_facts(topo)
+    near = {(facts.pos_of(a), facts.pos_of(b)) for a, b in _atoms(static, "near", "domain.lp")}
+    assert near == {(a, b) for a in wps for b in wps if geometry.within_range(a, b, rng)}
+    covers = {(facts.name_of(r), facts.pos_of(w)) for r, w in _atoms(static, "covers", "domain.lp")}
+    fixed = topo.fixed_positions
+    assert covers == {(r, w) for r, p in fixed.items() for w in wps if geometry.within_range(p, w, rng)}
+    links = {(facts.name_of(a), facts.name_of(b)) for a, b in _atoms(static, "fixed_link", "domain.lp")}
+    assert links == ({("base", "r1"), ("r1", "base")} if rng >= 2 * spacing else set())
 
 
 def test_next_is_the_move_graph():
@@ -78,6 +104,7 @@ def test_network_variants():
     topo = _topo()
     none = facts.static_facts(topo, "none")
     assert not any(f.startswith(("covers", "near", "fixed_link", "dist2")) for f in none)
+    assert not _atoms(none, "covers", "domain.lp") and not _atoms(none, "near", "domain.lp")
     naive = facts.static_facts(topo, "naive")
     assert not any(f.startswith(("covers", "near", "fixed_link")) for f in naive)
     assert sum(f.startswith("dist2") for f in naive) == len(geometry.waypoints(topo.map)) ** 2

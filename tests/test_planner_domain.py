@@ -19,10 +19,11 @@ TOPO = parse({
 })
 
 
-def _model(extra: str = "", horizon: int = 3) -> set[str] | None:
+def _model(extra: str = "", horizon: int = 3, encodings: tuple[str, ...] = ("domain.lp",)) -> set[str] | None:
     text = facts.static_facts(TOPO) + facts.step_facts(horizon) + facts.initial_facts(TOPO)
     ctl = clingo.Control(["-t1"])
-    ctl.load(str(asp.path("domain.lp")))
+    for enc in encodings:
+        ctl.load(str(asp.path(enc)))
     ctl.add("base", [], facts.program(text) + extra)
     ctl.ground([("base", [])])
     found: list[set[str]] = []
@@ -33,7 +34,11 @@ def _model(extra: str = "", horizon: int = 3) -> set[str] | None:
 
 def test_multi_hop_contact_and_closed_world():
     m = _model()
-    assert "h(linked(base,r1),0)" in m and "-h(linked(base,r2),0)" in m
+    assert "h(linked(base,r1),0)" in m and "h(linked(base,r2),0)" not in m
+    # A link's closed world only where it is observed (nothing is grounded for the others).
+    assert not any(a.startswith("-h(linked(") for a in m)
+    seen = _model("obs(linked(base,r2),false,0). obs(linked(base,r1),true,0).", encodings=("domain.lp", "observable.lp"))
+    assert {a for a in seen if a.startswith("-h(linked(")} == {"-h(linked(base,r2),0)"}
     assert "h(in_contact(base,r2),0)" in m  # through r1
     assert "h(in_contact(base,u1),0)" in m and "h(in_contact(u1,base),0)" in m  # three hops
     assert "-h(in_contact(u1,base),0)" not in m
