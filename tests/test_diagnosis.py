@@ -130,3 +130,43 @@ def test_an_unpredictable_uav_is_not_assumed_to_hold_pictures_it_need_not_hold()
 def test_no_explanation_is_invented_for_a_consistent_history(step):
     e = diagnose(corridor(), step)
     assert e.exogenous == () and e.moves == ()
+
+
+def test_an_unpredictable_uav_may_only_be_where_no_observation_rules_it_out():
+    """walk/3, the static places an unpredictable u2 may be at: exactly where it was seen,
+    never within range of u1 when u1 did not hear it, and always where it really was."""
+    import clingo
+
+    from agent.diagnosis import DIAGNOSIS, _history_facts
+    from agent.solver import Solver
+    from testbed import geometry
+
+    topo = corridor({"step": 1, "divert": "u2", "to": [2, 4]})
+    h = history(topo, 5)
+    solver = Solver(DIAGNOSIS, _history_facts(topo, "u1", plan_paths(PLAN), h, False), deterministic=True)
+    solver.ground()
+    walk: dict[int, set[tuple[int, int]]] = {}
+    for a in solver.control.symbolic_atoms.by_signature("walk", 3):
+        u, loc, step = a.symbol.arguments
+        assert u.name == "u2"
+        walk.setdefault(step.number, set()).add((loc.arguments[0].number, loc.arguments[1].number))
+    seen, unheard, mine = {}, set(), {}
+    for atom in h.observations:
+        sym = clingo.parse_term(atom)
+        fluent, value, step = sym.arguments[0], sym.arguments[1].name, sym.arguments[2].number
+        where = fluent.arguments[-1]
+        if fluent.name == "at" and fluent.arguments[0].name == "u2":
+            seen[step] = (where.arguments[0].number, where.arguments[1].number)
+        elif fluent.name == "at" and fluent.arguments[0].name == "u1":
+            mine[step] = (where.arguments[0].number, where.arguments[1].number)
+        elif fluent.name == "linked" and value == "false":
+            unheard.add(step)
+    assert seen and unheard  # the history has both kinds of evidence
+    assert set(walk) == set(range(h.step + 1))
+    for step, places in walk.items():
+        if step in seen:
+            assert places == {seen[step]}, step
+        if step in unheard:
+            assert not any(geometry.within_range(p, mine[step], topo.radio.range) for p in places), step
+    # The walk holds u2's real course (diverted at step 1 towards (2,4)).
+    assert {(2, 4)} <= walk[h.step] and len(walk[h.step]) < len(geometry.waypoints(topo.map))
