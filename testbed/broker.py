@@ -64,6 +64,7 @@ import struct
 import sys
 from collections import Counter, deque
 from dataclasses import dataclass
+from hashlib import blake2b as _blake2b
 from typing import Any, Callable, Mapping, Sequence
 
 from testbed import frames, udp
@@ -78,10 +79,6 @@ _MIN, _MAX, _MAC = frames.MIN_FRAME, frames.MAX_FRAME, frames.MAC_LEN
 _unpack = struct.Struct(">BBBHHIH").unpack_from
 _KINDS = frozenset(int(k) for k in frames.Kind)
 _compare, _push = hmac.compare_digest, heapq.heappush
-try:  # what hmac.digest calls, minus one Python frame per datagram
-    from _hashlib import hmac_digest as _digest
-except ImportError:  # pragma: no cover
-    _digest = hmac.digest
 
 
 @dataclass(frozen=True)
@@ -256,7 +253,8 @@ class Air:
             if a is not None:
                 a.dropped["unknown_source"] += 1
             return
-        if not _compare(_digest(r.key, data[:-_MAC], "sha256")[:_MAC], data[-_MAC:]):
+        # frames.mac, inline: one Python frame less per datagram
+        if not _compare(_blake2b(data[:-_MAC], key=r.key, digest_size=_MAC).digest(), data[-_MAC:]):
             self.glob["unauthenticated"] += 1
             r.dropped["unauthenticated"] += 1
             return

@@ -10,6 +10,7 @@ channel. It records every resource in the run's registry *before* creating it, s
 from __future__ import annotations
 
 import logging
+import pickle
 import secrets
 import shutil
 import signal
@@ -111,10 +112,18 @@ class Harness:
                 "--topology", str(self.out / "topology.yaml")]
         with open(self.out / "nodes" / "zygote.stderr", "wb") as err:
             try:
-                proc = subprocess.Popen(argv, pass_fds=(child_sock.fileno(),), stdin=subprocess.DEVNULL,
+                proc = subprocess.Popen(argv, pass_fds=(child_sock.fileno(),), stdin=subprocess.PIPE,
                                         stdout=subprocess.DEVNULL, stderr=err)
             finally:
                 child_sock.close()
+        # The model this harness validated, so that the zygote (and every node) needs neither
+        # the YAML parser nor pydantic's validators: 1.7 MB less in each process.
+        try:
+            assert proc.stdin is not None
+            proc.stdin.write(pickle.dumps(self.topo))
+            proc.stdin.close()
+        except BrokenPipeError:  # it died at once: the first spawn reports it
+            pass
         self.registry.add_pid(proc.pid, "zygote")
         self.zygote = Zygote(proc, parent_sock)
         self._stop_at_exit(self.zygote)

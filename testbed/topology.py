@@ -8,12 +8,12 @@ was expected. The format is specified in ``shared/topology-format.md``; defaults
 
 from __future__ import annotations
 
+import functools
 import re
 import reprlib
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-import yaml
 from pydantic import (
     AfterValidator,
     BaseModel,
@@ -49,7 +49,9 @@ Moves = Annotated[StrictInt, AfterValidator(_four_or_eight)]  # a Literal would 
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # Validators are built on first validation: node processes, which get the parsed model
+    # from their zygote (testbed.zygote), never build them.
+    model_config = ConfigDict(extra="forbid", frozen=True, defer_build=True)
 
 
 class MapSpec(_Model):
@@ -139,7 +141,7 @@ class TrafficSpec(_Model):
     start_step: Annotated[StrictInt, Field(ge=0, le=MAX_STEPS)] = 0
     stop_step: Annotated[StrictInt, Field(ge=0, le=MAX_STEPS)] | None = None
 
-    model_config = ConfigDict(extra="forbid", frozen=True)  # no populate_by_name: `from_` is a typo
+    model_config = ConfigDict(extra="forbid", frozen=True, defer_build=True)  # no populate_by_name: `from_` is a typo
 
 
 class MiddlewareSpec(_Model):
@@ -222,8 +224,10 @@ def load(path: str | Path) -> Topology:
         raise TopologyError(file, "", file, f"a topology file, not one {err}") from None
     except OSError as err:
         raise TopologyError(file, "", file, f"a readable file ({err.strerror or err.__class__.__name__})") from None
+    import yaml  # here, not at the top: node processes get the parsed model and never need it
+
     try:
-        data = yaml.load(text, Loader=_SafeLoader)  # noqa: S506 - a SafeLoader subclass
+        data = yaml.load(text, Loader=_safe_loader())  # noqa: S506 - a SafeLoader subclass
     except yaml.reader.ReaderError as err:
         raise TopologyError(
             file, f"position {err.position}", f"character #x{err.character:04x}", "printable text (well-formed YAML)"
@@ -247,20 +251,26 @@ def load(path: str | Path) -> Topology:
 _UNSAFE_TAG = re.compile(r"tag 'tag:yaml\.org,2002:([^']*)'|tag '!([^']*)'")
 
 
-class _SafeLoader(yaml.SafeLoader):
-    """The safe loader, plus: a key given twice in one mapping is an error (usually a typo)."""
+@functools.cache
+def _safe_loader() -> type:
+    import yaml
 
-    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
-        seen: set[object] = set()
-        for key_node, _ in node.value:
-            if isinstance(key_node, yaml.ScalarNode) and key_node.tag != "tag:yaml.org,2002:merge":
-                key = self.construct_object(key_node)
-                if key in seen:
-                    raise yaml.constructor.ConstructorError(
-                        None, None, f"duplicate key {key!r}", key_node.start_mark
-                    )
-                seen.add(key)
-        return super().construct_mapping(node, deep=deep)
+    class SafeLoader(yaml.SafeLoader):
+        """The safe loader, plus: a key given twice in one mapping is an error (usually a typo)."""
+
+        def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+            seen: set[object] = set()
+            for key_node, _ in node.value:
+                if isinstance(key_node, yaml.ScalarNode) and key_node.tag != "tag:yaml.org,2002:merge":
+                    key = self.construct_object(key_node)
+                    if key in seen:
+                        raise yaml.constructor.ConstructorError(
+                            None, None, f"duplicate key {key!r}", key_node.start_mark
+                        )
+                    seen.add(key)
+            return super().construct_mapping(node, deep=deep)
+
+    return SafeLoader
 
 
 def parse(data: object, file: str = "<topology>") -> Topology:

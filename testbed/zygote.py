@@ -10,7 +10,7 @@ copy-on-write.
 Two levels, so that a process carries only the code it runs: every page a zygote has
 touched counts in the RSS of each child it forks. The *base* zygote preloads the node
 runtime and its services (networkx, pydantic, asyncio; not ssl, which asyncio would import
-for TLS that no process of a run speaks). Relays and the broker are forked from it (the
+for TLS that no process of a run speaks, nor OpenSSL's hashes). Relays and the broker are forked from it (the
 broker, a single process, imports its own module after the fork). The *reasoning* zygote is
 forked from the base one (``module: "zygote"``), then adds the agents' reasoning (clingo,
 ``agent.loop``, ``agent.planner``) and Pillow (the camera), and forks home and the UAVs, the
@@ -20,7 +20,8 @@ freezes what is left out of the cyclic collector (so that a child's collections 
 write to, and so copy, the shared pages) and gives freed heap back to the kernel
 (``malloc_trim``). A child enters its network namespace with ``setns``
 (:func:`testbed.kernel.enter_namespace`), without importing pyroute2. The base zygote also
-parses the run's topology once (``--topology``); every node gets that frozen model.
+holds the run's topology, the model the harness validated (pickled on its stdin), and every
+node gets that frozen model: no node process needs the YAML parser or pydantic's validators.
 
 Priorities: nodes run at niceness +``NODE_NICE``, the broker at ``BROKER_NICE`` where the
 process may lower it (root). When a run has more work than CPU (100 radios on two cores)
@@ -136,6 +137,9 @@ def _preload(level: str = BASE, topology_file: str | None = None) -> None:
         # asyncio imports ssl (when it can) for TLS, which no process of a run speaks: about
         # 1 MB in every process. None in sys.modules makes ``import ssl`` fail here only.
         sys.modules.setdefault("ssl", None)  # type: ignore[arg-type]
+        # Nor OpenSSL's hashes: frames are authenticated with the builtin BLAKE2, pictures
+        # hashed with the builtin SHA-256, and libcrypto would cost 1.7 MB in every process.
+        sys.modules.setdefault("_hashlib", None)  # type: ignore[arg-type]
         import testbed.node.runtime  # noqa: F401
         import testbed.node.services  # noqa: F401
 
@@ -156,7 +160,7 @@ def _preload(level: str = BASE, topology_file: str | None = None) -> None:
 def _warm_base(topology_file: str | None) -> None:
     import networkx as nx
 
-    from testbed import routing, topology
+    from testbed import routing
 
     g = nx.Graph([("a", "b"), ("b", "c")])
     routing.next_hops(g, "a")  # what routing, sharing and the middleware call
@@ -165,10 +169,25 @@ def _warm_base(topology_file: str | None) -> None:
     nx.single_source_dijkstra(g, "a")
     if topology_file is not None:
         global _TOPOLOGY
-        try:  # every node needs the run's topology: parsed once, here, handed to each
-            _TOPOLOGY = (os.path.abspath(topology_file), topology.load(topology_file))
+        try:  # every node needs the run's topology: parsed once, handed to each
+            _TOPOLOGY = (os.path.abspath(topology_file), _read_topology(topology_file))
         except Exception:  # noqa: BLE001 - the nodes load it themselves and report it
             pass
+
+
+def _read_topology(topology_file: str) -> Any:
+    """The harness's validated model, pickled on stdin (the harness is this process's
+    parent and the only writer); without one, the file itself."""
+    import pickle
+
+    from testbed import topology
+
+    data = sys.stdin.buffer.read()
+    if data:
+        topo = pickle.loads(data)  # noqa: S301 - from our parent, over a pipe only it holds
+        if isinstance(topo, topology.Topology):
+            return topo
+    return topology.load(topology_file)
 
 
 def _settle() -> None:
@@ -276,7 +295,7 @@ def main() -> int:
     die_with_parent()
     parser = argparse.ArgumentParser(prog="python -m testbed.zygote")
     parser.add_argument("--control-fd", type=int, required=True)
-    parser.add_argument("--topology", help="the run's topology file, loaded once to warm the model")
+    parser.add_argument("--topology", help="the run's topology file (its model arrives pickled on stdin)")
     args = parser.parse_args()
     _preload(BASE, args.topology)
     return serve(args.control_fd)

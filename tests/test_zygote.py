@@ -64,7 +64,8 @@ def test_relays_do_not_carry_the_reasoning_home_and_uavs_do(tmp_path, isolation)
             maps = _maps(h.nodes[name].proc.pid)
             assert "clingo" in maps and "/PIL/" in maps, name
         for child in [h.broker, *h.nodes.values()]:
-            assert "/_ssl." not in _maps(child.proc.pid), child.name
+            maps = _maps(child.proc.pid)
+            assert "/_ssl." not in maps and "libcrypto" not in maps, child.name  # no OpenSSL at all
 
         if isolation == "netns":  # each node entered its own namespace
             for name, child in h.nodes.items():
