@@ -51,7 +51,8 @@ seen(U,S) :- obs(at(U,_),true,S), uav(U), not me(U).
 stay_or_next(L,L) :- waypoint(L).
 stay_or_next(L1,L2) :- next(L1,L2).
 way(U,L,0) :- init(at(U,L)), uav(U), not me(U).
-way(U,L2,S+1) :- way(U,L1,S), stay_or_next(L1,L2), step(S+1), not seen(U,S+1), not unheard(U,L2,S+1).
+way(U,L2,S+1) :- way(U,L1,S), stay_or_next(L1,L2), step(S+1),
+                 not seen(U,S+1), not unheard(U,L2,S+1).
 unheard(U,L,S) :- obs(linked(M,U),false,S), me(M), obs(at(M,LM),true,S), near(LM,L),
                   not init(down(U)), not init(down(M)).
 way(U,L,S+1) :- way(U,L1,S), stay_or_next(L1,L), obs(at(U,L),true,S+1).

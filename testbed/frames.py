@@ -27,9 +27,9 @@ from __future__ import annotations
 
 import hmac
 import struct
-from hashlib import blake2b
 from dataclasses import dataclass
 from enum import IntEnum
+from hashlib import blake2b
 from typing import Callable
 
 MAGIC = 0x7B

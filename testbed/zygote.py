@@ -10,11 +10,11 @@ copy-on-write.
 Two levels, so that a process carries only the code it runs: every page a zygote has
 touched counts in the RSS of each child it forks. The *base* zygote preloads the node
 runtime and its services (networkx, pydantic, asyncio; not ssl, which asyncio would import
-for TLS that no process of a run speaks, nor OpenSSL's hashes). Relays and the broker are forked from it (the
-broker, a single process, imports its own module after the fork). The *reasoning* zygote is
-forked from the base one (``module: "zygote"``), then adds the agents' reasoning (clingo,
-``agent.loop``, ``agent.planner``) and Pillow (the camera), and forks home and the UAVs, the
-only nodes that plan, reason or take pictures. Each zygote warms what its children would
+for TLS that no process of a run speaks, nor OpenSSL's hashes). Relays and the broker are
+forked from it (the broker, a single process, imports its own module after the fork). The
+*reasoning* zygote is forked from the base one (``module: "zygote"``), then adds the agents'
+reasoning (clingo, ``agent.loop``, ``agent.planner``) and Pillow (the camera), and forks
+home and the UAVs, the only nodes that plan, reason or take pictures. Each zygote warms what its children would
 otherwise build on first use, privately (see :func:`_preload`), then collects its garbage,
 freezes what is left out of the cyclic collector (so that a child's collections do not
 write to, and so copy, the shared pages) and gives freed heap back to the kernel
