@@ -170,24 +170,23 @@ def _warm_base(topology_file: str | None) -> None:
     if topology_file is not None:
         global _TOPOLOGY
         try:  # every node needs the run's topology: parsed once, handed to each
-            _TOPOLOGY = (os.path.abspath(topology_file), _read_topology(topology_file))
+            _TOPOLOGY = (os.path.abspath(topology_file), _read_topology())
         except Exception:  # noqa: BLE001 - the nodes load it themselves and report it
             pass
 
 
-def _read_topology(topology_file: str) -> Any:
+def _read_topology() -> Any:
     """The harness's validated model, pickled on stdin (the harness is this process's
-    parent and the only writer); without one, the file itself."""
+    parent and the only writer). No fallback to the file here: parsing it would put the YAML
+    parser in every node; without a model, each node loads the file itself."""
     import pickle
 
     from testbed import topology
 
-    data = sys.stdin.buffer.read()
-    if data:
-        topo = pickle.loads(data)  # noqa: S301 - from our parent, over a pipe only it holds
-        if isinstance(topo, topology.Topology):
-            return topo
-    return topology.load(topology_file)
+    topo = pickle.loads(sys.stdin.buffer.read())  # noqa: S301 - from our parent, over a pipe only it holds
+    if not isinstance(topo, topology.Topology):
+        raise TypeError(f"expected a Topology on stdin, got {type(topo).__name__}")
+    return topo
 
 
 def _settle() -> None:

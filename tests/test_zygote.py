@@ -66,6 +66,8 @@ def test_relays_do_not_carry_the_reasoning_home_and_uavs_do(tmp_path, isolation)
         for child in [h.broker, *h.nodes.values()]:
             maps = _maps(child.proc.pid)
             assert "/_ssl." not in maps and "libcrypto" not in maps, child.name  # no OpenSSL at all
+            # The harness's validated topology arrived pickled: nobody parsed the YAML again.
+            assert "yaml/_yaml" not in maps, child.name
 
         if isolation == "netns":  # each node entered its own namespace
             for name, child in h.nodes.items():
