@@ -25,6 +25,8 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+import msgspec
+
 from agent.world import Observation, Pos
 from testbed.geometry import neighbours, shortest_path, within_range
 from testbed.topology import AbortEvent, DivertEvent, FailEvent, RecoverEvent, Topology
@@ -262,7 +264,7 @@ def plan_from_paths(topo: Topology, paths: Mapping[str, list[Pos]], strategy: st
     """
     from agent.planner import MissionPlan, TargetPrediction
 
-    sim = Simulation(topo.model_copy(update={"events": ()}))
+    sim = Simulation(msgspec.structs.replace(topo, events=()))
     length = max(len(p) for p in paths.values()) - 1
     for s in range(length):
         sim.advance({u: tuple(p[s + 1]) if s + 1 < len(p) else None for u, p in paths.items()})

@@ -117,7 +117,7 @@ class Harness:
             finally:
                 child_sock.close()
         # The model this harness validated, so that the zygote (and every node) needs neither
-        # the YAML parser nor pydantic's validators: 0.7 MB less in each process.
+        # the YAML parser: 0.7 MB less in each process.
         try:
             assert proc.stdin is not None
             proc.stdin.write(pickle.dumps(self.topo))

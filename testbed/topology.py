@@ -9,117 +9,101 @@ was expected. The format is specified in ``shared/topology-format.md``; defaults
 from __future__ import annotations
 
 import functools
+import math
 import re
 import reprlib
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import (
-    AfterValidator,
-    BaseModel,
-    ConfigDict,
-    Field,
-    StrictBool,
-    StrictFloat,
-    StrictInt,
-    StrictStr,
-    ValidationError,
-)
-from pydantic_core import PydanticCustomError
+import msgspec
+from msgspec import Meta, field
 
 from testbed.errors import TopologyError
 
-NAME_PATTERN = r"^[a-z][a-z0-9_-]{0,31}$"
-_NAME_RE = re.compile(NAME_PATTERN)
+NAME_PATTERN = r"^[a-z][a-z0-9_-]{0,31}$"  # as shown to users
+_NAME_RE = re.compile(r"^[a-z][a-z0-9_-]{0,31}\Z")  # as checked: ``$`` would accept a trailing newline
 MAX_WAYPOINTS = 40_000  # beyond this the ASP ground programs stop being practical
 MAX_STEPS = 1000
 
-Name = Annotated[StrictStr, Field(pattern=NAME_PATTERN)]
-Pos = tuple[StrictInt, StrictInt]
-Number = Annotated[StrictFloat, Field(allow_inf_nan=False)]  # ints too; never strings, booleans, inf, nan
+# Conversion is strict: an int is never a string or a boolean, an int field refuses 4.0, a
+# float field takes ints. Every float field has both bounds, which also refuse inf and nan.
+Name = Annotated[str, Meta(pattern=_NAME_RE.pattern)]
+Pos = tuple[int, int]
+Step = Annotated[int, Meta(ge=0, le=MAX_STEPS)]
 
 
-def _four_or_eight(value: int) -> int:
-    if value not in (4, 8):
-        raise PydanticCustomError("literal_error", "Input should be 4 or 8")
-    return value
+class _Model(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """Frozen, typed, hashable, picklable; each subclass is ``kw_only`` (msgspec does not
+    inherit it). msgspec rather than pydantic: every node process holds the run's topology,
+    and pydantic would cost each of them 8 MB of heap."""
 
 
-Moves = Annotated[StrictInt, AfterValidator(_four_or_eight)]  # a Literal would accept 4.0
-
-
-class _Model(BaseModel):
-    # Validators are built on first validation: node processes, which get the parsed model
-    # from their zygote (testbed.zygote), never build them.
-    model_config = ConfigDict(extra="forbid", frozen=True, defer_build=True)
-
-
-class MapSpec(_Model):
-    width: Annotated[StrictInt, Field(ge=1, le=10_000)]
-    height: Annotated[StrictInt, Field(ge=1, le=10_000)]
-    spacing: Annotated[StrictInt, Field(ge=1, le=10_000)] = 1
-    moves: Moves = 4
+class MapSpec(_Model, kw_only=True):
+    width: Annotated[int, Meta(ge=1, le=10_000)]
+    height: Annotated[int, Meta(ge=1, le=10_000)]
+    spacing: Annotated[int, Meta(ge=1, le=10_000)] = 1
+    moves: Literal[4, 8] = 4
     blocked: tuple[Pos, ...] = ()
 
 
-class RadioSpec(_Model):
-    range: Annotated[Number, Field(gt=0, le=100_000)]
-    bandwidth_kbps: Annotated[Number, Field(gt=0, le=1_000_000)] = 512.0
-    delay_ms: Annotated[Number, Field(ge=0, le=10_000)] = 5.0
-    loss: Annotated[Number, Field(ge=0, le=1)] = 0.0
-    loss_edge: Annotated[Number, Field(ge=0, le=1)] = 0.0
-    queue_kb: Annotated[Number, Field(gt=0, le=1_000_000)] = 256.0
+class RadioSpec(_Model, kw_only=True):
+    range: Annotated[float, Meta(gt=0, le=100_000)]
+    bandwidth_kbps: Annotated[float, Meta(gt=0, le=1_000_000)] = 512.0
+    delay_ms: Annotated[float, Meta(ge=0, le=10_000)] = 5.0
+    loss: Annotated[float, Meta(ge=0, le=1)] = 0.0
+    loss_edge: Annotated[float, Meta(ge=0, le=1)] = 0.0
+    queue_kb: Annotated[float, Meta(gt=0, le=1_000_000)] = 256.0
 
 
-class NodeSpec(_Model):
+class NodeSpec(_Model, kw_only=True):
     name: Name
     pos: Pos
 
 
-class UavSpec(_Model):
+class UavSpec(_Model, kw_only=True):
     name: Name
     start: Pos | None = None
 
 
-class TargetSpec(_Model):
+class TargetSpec(_Model, kw_only=True):
     name: Name
     pos: Pos
 
 
-class ImagesSpec(_Model):
-    size_kb: Annotated[Number, Field(gt=0, le=100_000)] = 48.0
+class ImagesSpec(_Model, kw_only=True):
+    size_kb: Annotated[float, Meta(gt=0, le=100_000)] = 48.0
 
 
-class ClockSpec(_Model):
+class ClockSpec(_Model, kw_only=True):
     mode: Literal["lockstep", "realtime"] = "lockstep"
-    step_seconds: Annotated[Number, Field(gt=0, le=3600)] = 5.0
-    time_scale: Annotated[Number, Field(gt=0, le=10_000)] = 10.0
-    max_steps: Annotated[StrictInt, Field(ge=1, le=MAX_STEPS)] = 60
+    step_seconds: Annotated[float, Meta(gt=0, le=3600)] = 5.0
+    time_scale: Annotated[float, Meta(gt=0, le=10_000)] = 10.0
+    max_steps: Annotated[int, Meta(ge=1, le=MAX_STEPS)] = 60
 
 
-class RoutingSpec(_Model):
-    hello_interval: Annotated[Number, Field(gt=0, le=3600)] = 0.2
-    tc_interval: Annotated[Number, Field(gt=0, le=3600)] = 0.4
-    hold_factor: Annotated[StrictInt, Field(ge=1, le=100)] = 3
+class RoutingSpec(_Model, kw_only=True):
+    hello_interval: Annotated[float, Meta(gt=0, le=3600)] = 0.2
+    tc_interval: Annotated[float, Meta(gt=0, le=3600)] = 0.4
+    hold_factor: Annotated[int, Meta(ge=1, le=100)] = 3
 
 
-class FailEvent(_Model):
-    step: Annotated[StrictInt, Field(ge=0, le=MAX_STEPS)]
-    fail: Annotated[tuple[Name, ...], Field(min_length=1)]
+class FailEvent(_Model, kw_only=True):
+    step: Step
+    fail: Annotated[tuple[Name, ...], Meta(min_length=1)]
 
 
-class RecoverEvent(_Model):
-    step: Annotated[StrictInt, Field(ge=0, le=MAX_STEPS)]
-    recover: Annotated[tuple[Name, ...], Field(min_length=1)]
+class RecoverEvent(_Model, kw_only=True):
+    step: Step
+    recover: Annotated[tuple[Name, ...], Meta(min_length=1)]
 
 
-class AbortEvent(_Model):
-    step: Annotated[StrictInt, Field(ge=0, le=MAX_STEPS)]
+class AbortEvent(_Model, kw_only=True):
+    step: Step
     abort: Name
 
 
-class DivertEvent(_Model):
-    step: Annotated[StrictInt, Field(ge=0, le=MAX_STEPS)]
+class DivertEvent(_Model, kw_only=True):
+    step: Step
     divert: Name
     to: Pos
 
@@ -133,45 +117,43 @@ _EVENT_KINDS: dict[str, type[_Model]] = {
 }
 
 
-class TrafficSpec(_Model):
+class TrafficSpec(_Model, kw_only=True):
     name: Name
-    from_: Annotated[Name, Field(alias="from")]
+    from_: Name = field(name="from")  # `from` in the file; `from_` there is an unknown key
     to: Name
-    kbps: Annotated[Number, Field(gt=0, le=1_000_000)]
-    start_step: Annotated[StrictInt, Field(ge=0, le=MAX_STEPS)] = 0
-    stop_step: Annotated[StrictInt, Field(ge=0, le=MAX_STEPS)] | None = None
-
-    model_config = ConfigDict(extra="forbid", frozen=True, defer_build=True)  # no populate_by_name: `from_` is a typo
+    kbps: Annotated[float, Meta(gt=0, le=1_000_000)]
+    start_step: Step = 0
+    stop_step: Step | None = None
 
 
-class MiddlewareSpec(_Model):
-    mission_aware: StrictBool = True
+class MiddlewareSpec(_Model, kw_only=True):
+    mission_aware: bool = True
 
 
-class PlannerSpec(_Model):
-    horizon: Annotated[StrictInt, Field(ge=1, le=MAX_STEPS)] | None = None
-    time_limit_s: Annotated[Number, Field(gt=0, le=86_400)] = 30.0
+class PlannerSpec(_Model, kw_only=True):
+    horizon: Annotated[int, Meta(ge=1, le=MAX_STEPS)] | None = None
+    time_limit_s: Annotated[float, Meta(gt=0, le=86_400)] = 30.0
 
 
-class Topology(_Model):
+class Topology(_Model, kw_only=True):
     """A validated scenario. Use :func:`load`; the properties give the derived views."""
 
     name: Name
-    description: StrictStr = ""
-    seed: Annotated[StrictInt, Field(ge=0, le=2**32 - 1)] = 0
+    description: str = ""
+    seed: Annotated[int, Meta(ge=0, le=2**32 - 1)] = 0
     map: MapSpec
     radio: RadioSpec
     home: NodeSpec
     relays: tuple[NodeSpec, ...] = ()
-    uavs: Annotated[tuple[UavSpec, ...], Field(min_length=1)]
-    targets: Annotated[tuple[TargetSpec, ...], Field(min_length=1)]
-    images: ImagesSpec = ImagesSpec()
-    clock: ClockSpec = ClockSpec()
-    routing: RoutingSpec = RoutingSpec()
+    uavs: Annotated[tuple[UavSpec, ...], Meta(min_length=1)]
+    targets: Annotated[tuple[TargetSpec, ...], Meta(min_length=1)]
+    images: ImagesSpec = field(default_factory=ImagesSpec)
+    clock: ClockSpec = field(default_factory=ClockSpec)
+    routing: RoutingSpec = field(default_factory=RoutingSpec)
     events: tuple[Any, ...] = ()  # each an Event; validated per kind in parse()
     traffic: tuple[TrafficSpec, ...] = ()
-    middleware: MiddlewareSpec = MiddlewareSpec()
-    planner: PlannerSpec = PlannerSpec()
+    middleware: MiddlewareSpec = field(default_factory=MiddlewareSpec)
+    planner: PlannerSpec = field(default_factory=PlannerSpec)
 
     # -- derived views -------------------------------------------------------------------
     @property
@@ -283,11 +265,12 @@ def parse(data: object, file: str = "<topology>") -> Topology:
     if not isinstance(events, list | tuple):
         raise TopologyError(file, "events", _bounded(events), "a list of events")
     parsed_events = tuple(_parse_event(file, i, e) for i, e in enumerate(events))
+    body = {**data, "events": ()}
     try:
-        topo = Topology.model_validate({**data, "events": ()})
-    except ValidationError as err:
-        raise _topology_error(file, err) from None
-    topo = topo.model_copy(update={"events": parsed_events})
+        topo = msgspec.convert(body, Topology)
+    except msgspec.ValidationError as err:
+        raise _topology_error(file, err, body, Topology) from None
+    topo = msgspec.structs.replace(topo, events=parsed_events)
     _check_semantics(file, topo)
     return topo
 
@@ -299,49 +282,93 @@ def _parse_event(file: str, index: int, raw: object) -> Event:
     kinds = [k for k in _EVENT_KINDS if k in raw]
     if len(kinds) != 1:
         raise TopologyError(file, key, sorted(map(str, raw)), "exactly one of fail, recover, abort, divert")
+    kind = _EVENT_KINDS[kinds[0]]
     try:
-        return _EVENT_KINDS[kinds[0]].model_validate(raw)  # type: ignore[return-value]
-    except ValidationError as err:
-        raise _topology_error(file, err, prefix=key) from None
+        return msgspec.convert(raw, kind)  # type: ignore[return-value]
+    except msgspec.ValidationError as err:
+        raise _topology_error(file, err, raw, kind, prefix=key) from None
 
 
-def _topology_error(file: str, err: ValidationError, prefix: str = "") -> TopologyError:
-    first = err.errors()[0]
-    kind = first["type"]
-    loc = list(first["loc"])
-    # Unions (e.g. ``int | None``) add the member type to the location; drop it.
-    if len(loc) > 1 and loc[-1] in _UNION_MEMBERS:
-        loc.pop()
-    loc = [p for p in loc if p not in _UNION_MEMBERS]
-    key = prefix
-    for i, part in enumerate(loc):
-        if isinstance(part, int) and not (kind == "invalid_key" and i == len(loc) - 1):
-            key += f"[{part}]"  # a list index (a mapping key that is a number is not one)
+# msgspec reports the first problem as one sentence ending in the JSON path of the value.
+_AT = re.compile(r"^(?P<what>.*?)(?: - at `(?P<where>\$[^`]*)`)?$", re.S)
+_PATH_PART = re.compile(r"\.([^.\[]+)|\[(\d+)\]")
+_TYPE_NAMES = {"int": "a valid integer", "float": "a valid number", "bool": "a valid boolean",
+               "str": "a valid string", "array": "a list", "object": "a mapping", "null": "null"}
+_BOUNDS = {">=": "greater than or equal to", ">": "greater than", "<=": "less than or equal to", "<": "less than"}
+
+
+def _topology_error(file: str, err: msgspec.ValidationError, data: object, model: type, prefix: str = "") -> TopologyError:
+    """Our one-line error for msgspec's: the key path as the file spells it, the value found
+    there in the file, and what was expected, in words."""
+    match = _AT.match(str(err))
+    assert match is not None  # the pattern matches any text
+    what, where = match["what"], match["where"] or "$"
+    if what.startswith("Expected `str` - at `key` in"):  # "... - at `key` in `$.map`"
+        where = what.rsplit("`", 2)[-2]
+        what = "key"
+    parts: list[str | int] = [int(i) if i else name for name, i in _PATH_PART.findall(where[1:])]
+    value = _value_at(data, parts)
+
+    def error(extra: list[str | int], shown: object, expected: str) -> TopologyError:
+        key = prefix
+        for part in [*parts, *extra]:
+            key += f"[{part}]" if isinstance(part, int) else ("." if key else "") + part
+        return TopologyError(file, key, _bounded(shown), expected)
+
+    if what == "key":
+        bad = next(k for k in value if not isinstance(k, str))  # type: ignore[union-attr]
+        return error([str(bad)], bad, "a key that is a string")
+    if missing := re.fullmatch(r"Object missing required field `(.*)`", what):
+        return error([missing[1]], None, "this required key to be present")
+    if unknown := re.fullmatch(r"Object contains unknown field `(.*)`", what, re.S):
+        name = unknown[1]
+        return error([name], value.get(name) if isinstance(value, dict) else None, "no such key (unknown keys are not allowed)")
+    if what.startswith("Invalid enum value"):
+        allowed = _literal_values(model, parts)
+        return error([], value, " or ".join(map(repr, allowed)))
+    if "matching regex" in what:
+        return error([], value, f"a name matching {NAME_PATTERN}")
+    if length := re.fullmatch(r"Expected `array` of length (>=|<=)? ?(\d+)(?:, got \d+)?", what):
+        op, n = length[1], int(length[2])
+        if op == ">=":
+            return error([], value, "a non-empty list" if n == 1 else f"a list of at least {n} items")
+        return error([], value, f"a list of at most {n} items" if op == "<=" else f"a list of {n} items")
+    if bound := re.fullmatch(r"Expected `\w+` (>=|>|<=|<) (\S+)", what):
+        if isinstance(value, float) and not math.isfinite(value):
+            return error([], value, "a finite number")
+        limit = float(bound[2])
+        shown_limit = int(limit) if limit.is_integer() else limit
+        return error([], value, f"{_BOUNDS[bound[1]]} {shown_limit}")
+    if types := re.fullmatch(r"Expected `([^`]*)`, got `[^`]*`", what):
+        return error([], value, " or ".join(_TYPE_NAMES.get(t, t) for t in types[1].split(" | ")))
+    return error([], value, what[:1].lower() + what[1:])
+
+
+def _value_at(data: object, parts: list[str | int]) -> object:
+    """The value at a msgspec path in the loaded YAML (None where there is none)."""
+    for part in parts:
+        if isinstance(part, int) and isinstance(data, list | tuple) and part < len(data):
+            data = data[part]
+        elif isinstance(part, str) and isinstance(data, dict):
+            data = data.get(part)
         else:
-            key += ("." if key else "") + ("from" if part == "from_" else str(part))
-    ctx = first.get("ctx") or {}
-    first = {**first, "input": _bounded(first.get("input"))}
-    if kind == "invalid_key":
-        return TopologyError(file, key, loc[-1] if loc else None, "a key that is a string")
-    if kind in {"tuple_type", "list_type"}:
-        return TopologyError(file, key, first["input"], "a list")
-    if kind in {"model_type", "model_attributes_type", "dict_type"}:
-        return TopologyError(file, key, first["input"], "a mapping")
-    if kind == "too_short":
-        least = ctx.get("min_length")
-        return TopologyError(file, key, first["input"], "a non-empty list" if least == 1 else f"a list of at least {least} items")
-    if kind == "too_long":
-        return TopologyError(file, key, first["input"], f"a list of at most {ctx.get('max_length')} items")
-    if kind == "missing":
-        return TopologyError(file, key, None, "this required key to be present")
-    if kind == "extra_forbidden":
-        return TopologyError(file, key, first["input"], "no such key (unknown keys are not allowed)")
-    if kind == "string_pattern_mismatch":
-        return TopologyError(file, key, first["input"], f"a name matching {NAME_PATTERN}")
-    return TopologyError(file, key, first["input"], _expected(first["msg"]))
+            return None
+    return data
 
 
-_UNION_MEMBERS = {"int", "float", "str", "none", "tuple[int,int]", "tuple[int, int]", "constrained-int"}
+def _literal_values(model: type, parts: list[str | int]) -> tuple[object, ...]:
+    """The values a ``Literal`` field at this path allows (msgspec names only the bad one)."""
+    from msgspec import inspect
+
+    info: Any = inspect.type_info(model)
+    for part in parts:
+        while isinstance(info, inspect.UnionType):  # ``X | None``: the member that is not None
+            info = next(t for t in info.types if not isinstance(t, inspect.NoneType))
+        if isinstance(part, str):
+            info = next(f.type for f in info.fields if f.encode_name == part)
+        else:
+            info = info.item_type if isinstance(info, inspect.VarTupleType) else info.item_types[part]
+    return tuple(info.values) if isinstance(info, inspect.LiteralType) else ()
 
 
 class _Shown:
@@ -372,11 +399,6 @@ def _bounded(value: object, budget: int = 1000) -> object:
         elif isinstance(item, list | tuple | set):
             stack.extend(item)
     return value
-
-
-def _expected(msg: str) -> str:
-    text = msg.removeprefix("Input should be ").removeprefix("Value should be ")
-    return text[:1].lower() + text[1:]
 
 
 def _check_semantics(file: str, topo: Topology) -> None:

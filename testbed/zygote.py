@@ -1,7 +1,7 @@
 """The zygotes: per run, processes that import the node and broker code once, then fork them.
 
-Starting a node as a fresh interpreter costs about a second of CPU (pydantic models,
-networkx, clingo, Pillow); a run of 13 nodes spent more time importing than emulating. The
+Starting a node as a fresh interpreter costs about a second of CPU (networkx, asyncio,
+clingo, Pillow); a run of 13 nodes spent more time importing than emulating. The
 harness starts one zygote, which preloads the code every process needs and forks each broker
 and node process on request, entering the requested network namespace in the child (so
 namespaces work the same as with ``kernel.spawn``). Children share the preloaded pages
@@ -9,19 +9,19 @@ copy-on-write.
 
 Two levels, so that a process carries only the code it runs: every page a zygote has
 touched counts in the RSS of each child it forks. The *base* zygote preloads the node
-runtime and its services (networkx, pydantic, asyncio; not ssl, which asyncio would import
-for TLS that no process of a run speaks, nor OpenSSL's hashes). Relays and the broker are
-forked from it (the broker, a single process, imports its own module after the fork). The
-*reasoning* zygote is forked from the base one (``module: "zygote"``), then adds the agents'
-reasoning (clingo, ``agent.loop``, ``agent.planner``) and Pillow (the camera), and forks
-home and the UAVs, the only nodes that plan, reason or take pictures. Each zygote warms what its children would
-otherwise build on first use, privately (see :func:`_preload`), then collects its garbage,
+runtime and its services (networkx, asyncio, the msgspec topology model; not ssl, which
+asyncio would import for TLS that no process of a run speaks, nor OpenSSL's hashes).
+Relays and the broker are forked from it (the broker, a single process, imports its own
+module after the fork). The *reasoning* zygote is forked from the base one (``module:
+"zygote"``), then adds the agents' reasoning (clingo, ``agent.loop``, ``agent.planner``)
+and Pillow (the camera), and forks home and the UAVs, the only nodes that plan, reason or
+take pictures. Each zygote warms what its children would otherwise build on first use, privately (see :func:`_preload`), then collects its garbage,
 freezes what is left out of the cyclic collector (so that a child's collections do not
 write to, and so copy, the shared pages) and gives freed heap back to the kernel
 (``malloc_trim``). A child enters its network namespace with ``setns``
 (:func:`testbed.kernel.enter_namespace`), without importing pyroute2. The base zygote also
 holds the run's topology, the model the harness validated (pickled on its stdin), and every
-node gets that frozen model: no node process needs the YAML parser or pydantic's validators.
+node gets that frozen model: no node process needs the YAML parser.
 
 Priorities: nodes run at niceness +``NODE_NICE``, the broker at ``BROKER_NICE`` where the
 process may lower it (root). When a run has more work than CPU (100 radios on two cores)

@@ -15,6 +15,7 @@ from __future__ import annotations
 from functools import lru_cache
 from pathlib import Path
 
+import msgspec
 import pytest
 
 from agent.planner import plan_mission
@@ -56,7 +57,7 @@ def test_the_failure_is_r5_r6_r7_between_steps_5_and_6():
 
 def test_the_plan_puts_u2_in_the_north_and_u1_out_of_reach_at_the_failure(example2):
     plan = example2.plan
-    sim = Simulation(topo().model_copy(update={"events": ()}))
+    sim = Simulation(msgspec.structs.replace(topo(), events=()))
     contact, links = {}, {}
     for s in range(plan.mission_length + 1):
         if s:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import random
 
 import pytest
+from msgspec.structs import replace
 
 from agent.errors import NoPlanError
 from agent.planner import plan_mission
@@ -61,7 +62,7 @@ HORIZON = 8
 @pytest.mark.parametrize("strategy", ["aware", "unaware", "optimistic"])
 @pytest.mark.parametrize("name", sorted(INSTANCES))
 def test_planner_equals_brute_force(name, strategy):
-    topo = INSTANCES[name].model_copy(update={"planner": INSTANCES[name].planner.model_copy(update={"horizon": HORIZON})})
+    topo = replace(INSTANCES[name], planner=replace(INSTANCES[name].planner, horizon=HORIZON))
     expected = optimum(topo, strategy, HORIZON)
     if expected is None:
         with pytest.raises(NoPlanError):
@@ -81,7 +82,7 @@ def test_three_interchangeable_uavs():
     """Symmetry breaking between twins keeps an optimum (three UAVs share one start)."""
     topo = _topo("three-twins", 3, 1, 1.0, [], [("u1", None), ("u2", None), ("u3", None)],
                  [("t1", (3, 1)), ("t2", (2, 0)), ("t3", (0, 1))])
-    topo = topo.model_copy(update={"planner": topo.planner.model_copy(update={"horizon": 6})})
+    topo = replace(topo, planner=replace(topo.planner, horizon=6))
     plan = plan_mission(topo, "aware", deterministic=True)
     assert plan.optimal
     assert (plan.mission_length, plan.total_staleness) == optimum(topo, "aware", 6)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+import msgspec
 import yaml
 
 from testbed import topology
@@ -117,20 +118,20 @@ def test_full_file_round_trips(full):
     assert full.name == data["name"]
     assert full.description == data["description"]
     assert full.map.blocked == ((10, 10), (12, 10))
-    assert full.radio.model_dump() == {k: float(v) for k, v in data["radio"].items()}
+    assert msgspec.structs.asdict(full.radio) == {k: float(v) for k, v in data["radio"].items()}
     assert full.home.pos == (0, 0)
     assert [(r.name, r.pos) for r in full.relays] == [(r["name"], tuple(r["pos"])) for r in data["relays"]]
-    assert full.clock.model_dump() == {**data["clock"], "time_scale": 4.0}
-    assert full.routing.model_dump() == data["routing"]
+    assert msgspec.structs.asdict(full.clock) == {**data["clock"], "time_scale": 4.0}
+    assert msgspec.structs.asdict(full.routing) == data["routing"]
     assert full.middleware.mission_aware is False
     assert [type(e) for e in full.events] == [FailEvent, RecoverEvent, AbortEvent, DivertEvent]
     assert full.events[0].fail == ("r2", "r3")
     assert full.events[3].to == (6, 6)
-    assert [f.model_dump(by_alias=True) for f in full.traffic] == [
+    assert [msgspec.to_builtins(f) for f in full.traffic] == [
         {"name": "video", "from": "r3", "to": "base", "kbps": 100.0, "start_step": 3, "stop_step": 40},
         {"name": "telemetry", "from": "u1", "to": "r1", "kbps": 8.0, "start_step": 0, "stop_step": None},
     ]
-    assert full.planner.model_dump() == {"horizon": 40, "time_limit_s": 12.5}
+    assert msgspec.structs.asdict(full.planner) == {"horizon": 40, "time_limit_s": 12.5}
 
 
 def test_derived_views(full):

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+import msgspec
 import pytest
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
@@ -161,7 +162,7 @@ def test_valid_scenarios_load_and_round_trip(data):
         path = Path(tmp) / "gen.yaml"
         path.write_text(yaml.safe_dump(data, allow_unicode=True), encoding="utf-8")
         assert load(path) == topo
-    assert parse(Topology.model_validate(topo).model_dump(by_alias=True)) == topo
+    assert parse(msgspec.to_builtins(msgspec.convert(topo, Topology))) == topo
 
 
 # -- single invalid mutations: (where, how to get a bad value) -----------------------------------
@@ -264,7 +265,7 @@ def _check_mutation(data: dict[str, Any], path: str, bad: object) -> None:
 def test_unknown_key_is_reported_at_its_path(data, key, section):
     known = {"": data, "map": data["map"], "radio": data["radio"], "home": data["home"], "clock": data["clock"],
              "uavs[0]": data["uavs"][0], "targets[0]": data["targets"][0]}[section]
-    allowed = set(Topology.model_fields) | {"start", "pos", "width", "height", "spacing", "moves", "blocked",
+    allowed = set(Topology.__struct_encode_fields__) | {"start", "pos", "width", "height", "spacing", "moves", "blocked",
                                             "range", "bandwidth_kbps", "delay_ms", "loss", "loss_edge",
                                             "queue_kb", "mode", "step_seconds", "time_scale", "max_steps"}
     if key in allowed:
@@ -298,7 +299,7 @@ def test_event_after_max_steps_is_reported(data, beyond):
 
 
 # -- fuzzing: nothing but TopologyError, ever ---------------------------------------------------
-KEYS = sorted({*Topology.model_fields, "width", "height", "spacing", "moves", "blocked", "range", "loss", "pos",
+KEYS = sorted({*Topology.__struct_encode_fields__, "width", "height", "spacing", "moves", "blocked", "range", "loss", "pos",
                "start", "step", "fail", "recover", "abort", "divert", "to", "from", "kbps", "horizon", "mode",
                "max_steps", "mission_aware", "size_kb", "stop_step", "start_step"})
 scalars = st.one_of(

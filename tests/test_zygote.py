@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import json
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -105,3 +107,15 @@ def test_entering_a_missing_namespace_is_a_one_line_kernel_error_without_pyroute
     code = "import sys; from testbed import kernel\ntry: kernel.enter_namespace('x')\nexcept Exception: pass\nprint('pyroute2' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "False"
+
+
+def test_the_node_code_and_the_topology_model_import_neither_pydantic_nor_yaml() -> None:
+    # What the base zygote preloads is in every one of a run's processes: the scenario model
+    # is msgspec (about 1 MB), not pydantic (8 MB); YAML is read by the harness alone.
+    probe = (
+        "import pickle, sys; import testbed.node.runtime, testbed.node.services, testbed.topology; "
+        "pickle.loads(pickle.dumps(testbed.topology.Topology)); "
+        "print(sorted({m.split('.')[0] for m in sys.modules} & {'pydantic', 'pydantic_core', 'yaml', '_yaml'}))"
+    )
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60, check=True)
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr
