@@ -316,7 +316,7 @@ def _topology_error(file: str, err: msgspec.ValidationError, data: object, model
         return TopologyError(file, key, _bounded(shown), expected)
 
     if what == "key":
-        bad = next(k for k in value if not isinstance(k, str))  # type: ignore[union-attr]
+        bad = next((k for k in value if not isinstance(k, str)), None) if isinstance(value, dict) else None
         return error([str(bad)], bad, "a key that is a string")
     if missing := re.fullmatch(r"Object missing required field `(.*)`", what):
         return error([missing[1]], None, "this required key to be present")
