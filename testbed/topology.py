@@ -35,7 +35,7 @@ Step = Annotated[int, Meta(ge=0, le=MAX_STEPS)]
 class _Model(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     """Frozen, typed, hashable, picklable; each subclass is ``kw_only`` (msgspec does not
     inherit it). msgspec rather than pydantic: every node process holds the run's topology,
-    and pydantic would cost each of them 8 MB of heap."""
+    and pydantic cost each of them 4.9 MB of RSS (100 radios, ``scripts/bench_broker.py``)."""
 
 
 class MapSpec(_Model, kw_only=True):
