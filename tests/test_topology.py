@@ -174,3 +174,10 @@ def test_error_fields(tmp_path):
 def test_is_valid_name(name, ok):
     assert is_valid_name(name) is ok
     assert (topology._NAME_RE.fullmatch(name) is not None) is ok
+    data = _minimal_dict()
+    data["name"] = name  # the loader checks the same pattern (msgspec searches with it)
+    if ok:
+        assert parse(data).name == name
+    else:
+        with pytest.raises(TopologyError, match="expected a name matching"):
+            parse(data)
