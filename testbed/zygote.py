@@ -15,13 +15,14 @@ Relays and the broker are forked from it (the broker, a single process, imports 
 module after the fork). The *reasoning* zygote is forked from the base one (``module:
 "zygote"``), then adds the agents' reasoning (clingo, ``agent.loop``, ``agent.planner``)
 and Pillow (the camera), and forks home and the UAVs, the only nodes that plan, reason or
-take pictures. Each zygote warms what its children would otherwise build on first use, privately (see :func:`_preload`), then collects its garbage,
-freezes what is left out of the cyclic collector (so that a child's collections do not
-write to, and so copy, the shared pages) and gives freed heap back to the kernel
-(``malloc_trim``). A child enters its network namespace with ``setns``
-(:func:`testbed.kernel.enter_namespace`), without importing pyroute2. The base zygote also
-holds the run's topology, the model the harness validated (pickled on its stdin), and every
-node gets that frozen model: no node process needs the YAML parser.
+take pictures. Each zygote warms what its children would otherwise build on first use,
+privately (see :func:`_preload`), then collects its garbage, freezes what is left out of
+the cyclic collector (so that a child's collections do not write to, and so copy, the
+shared pages) and gives freed heap back to the kernel (``malloc_trim``). A child enters
+its network namespace with ``setns`` (:func:`testbed.kernel.enter_namespace`), without
+importing pyroute2. The base zygote also holds the run's topology, the model the harness
+validated (pickled on its stdin), and every node gets that frozen model: no node process
+needs the YAML parser.
 
 Priorities: nodes run at niceness +``NODE_NICE``, the broker at ``BROKER_NICE`` where the
 process may lower it (root). When a run has more work than CPU (100 radios on two cores)

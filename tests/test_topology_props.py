@@ -265,9 +265,9 @@ def _check_mutation(data: dict[str, Any], path: str, bad: object) -> None:
 def test_unknown_key_is_reported_at_its_path(data, key, section):
     known = {"": data, "map": data["map"], "radio": data["radio"], "home": data["home"], "clock": data["clock"],
              "uavs[0]": data["uavs"][0], "targets[0]": data["targets"][0]}[section]
-    allowed = set(Topology.__struct_encode_fields__) | {"start", "pos", "width", "height", "spacing", "moves", "blocked",
-                                            "range", "bandwidth_kbps", "delay_ms", "loss", "loss_edge",
-                                            "queue_kb", "mode", "step_seconds", "time_scale", "max_steps"}
+    allowed = set(Topology.__struct_encode_fields__) | {
+        "start", "pos", "width", "height", "spacing", "moves", "blocked", "range", "bandwidth_kbps", "delay_ms",
+        "loss", "loss_edge", "queue_kb", "mode", "step_seconds", "time_scale", "max_steps"}
     if key in allowed:
         key += "_x"
     known[key] = 1

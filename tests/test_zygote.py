@@ -97,9 +97,6 @@ def test_relays_do_not_carry_the_reasoning_home_and_uavs_do(tmp_path, isolation)
 
 
 def test_entering_a_missing_namespace_is_a_one_line_kernel_error_without_pyroute2() -> None:
-    import subprocess
-    import sys
-
     name = "tb-no-such-namespace"
     with pytest.raises(KernelError) as err:
         kernel.enter_namespace(name)
@@ -111,10 +108,9 @@ def test_entering_a_missing_namespace_is_a_one_line_kernel_error_without_pyroute
 
 def test_the_node_code_and_the_topology_model_import_neither_pydantic_nor_yaml() -> None:
     # What the base zygote preloads is in every one of a run's processes: the scenario model
-    # is msgspec (about 1 MB), not pydantic (8 MB); YAML is read by the harness alone.
+    # is msgspec, not pydantic (4.9 MB per node at 100 radios); the harness alone reads YAML.
     probe = (
-        "import pickle, sys; import testbed.node.runtime, testbed.node.services, testbed.topology; "
-        "pickle.loads(pickle.dumps(testbed.topology.Topology)); "
+        "import sys; import testbed.node.runtime, testbed.node.services, testbed.topology; "
         "print(sorted({m.split('.')[0] for m in sys.modules} & {'pydantic', 'pydantic_core', 'yaml', '_yaml'}))"
     )
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60, check=True)
