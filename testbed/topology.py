@@ -297,7 +297,9 @@ _TYPE_NAMES = {"int": "a valid integer", "float": "a valid number", "bool": "a v
 _BOUNDS = {">=": "greater than or equal to", ">": "greater than", "<=": "less than or equal to", "<": "less than"}
 
 
-def _topology_error(file: str, err: msgspec.ValidationError, data: object, model: type, prefix: str = "") -> TopologyError:
+def _topology_error(
+    file: str, err: msgspec.ValidationError, data: object, model: type, prefix: str = ""
+) -> TopologyError:
     """Our one-line error for msgspec's: the key path as the file spells it, the value found
     there in the file, and what was expected, in words."""
     match = _AT.match(str(err))
@@ -322,7 +324,8 @@ def _topology_error(file: str, err: msgspec.ValidationError, data: object, model
         return error([missing[1]], None, "this required key to be present")
     if unknown := re.fullmatch(r"Object contains unknown field `(.*)`", what, re.S):
         name = unknown[1]
-        return error([name], value.get(name) if isinstance(value, dict) else None, "no such key (unknown keys are not allowed)")
+        shown = value.get(name) if isinstance(value, dict) else None
+        return error([name], shown, "no such key (unknown keys are not allowed)")
     if what.startswith("Invalid enum value"):
         allowed = _literal_values(model, parts)
         return error([], value, " or ".join(map(repr, allowed)))
