@@ -59,9 +59,9 @@ def static_facts(topo: Topology, network: str = "geometry") -> list[str]:
     """Nodes, targets, the move graph and, per ``network``, the radio geometry.
 
     ``geometry``: near_offset/2, from which asp/domain.lp derives fixed_link/2, covers/2 and
-    near/2 once per grounding (the efficient domain); ``none``: no radio
-    geometry (the baselines model the network their own way); ``naive``: dist2/3 between
-    every pair of waypoints and fixed positions, for asp/naive_domain.lp.
+    near/2 once per grounding (the efficient domain); ``none``: no radio geometry (the
+    baselines model the network their own way); ``naive``: dist2/3 between every pair of
+    waypoints and fixed positions, for asp/naive_domain.lp.
     """
     if network not in NETWORKS:
         raise ValueError(f"network must be one of {NETWORKS}, got {network!r}")

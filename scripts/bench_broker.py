@@ -440,10 +440,9 @@ def _memory_by_role(h, topo) -> dict:
         role = "home" if name == topo.home.name else "uav" if name in topo.uav_names else "relay"
         roles.setdefault(role, []).append(child.proc.pid)
     out: dict = {role: {"nodes": len(pids), **_memory(pids)} for role, pids in roles.items()}
-    for label, z in (("zygote", h.zygote), ("zygote_reasoning", getattr(h, "reasoning_zygote", None))):
-        if z is not None:
-            m = psutil.Process(z.proc.pid).memory_full_info()
-            out[label] = {key: round(getattr(m, key) / 2**20, 1) for key in ("rss", "uss", "pss")}
+    for label, z in (("zygote", h.zygote), ("zygote_reasoning", h.reasoning_zygote)):
+        m = psutil.Process(z.proc.pid).memory_full_info()
+        out[label] = {key: round(getattr(m, key) / 2**20, 1) for key in ("rss", "uss", "pss")}
     return out
 
 

@@ -223,13 +223,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument("--repeat", type=int, default=3, help="runs per variant; the median is reported (default 3)")
     ap.add_argument("--isolation", choices=mission.ISOLATIONS, default="auto")
-    ap.add_argument("--relays", type=int, default=4, help="relays in the chain (hops = relays + 1; default 4)")
-    ap.add_argument("--video-kbps", type=float, default=512.0, help="background video rate (default 512: the radio rate)")
-    ap.add_argument("--size-kb", type=float, default=48.0, help="picture size (default 48)")
-    ap.add_argument("--step-seconds", type=float, default=10.0, help="emulated seconds per step (default 10)")
-    ap.add_argument("--time-scale", type=float, default=10.0, help="emulated seconds per wall second (default 10)")
-    ap.add_argument("--max-steps", type=int, default=30)
-    ap.add_argument("--detour", type=int, default=1, help="waypoints from the chain's end to the target (default 1)")
+    d = DEFAULTS
+    ap.add_argument("--relays", type=int, default=d["relays"], help="relays in the chain (hops = relays + 1; default %(default)s)")
+    ap.add_argument("--video-kbps", type=float, default=d["video_kbps"],
+                    help="background video rate (default %(default)g: the radio rate)")
+    ap.add_argument("--size-kb", type=float, default=d["size_kb"], help="picture size (default %(default)g)")
+    ap.add_argument("--step-seconds", type=float, default=d["step_seconds"], help="emulated seconds per step (default %(default)g)")
+    ap.add_argument("--time-scale", type=float, default=d["time_scale"],
+                    help="emulated seconds per wall second (default %(default)g)")
+    ap.add_argument("--max-steps", type=int, default=d["max_steps"])
+    ap.add_argument("--detour", type=int, default=d["detour"],
+                    help="waypoints from the chain's end to the target (default %(default)s)")
     ap.add_argument("--priority-only", action="store_true", help="also run mission-aware without the plan's window")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--keep", type=Path, help="write the topologies and run directories here instead of a temp dir")

@@ -116,8 +116,8 @@ class Harness:
                                         stdout=subprocess.DEVNULL, stderr=err)
             finally:
                 child_sock.close()
-        # The model this harness validated, so that the zygote (and every node) needs neither
-        # the YAML parser: 0.7 MB less in each process.
+        # The model this harness validated, so that the zygote (and every node) needs no YAML
+        # parser: 0.7 MB less in each process.
         try:
             assert proc.stdin is not None
             proc.stdin.write(pickle.dumps(self.topo))

@@ -145,7 +145,13 @@ def _preload(level: str = BASE, topology_file: str | None = None) -> None:
         import testbed.node.services  # noqa: F401
 
         # the broker (one process) imports its own module after the fork: not in every node
-        _warm_base(topology_file)
+        _warm_base()
+        if topology_file is not None:
+            global _TOPOLOGY
+            try:  # every node needs the run's topology: parsed once, handed to each
+                _TOPOLOGY = (os.path.abspath(topology_file), _read_topology())
+            except Exception:  # noqa: BLE001 - the nodes load it themselves and report it
+                pass
     else:
         try:  # the agents' reasoning, for UAV and home nodes
             import agent.loop  # noqa: F401
@@ -158,7 +164,7 @@ def _preload(level: str = BASE, topology_file: str | None = None) -> None:
     _settle()
 
 
-def _warm_base(topology_file: str | None) -> None:
+def _warm_base() -> None:
     import networkx as nx
 
     from testbed import routing
@@ -168,12 +174,6 @@ def _warm_base(topology_file: str | None) -> None:
     nx.single_source_shortest_path_length(g, "a")
     nx.node_connected_component(g, "a")
     nx.single_source_dijkstra(g, "a")
-    if topology_file is not None:
-        global _TOPOLOGY
-        try:  # every node needs the run's topology: parsed once, handed to each
-            _TOPOLOGY = (os.path.abspath(topology_file), _read_topology())
-        except Exception:  # noqa: BLE001 - the nodes load it themselves and report it
-            pass
 
 
 def _read_topology() -> Any:
