@@ -22,7 +22,7 @@ from agent import facts as F
 from agent.history import History
 from agent.solver import Outcome, Solver
 from agent.world import Pos
-from testbed.topology import Topology
+from testbed.model.topology import Topology
 
 if TYPE_CHECKING:
     from agent.planner import MissionPlan

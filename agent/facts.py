@@ -19,8 +19,8 @@ from collections.abc import Iterable, Mapping
 
 import clingo
 
-from testbed import geometry
-from testbed.topology import Pos, Topology
+from testbed.model import geometry
+from testbed.model.topology import Pos, Topology
 
 logger = logging.getLogger(__name__)
 

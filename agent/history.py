@@ -13,8 +13,7 @@ from dataclasses import dataclass, field
 
 from agent.facts import loc, term
 from agent.world import Observation, Pos
-from testbed.topology import Topology
-
+from testbed.model.topology import Topology
 
 # Steps a picture may take to reach a node after the model says it is shared (see obs_atoms).
 PICTURE_LAG = 2

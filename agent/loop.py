@@ -30,7 +30,7 @@ from agent.errors import NoPlanError
 from agent.history import History
 from agent.replan import OwnPlan, compute_plan
 from agent.world import Observation, Pos, World
-from testbed.topology import Topology
+from testbed.model.topology import Topology
 
 if TYPE_CHECKING:
     from agent.planner import MissionPlan

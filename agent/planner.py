@@ -33,8 +33,8 @@ import clingo
 from agent import facts
 from agent.errors import NoPlanError
 from agent.solver import Outcome, Solver
-from testbed import geometry
-from testbed.topology import Pos, Topology
+from testbed.model import geometry
+from testbed.model.topology import Pos, Topology
 
 logger = logging.getLogger(__name__)
 

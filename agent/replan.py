@@ -25,7 +25,7 @@ from agent.diagnosis import Paths, State, Timing, plan_paths
 from agent.errors import NoPlanError
 from agent.solver import Outcome, Solver
 from agent.world import Pos
-from testbed.topology import Topology
+from testbed.model.topology import Topology
 
 if TYPE_CHECKING:
     from agent.planner import MissionPlan

@@ -7,11 +7,11 @@ state, exactly as ``topology-format.md`` ("Semantics") describes:
 - a step's links join two working radios within ``radio.range``; contact is connectivity;
 - a UAV at a target's position takes its picture in that step;
 - pictures are shared instantly among radio nodes in contact (relays store and forward);
-- events are applied at the start of their step k, as the emulator's ``testbed.faults``
+- events are applied at the start of their step k, as the emulator's ``testbed.model.faults``
   does: a radio that fails at k does not work at k (the reasoner writes that
   ``hpd(break(r5), k-1)``); an aborted UAV is where it was at k and makes no more moves
   (``hpd(aborted(u1), k)``); a diverted UAV's move from k to k+1 is the first of a shortest
-  path (``testbed.geometry.shortest_path``) to its point, where it then hovers. Aborted
+  path (``testbed.model.geometry.shortest_path``) to its point, where it then hovers. Aborted
   and diverted UAVs no longer follow their agents, and a UAV whose radio is down is not
   asked (it hovers), as in the emulator.
 
@@ -28,8 +28,8 @@ from typing import Any
 import msgspec
 
 from agent.world import Observation, Pos
-from testbed.geometry import neighbours, shortest_path, within_range
-from testbed.topology import AbortEvent, DivertEvent, FailEvent, RecoverEvent, Topology
+from testbed.model.geometry import neighbours, shortest_path, within_range
+from testbed.model.topology import AbortEvent, DivertEvent, FailEvent, RecoverEvent, Topology
 
 
 @dataclass(frozen=True)

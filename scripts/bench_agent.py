@@ -30,12 +30,12 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from agent.diagnosis import explain, monitor, plan_paths  # noqa: E402
-from agent.errors import NoPlanError  # noqa: E402
-from agent.planner import plan_mission  # noqa: E402
-from agent.replan import compute_plan  # noqa: E402
-from agent.simulator import scripted_history  # noqa: E402
-from testbed.topology import load  # noqa: E402
+from agent.diagnosis import explain, monitor, plan_paths
+from agent.errors import NoPlanError
+from agent.planner import plan_mission
+from agent.replan import compute_plan
+from agent.simulator import scripted_history
+from testbed.model.topology import load
 
 GOALS_MS = {"diagnosis": 50.0, "cycle": 1000.0}
 

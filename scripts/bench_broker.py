@@ -44,8 +44,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from testbed.control import SyncControl  # noqa: E402
-from testbed.frames import MAX_PAYLOAD, Frame, Kind, encode  # noqa: E402
+from testbed.emu.control import SyncControl
+from testbed.net.frames import MAX_PAYLOAD, Frame, Kind, encode
 
 RATES_KBPS = (64, 512, 2048)
 WAIT_S = 30.0
@@ -60,7 +60,7 @@ class Broker:
         env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
         try:
             self.proc = subprocess.Popen(
-                [sys.executable, "-m", "testbed.broker", "--control-fd", str(child.fileno())],
+                [sys.executable, "-m", "testbed.emu.broker", "--control-fd", str(child.fileno())],
                 pass_fds=[child.fileno()], cwd=ROOT, env=env,
             )  # fmt: skip
         finally:
@@ -484,8 +484,8 @@ def measure_nodes_100(
     try:
         import psutil  # noqa: F401
 
-        from testbed import harness as harness_mod
-        from testbed import topology as topology_mod
+        from testbed.model import topology as topology_mod
+        from testbed.run import harness as harness_mod
     except ImportError:
         return None
     n_side = 10

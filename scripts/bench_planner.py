@@ -30,12 +30,15 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from agent import facts  # noqa: E402
-from agent.errors import NoPlanError  # noqa: E402
-from agent.planner import bounds, plan_metrics, plan_mission  # noqa: E402
-from agent.solver import Solver  # noqa: E402
-from testbed import geometry, topology  # noqa: E402
-from testbed.topology import Topology, parse  # noqa: E402
+from agent import facts
+from agent.errors import NoPlanError
+from agent.planner import bounds, plan_metrics, plan_mission
+from agent.solver import Solver
+from testbed.model import (
+    geometry,
+    topology,
+)
+from testbed.model.topology import Topology, parse
 
 Row = dict[str, object]
 _SECTIONS: list[Callable[[float], tuple[str, list[Row]]]] = []

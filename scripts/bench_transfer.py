@@ -1,14 +1,14 @@
 #!/usr/bin/env python3
 """Goodput of one picture over one hop against bandwidth_kbps, over a SIMULATED link and in the emulator.
 
-Simulated (always): the transfer protocol (testbed.transfer Sender/Inbox) and the transmit
-scheduler (testbed.middleware.Scheduler pacing each side at bandwidth_kbps) over an
+Simulated (always): the transfer protocol (testbed.net.transfer Sender/Inbox) and the transmit
+scheduler (testbed.net.middleware.Scheduler pacing each side at bandwidth_kbps) over an
 in-process, event-driven link model: per-frame loss (seeded), delay_ms latency, and the
 real frame overhead (19-byte frame header + 8-byte network header + 16-byte MAC per
 message).
 
 Emulator (``--emulator``): the same over one real hop of the emulator, with the broker and
-two node processes (``testbed.mission.run`` in paths mode): home ``base`` and UAV ``u1``
+two node processes (``testbed.run.mission.run`` in paths mode): home ``base`` and UAV ``u1``
 within range. u1 starts one waypoint from its target, still in range of base, so routing
 has converged when it reaches the target at step 1 and takes the picture; the time runs
 from u1's ``picture_taken`` event to base's ``picture_stored`` event (emulated seconds from
@@ -42,9 +42,9 @@ import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from testbed.camera import take_picture  # noqa: E402
-from testbed.middleware import Scheduler, TrafficClass  # noqa: E402
-from testbed.transfer import Inbox, Sender  # noqa: E402
+from testbed.model.camera import take_picture
+from testbed.net.middleware import Scheduler, TrafficClass
+from testbed.net.transfer import Inbox, Sender
 
 OVERHEAD = 19 + 8 + 16
 BANDWIDTHS = (64, 128, 256, 512, 1024, 2048)
@@ -111,7 +111,7 @@ def one_transfer(size_kb: float, rate_kbps: float, loss: float, delay_ms: float,
 def emulator_transfer(size_kb: float, rate_kbps: float, loss: float, delay_ms: float, seed: int, workdir: Path,
                       isolation: str = "auto", time_scale: float = 1.0) -> dict:
     """One picture from u1 to base over one hop of the emulator; figures from the node logs."""
-    from testbed import mission
+    from testbed.run import mission
 
     # Four times the transfer at the full rate: room for retransmissions at 5 % loss.
     step_s = max(5.0, round(4 * size_kb * 8 / rate_kbps, 1))

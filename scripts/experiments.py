@@ -21,8 +21,9 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from testbed import batch  # noqa: E402
-from testbed.errors import TestbedError  # noqa: E402
+from testbed.errors import TestbedError
+from testbed.report import summary
+from testbed.run import batch
 
 EXPERIMENTS = (
     ("Exp-1", "exp1-static-mule.yaml", "a parked UAV bridges the other to the relays"),
@@ -66,7 +67,7 @@ def _progress(row: dict, done: int, total: int) -> None:
     print(f"[{done}/{total}] {row['scenario']} {row['strategy']} r{row['repeat']}: {state}", file=sys.stderr, flush=True)
 
 
-def _fmt(stat: batch.Stat | None) -> str:
+def _fmt(stat: summary.Stat | None) -> str:
     if stat is None:
         return "failed"
     mean = f"{stat.mean:.1f}".removesuffix(".0")
@@ -75,20 +76,20 @@ def _fmt(stat: batch.Stat | None) -> str:
 
 def markdown(rows: list[dict]) -> str:
     names = {f.removesuffix(".yaml"): (label, what) for label, f, what in EXPERIMENTS}
-    summary = batch.summarize(rows)
+    groups = summary.summarize(rows)
     lines = [
         "| experiment | strategy | mission length | planned | total staleness | planned | failed runs |",
         "|---|---|---:|---:|---:|---:|---:|",
     ]
-    for s in summary:
+    for s in groups:
         label = names.get(s["scenario"], (s["scenario"], ""))[0]
         lines.append(f"| {label} ({s['scenario']}) | {s['strategy']} | {_fmt(s['mission_length'])} | "
                      f"{_d(s['planned_mission_length'])} | {_fmt(s['total_staleness'])} | "
                      f"{_d(s['planned_total_staleness'])} | {s['failed']}/{s['runs']} |")
-    by = {(s["scenario"], s["strategy"]): s for s in summary}
+    by = {(s["scenario"], s["strategy"]): s for s in groups}
     comparison = ["", "| experiment | mission length: aware vs unaware | total staleness: aware vs unaware | aware superior |",
                   "|---|---:|---:|---|"]
-    for scenario in dict.fromkeys(s["scenario"] for s in summary):
+    for scenario in dict.fromkeys(s["scenario"] for s in groups):
         a, u = by.get((scenario, "aware")), by.get((scenario, "unaware"))
         if a is None or u is None:
             continue
@@ -109,7 +110,7 @@ def markdown(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def _change(aware: batch.Stat | None, unaware: batch.Stat | None) -> str:
+def _change(aware: summary.Stat | None, unaware: summary.Stat | None) -> str:
     if aware is None or unaware is None:
         return "-"
     if unaware.mean == 0:

@@ -38,7 +38,8 @@ REPO = Path(__file__).resolve().parent.parent
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from testbed import kernel, resources  # noqa: E402
+from testbed.emu import kernel
+from testbed.run import registry
 
 CHAIN: dict[str, Any] = {
     "name": "demo-relay", "seed": 3, "map": {"width": 8, "height": 2, "spacing": 2}, "radio": {"range": 4.5},
@@ -60,7 +61,7 @@ DEMOS = {"relay": (CHAIN, "r1", False), "uav": (CORRIDOR, "u1", False), "broker"
 
 
 def _same(pid: int, create_time: float | None) -> bool:
-    now = resources.process_create_time(pid)
+    now = registry.process_create_time(pid)
     return now is not None and create_time is not None and abs(now - create_time) <= 1.0
 
 
@@ -82,7 +83,7 @@ def run_demo(name: str, work: Path, isolation: str) -> tuple[bool, list[str]]:
         paths = work / f"{name}-paths.json"
         paths.write_text(json.dumps({"paths": {"u1": [[8, 0]]}}))
         argv += ["--paths", str(paths)]
-    env = {**os.environ, resources.STATE_ENV: str(work / "state"), "PYTHONUNBUFFERED": "1"}
+    env = {**os.environ, registry.STATE_ENV: str(work / "state"), "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(argv, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
     lines: list[str] = []

@@ -54,7 +54,8 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from testbed import mission, topology  # noqa: E402
+from testbed.model import topology
+from testbed.run import mission
 
 BASE_TOPOLOGY = ROOT / "topologies" / "middleware-chain.yaml"
 PAPER = {"unaware_seconds": 72.0, "aware_seconds": 24.0}

@@ -42,7 +42,11 @@ REPO = Path(__file__).resolve().parent.parent
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from testbed import kernel, mission, resources  # noqa: E402
+from testbed.emu import kernel
+from testbed.run import (
+    mission,
+    registry,
+)
 
 RSS_GROWTH_GOAL_PCT = 10.0
 RSS_FROM_MISSION = 10
@@ -95,7 +99,7 @@ def soak(missions: int, isolation: str, work: Path, progress: bool) -> dict[str,
     paths = work / "paths.json"
     paths.write_text(json.dumps(PATHS))
     state = work / "state"
-    os.environ[resources.STATE_ENV] = str(state)  # a private index: leftovers are only ours
+    os.environ[registry.STATE_ENV] = str(state)  # a private index: leftovers are only ours
     plan = _isolations(isolation, missions)
     run_ids: set[str] = set()
     rows: list[dict[str, Any]] = []

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from testbed.topology import Topology, parse
+from testbed.model.topology import Topology, parse
 
 THREE_TARGETS = (("t1", 12, 0), ("t2", 12, 4), ("t3", 6, 4))
 

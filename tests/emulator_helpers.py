@@ -12,7 +12,7 @@ from typing import Any
 import pytest
 import yaml
 
-from testbed import kernel
+from testbed.emu import kernel
 
 
 def netns_or_skip() -> None:

@@ -10,22 +10,22 @@ starts a mission: each input is refused before anything runs.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
-import os
 from pathlib import Path
 
 import pytest
-
-from testbed import cli, resources
-
 from emulator_helpers import write_topology
+
+from testbed import cli
+from testbed.run import registry
 
 
 @pytest.fixture(autouse=True)
 def state(tmp_path, monkeypatch) -> Path:
     path = tmp_path / "state"
-    monkeypatch.setenv(resources.STATE_ENV, str(path))
+    monkeypatch.setenv(registry.STATE_ENV, str(path))
     return path
 
 

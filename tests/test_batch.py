@@ -19,8 +19,11 @@ from pathlib import Path
 
 import pytest
 
-from testbed import batch, cli, rundir, topology
+from testbed import cli, files
 from testbed.errors import InputError, RunError
+from testbed.model import topology
+from testbed.report import summary
+from testbed.run import batch, rundir
 
 TESTS = Path(__file__).resolve().parent
 REPO = TESTS.parent
@@ -58,11 +61,11 @@ def fake_runner(topology_file: str, strategy: str, isolation: str, out: str) -> 
     }
     if topo.name == "broken":
         results.update(failed=True, error="the broker died", mission_length=None, total_staleness=None)
-        rundir.write_json(d / "results.json", results)
+        files.write_json(d / "results.json", results)
         raise RunError(f"the broker died during the data phase (partial results in {d / 'results.json'})")
     if topo.name == "starved" and strategy == "unaware":
         results.update(failed=True, mission_length=None, total_staleness=None)
-    rundir.write_json(d / "results.json", results)
+    files.write_json(d / "results.json", results)
     return results
 
 
@@ -173,17 +176,17 @@ def test_summarize():
         {"scenario": "x", "strategy": "unaware", "failed": True, "mission_length": None, "total_staleness": None,
          "planned_mission_length": None, "planned_total_staleness": None, "wall_seconds": 2.0, "error": "boom"},
     ]
-    aware, unaware = batch.summarize(rows)
+    aware, unaware = summary.summarize(rows)
     assert aware["runs"] == 2 and aware["failed"] == 0
-    assert aware["mission_length"] == batch.Stat(5.0, 4, 6)
-    assert aware["total_staleness"] == batch.Stat(1.0, 0, 2)
+    assert aware["mission_length"] == summary.Stat(5.0, 4, 6)
+    assert aware["total_staleness"] == summary.Stat(1.0, 0, 2)
     assert aware["identical"] is False
     assert unaware["mission_length"] is None and unaware["failed"] == 1 and unaware["errors"] == ["boom"]
     assert unaware["identical"] is True
 
 
 def test_strategies_agree_with_mission():
-    mission = pytest.importorskip("testbed.mission", exc_type=ImportError)
+    mission = pytest.importorskip("testbed.run.mission", exc_type=ImportError)
     assert batch.STRATEGIES == mission.STRATEGIES and batch.ISOLATIONS == mission.ISOLATIONS
 
 
@@ -281,7 +284,8 @@ def test_sigterm_stops_the_workers_and_returns_promptly(tmp_path):
         import sys
         sys.path.insert(0, {str(TESTS)!r})
         import test_batch
-        from testbed import batch, cli
+        from testbed.run import batch
+        from testbed import cli
         batch.DEFAULT_RUNNER = test_batch.slow_runner
         cli.COMMANDS = {{"batch": cli.COMMANDS["batch"]}}
         sys.exit(cli.main(["batch", {a!r}, {b!r}, "--strategies", "aware,unaware", "--workers", "2", "--out", {str(out)!r}]))

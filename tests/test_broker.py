@@ -16,9 +16,8 @@ import sys
 import time
 from pathlib import Path
 
-
-from testbed.control import SyncControl
-from testbed.frames import BROADCAST, MAX_PAYLOAD, Frame, Kind, encode
+from testbed.emu.control import SyncControl
+from testbed.net.frames import BROADCAST, MAX_PAYLOAD, Frame, Kind, encode
 
 ROOT = Path(__file__).resolve().parents[1]
 WAIT_S = 30.0  # the longest any single wait may take (a loaded 2-core machine)
@@ -41,7 +40,7 @@ class BrokerProc:
         env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
         try:
             self.proc = subprocess.Popen(
-                [sys.executable, "-m", "testbed.broker", "--control-fd", str(child.fileno())],
+                [sys.executable, "-m", "testbed.emu.broker", "--control-fd", str(child.fileno())],
                 pass_fds=[child.fileno()],
                 cwd=ROOT,
                 env=env,
@@ -417,7 +416,7 @@ def test_delay_is_in_emulated_time_and_queued_frames_of_a_failed_radio_are_dropp
 
 
 def test_hundred_radios_broadcast_reaches_exactly_the_neighbours():
-    from testbed.linkmodel import LinkParams, link_graph
+    from testbed.model.links import LinkParams, link_graph
 
     pos = {f"r{i:02d}": (3 * (i % 10), 3 * (i // 10)) for i in range(100)}
     up = {name: (i % 17 != 5) for i, name in enumerate(pos)}
@@ -442,8 +441,8 @@ def test_in_process_air_is_deterministic_per_seed(tmp_path):
     """The broker object without a subprocess: same seed, same losses; the event log."""
     import asyncio
 
-    from testbed.broker import Broker
-    from testbed.eventlog import read
+    from testbed.emu.broker import Broker
+    from testbed.emu.eventlog import read
 
     async def one(seed: int, log) -> dict:
         broker = Broker()

@@ -6,7 +6,7 @@ import io
 import pytest
 from PIL import Image
 
-from testbed.camera import Picture, take_picture
+from testbed.model.camera import Picture, take_picture
 
 
 @pytest.mark.parametrize("size_kb", [8, 48, 200])

@@ -12,7 +12,9 @@ from pathlib import Path
 
 import pytest
 
-from testbed import cli, kernel, resources
+from testbed import cli
+from testbed.emu import kernel
+from testbed.run import registry
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -20,13 +22,14 @@ REPO = Path(__file__).resolve().parent.parent
 # namespace and one outside any namespace, reports their pids, then waits to be killed.
 HARNESS = textwrap.dedent("""
     import subprocess, sys, time
-    from testbed import kernel, resources
+    from testbed.emu import kernel
+    from testbed.run import registry
     run_dir, run_id = sys.argv[1], sys.argv[2]
-    registry = resources.Registry(run_dir, run_id)
-    net = kernel.RunNetwork(run_id, ["home", "r1", "u1"], registry).__enter__()
+    reg = registry.Registry(run_dir, run_id)
+    net = kernel.RunNetwork(run_id, ["home", "r1", "u1"], reg).__enter__()
     inside = net.spawn(net.namespace("r1"), [sys.executable, "-c", "import time; time.sleep(120)"])
     outside = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"])
-    registry.add_pid(outside.pid, "outside")
+    reg.add_pid(outside.pid, "outside")
     print(inside.pid, outside.pid, flush=True)
     time.sleep(120)
 """)
@@ -35,7 +38,7 @@ HARNESS = textwrap.dedent("""
 @pytest.fixture
 def state(tmp_path, monkeypatch) -> Path:
     path = tmp_path / "state"
-    monkeypatch.setenv(resources.STATE_ENV, str(path))
+    monkeypatch.setenv(registry.STATE_ENV, str(path))
     return path
 
 
@@ -46,7 +49,7 @@ def test_clean_with_nothing_recorded(state, capsys) -> None:
 
 
 def _alive(pid: int) -> bool:
-    return resources.process_create_time(pid) is not None
+    return registry.process_create_time(pid) is not None
 
 
 @pytest.mark.netns
@@ -61,7 +64,7 @@ def test_clean_after_sigkill_removes_exactly_what_the_run_recorded(tmp_path, sta
     unrelated_ns = f"tb-unrelated-{secrets.token_hex(4)}"
     unrelated_proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
     harness = subprocess.Popen([sys.executable, "-c", HARNESS, str(tmp_path / "run"), run_id], cwd=REPO,
-                               stdout=subprocess.PIPE, text=True, env={**os.environ, resources.STATE_ENV: str(state)})
+                               stdout=subprocess.PIPE, text=True, env={**os.environ, registry.STATE_ENV: str(state)})
     pids: list[int] = []
     started: dict[int, float | None] = {}
     try:
@@ -69,14 +72,14 @@ def test_clean_after_sigkill_removes_exactly_what_the_run_recorded(tmp_path, sta
         line = harness.stdout.readline()
         assert line, "the harness stand-in did not start"
         pids = [int(p) for p in line.split()]
-        started = {pid: resources.process_create_time(pid) for pid in pids}
+        started = {pid: registry.process_create_time(pid) for pid in pids}
         harness.send_signal(signal.SIGKILL)
         harness.wait(timeout=10)
 
         # the SIGKILL left everything behind, and the records say so
         assert ours <= set(kernel.list_namespaces())
         assert all(_alive(pid) for pid in pids)
-        (record,) = resources.leftovers()
+        (record,) = registry.leftovers()
         assert record.run_id == run_id
         assert {n.name for n in record.namespaces} == ours
         assert {p.pid for p in record.pids} == set(pids)
@@ -95,14 +98,14 @@ def test_clean_after_sigkill_removes_exactly_what_the_run_recorded(tmp_path, sta
         assert not any(_alive(pid) for pid in pids)
         assert unrelated_ns in kernel.list_namespaces()  # nothing else was touched
         assert unrelated_proc.poll() is None
-        assert resources.leftovers() == []
+        assert registry.leftovers() == []
         assert cli.main(["clean"]) == 0 and "nothing to clean" in capsys.readouterr().out
     finally:
         if harness.poll() is None:
             harness.kill()
             harness.wait()
         for pid, created in started.items():  # only the stand-in's children, if still them
-            if created is not None and resources.process_create_time(pid) == created:
+            if created is not None and registry.process_create_time(pid) == created:
                 os.kill(pid, signal.SIGKILL)
         for ns in ours | {unrelated_ns}:
             kernel.delete_namespace(ns)

@@ -9,11 +9,11 @@ recorded history is diagnosed.
 from __future__ import annotations
 
 import pytest
+from corridor import corridor
 
 from agent.diagnosis import explain, monitor, plan_paths
 from agent.replan import compute_plan
 from agent.simulator import plan_from_paths, scripted_history
-from corridor import corridor
 
 PATHS = {
     "u1": [(0, 0), (2, 0), (4, 0), (6, 0), (8, 0), (10, 0), (12, 0)],
@@ -139,7 +139,7 @@ def test_an_unpredictable_uav_may_only_be_where_no_observation_rules_it_out():
 
     from agent.diagnosis import DIAGNOSIS, _history_facts
     from agent.solver import Solver
-    from testbed import geometry
+    from testbed.model import geometry
 
     topo = corridor({"step": 1, "divert": "u2", "to": [2, 4]})
     h = history(topo, 5)

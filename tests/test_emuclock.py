@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from testbed.emuclock import EmuClock
+from testbed.emu.wallclock import EmuClock
 
 
 def arun(coro):

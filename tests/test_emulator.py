@@ -7,11 +7,10 @@ network namespace. Assertions are on emulated time and on what the nodes logged.
 from __future__ import annotations
 
 import pytest
+from emulator_helpers import events, namespaces_left, netns_or_skip, write_paths, write_topology
 
-from testbed import mission
 from testbed.errors import InputError
-
-from emulator_helpers import events, netns_or_skip, namespaces_left, write_paths, write_topology
+from testbed.run import mission
 
 pytestmark = pytest.mark.slow
 

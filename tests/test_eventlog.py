@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from testbed.eventlog import EVENTS, EventLog, read
+from testbed.emu.eventlog import EVENTS, EventLog, read
 
 
 def test_emit_writes_one_json_object_per_line(tmp_path):
@@ -72,7 +72,7 @@ def test_read_skips_truncated_last_line_and_says_so(tmp_path, caplog):
         log.emit("goal", t=1, step=1)
     with path.open("ab") as fh:
         fh.write(b'{"t": 2, "step": 2, "no')
-    with caplog.at_level(logging.WARNING, logger="testbed.eventlog"):
+    with caplog.at_level(logging.WARNING, logger="testbed.emu.eventlog"):
         assert [r["t"] for r in read(path)] == [1]
     assert "truncated last line" in caplog.text and "n.jsonl:2" in caplog.text
 

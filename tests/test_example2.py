@@ -20,7 +20,7 @@ import pytest
 
 from agent.planner import plan_mission
 from agent.simulator import Simulation, simulate
-from testbed.topology import load
+from testbed.model.topology import load
 
 TOPOLOGY = Path(__file__).resolve().parent.parent / "topologies" / "exp4-relay-failure.yaml"
 BREAKS = ["hpd(break(r5),5)", "hpd(break(r6),5)", "hpd(break(r7),5)"]

@@ -7,8 +7,8 @@ import pytest
 
 import asp
 from agent import facts
-from testbed import geometry
-from testbed.topology import parse
+from testbed.model import geometry
+from testbed.model.topology import parse
 
 
 def _topo(rng: float = 2.5, **map_extra):

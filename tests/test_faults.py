@@ -23,11 +23,12 @@ from typing import Any
 
 import psutil
 import pytest
-
-from testbed import cli, kernel, mission, resources
-from testbed.harness import Harness
-
 from emulator_helpers import events, netns_or_skip, wait_for_step, write_paths, write_topology
+
+from testbed import cli
+from testbed.emu import kernel
+from testbed.run import mission, registry
+from testbed.run.harness import Harness
 
 pytestmark = pytest.mark.slow
 
@@ -38,7 +39,7 @@ REPO = Path(__file__).resolve().parent.parent
 def state(tmp_path, monkeypatch) -> Path:
     """A private index of live runs: these tests never see (or clean) other runs' records."""
     path = tmp_path / "state"
-    monkeypatch.setenv(resources.STATE_ENV, str(path))
+    monkeypatch.setenv(registry.STATE_ENV, str(path))
     return path
 
 
@@ -53,7 +54,7 @@ def _record(run_dir: Path) -> dict[str, Any]:
 
 
 def _same(pid: int, create_time: float | None) -> bool:
-    now = resources.process_create_time(pid)
+    now = registry.process_create_time(pid)
     return now is not None and create_time is not None and abs(now - create_time) <= 1.0
 
 
@@ -65,7 +66,7 @@ def assert_nothing_left(run_dir: Path) -> None:
     ours = {n for n in kernel.list_namespaces() if n.startswith(f"tb-{record['run_id']}-")}
     assert ours == set(), f"namespaces left: {ours}"
     assert record["closed"] is True
-    assert not (Path(os.environ[resources.STATE_ENV]) / f"{record['run_id']}.json").exists()
+    assert not (Path(os.environ[registry.STATE_ENV]) / f"{record['run_id']}.json").exists()
 
 
 def _children() -> set[int]:
@@ -108,7 +109,7 @@ def test_killed_relay_is_a_relay_failure_and_the_run_goes_on(tmp_path, isolation
     assert results["error"] is None and results["failed"]  # failed: t1 was never photographed
     assert results["crashed"] == ["r1"]
     assert results["steps_run"] == 6  # the run went on to max_steps
-    assert not psutil.pid_exists(pid["r1"]) or resources.process_create_time(pid["r1"]) is None
+    assert not psutil.pid_exists(pid["r1"]) or registry.process_create_time(pid["r1"]) is None
     # base reached u1 through r1 before the kill, and that route vanished for good after it
     changes = [e["routes"] for e in events(out, "base", "route_change")]
     assert any(r.get("u1") == "r1" for r in changes)
@@ -184,7 +185,7 @@ def test_killed_uav_is_diagnosed_by_the_other_uav(tmp_path):
 def _up(tmp_path: Path, isolation: str, max_steps: int, state: Path) -> subprocess.Popen:
     topo = write_topology(tmp_path / "chain.yaml", targets=[{"name": "t1", "pos": [2, 2]}], clock={"max_steps": max_steps})
     paths = write_paths(tmp_path / "paths.json", {"u1": [[8, 0]]})
-    env = {**os.environ, resources.STATE_ENV: str(state), "PYTHONUNBUFFERED": "1"}
+    env = {**os.environ, registry.STATE_ENV: str(state), "PYTHONUNBUFFERED": "1"}
     return subprocess.Popen(
         [sys.executable, "-m", "testbed", "up", str(topo), "--isolation", isolation, "--out", str(tmp_path / "run"),
          "--paths", str(paths)],

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from testbed.frames import (
+from testbed.net.frames import (
     BROADCAST,
     HEADER_LEN,
     MAC_LEN,

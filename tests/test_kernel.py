@@ -13,8 +13,9 @@ import sys
 
 import pytest
 
-from testbed import kernel, resources
+from testbed.emu import kernel
 from testbed.errors import KernelError
+from testbed.run import registry as run_registry
 
 if os.geteuid() != 0:
     pytest.skip("needs root for network namespaces", allow_module_level=True)
@@ -28,9 +29,9 @@ pytestmark = pytest.mark.netns
 @pytest.fixture
 def run(tmp_path, monkeypatch):
     """A fresh run id and registry; afterwards, no namespace of that run may be left."""
-    monkeypatch.setenv(resources.STATE_ENV, str(tmp_path / "state"))
+    monkeypatch.setenv(run_registry.STATE_ENV, str(tmp_path / "state"))
     run_id = secrets.token_hex(3)
-    registry = resources.Registry(tmp_path / "run", run_id)
+    registry = run_registry.Registry(tmp_path / "run", run_id)
     yield run_id, registry
     left = [ns for ns in kernel.list_namespaces() if ns.startswith(f"tb-{run_id}-")]
     for ns in left:  # never leave debris, even when the test failed

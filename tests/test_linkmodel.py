@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from testbed.linkmodel import LinkParams, in_contact, link_graph, link_loss
+from testbed.model.links import LinkParams, in_contact, link_graph, link_loss
 
 unit = st.floats(min_value=0.0, max_value=1.0, allow_nan=False)
 ranges = st.floats(min_value=0.5, max_value=1000.0, allow_nan=False)
@@ -42,7 +42,7 @@ def test_params_validated_and_from_spec():
         LinkParams(range=0.0)
     with pytest.raises(ValueError):
         LinkParams(range=1.0, loss=1.5)
-    from testbed.topology import RadioSpec
+    from testbed.model.topology import RadioSpec
 
     p = LinkParams.from_spec(RadioSpec(range=7.0, loss=0.1, loss_edge=0.2))
     assert p == LinkParams(7.0, 0.1, 0.2)

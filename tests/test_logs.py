@@ -1,4 +1,4 @@
-"""`testbed logs` and testbed.runlogs on small run directories written with EventLog."""
+"""`testbed logs` and testbed.report.logreader on small run directories written with EventLog."""
 
 from __future__ import annotations
 
@@ -13,10 +13,10 @@ from pathlib import Path
 
 import pytest
 
-from testbed import runlogs
 from testbed.cli import main
+from testbed.emu.eventlog import EVENTS, EventLog
 from testbed.errors import InputError
-from testbed.eventlog import EVENTS, EventLog
+from testbed.report import logreader
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -94,7 +94,7 @@ def test_json_output_is_the_events_themselves(run, capsys):
     records = [json.loads(line) for line in out]
     written = {(n, t, s, e): f for n, t, s, e, f in EVENTS_WRITTEN}
     for r in records:
-        assert {k: v for k, v in r.items() if k not in runlogs.REQUIRED} == written[(r["node"], r["t"], r["step"], r["event"])]
+        assert {k: v for k, v in r.items() if k not in logreader.REQUIRED} == written[(r["node"], r["t"], r["step"], r["event"])]
 
 
 def test_human_output_one_line_per_event(run, capsys):
@@ -216,7 +216,7 @@ def line(node: str, t: float, step: int, event: str = "goal") -> bytes:
 
 
 def test_follow_yields_appended_lines_and_waits_for_partial_ones(run):
-    logs = runlogs.open_run(run, follow=True)
+    logs = logreader.open_run(run, follow=True)
     assert [(r["t"], r["step"], r["node"], r["event"]) for r in logs.read_available()] == MERGED
     stop = threading.Event()
     seen: list[tuple] = []
@@ -252,7 +252,7 @@ def test_follow_yields_appended_lines_and_waits_for_partial_ones(run):
 
 
 def test_follow_stops_on_a_line_that_is_corrupt_once_complete(run):
-    logs = runlogs.open_run(run, ["u1"], follow=True)
+    logs = logreader.open_run(run, ["u1"], follow=True)
     logs.read_available()
     append(run / "nodes" / "u1.jsonl", b"garbage\n")
     with pytest.raises(InputError, match=r"u1\.jsonl:7: not a JSON object"):
@@ -261,7 +261,7 @@ def test_follow_stops_on_a_line_that_is_corrupt_once_complete(run):
 
 def test_follow_accepts_a_run_that_has_not_started(tmp_path):
     (tmp_path / "nodes").mkdir()
-    logs = runlogs.open_run(tmp_path, follow=True)
+    logs = logreader.open_run(tmp_path, follow=True)
     assert logs.read_available() == []
     with EventLog(tmp_path / "nodes" / "base.jsonl", "base") as log:
         log.emit("goal", t=1, step=1)

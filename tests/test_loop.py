@@ -7,13 +7,12 @@ from __future__ import annotations
 from dataclasses import replace
 
 import pytest
+from corridor import corridor
 
 from agent.loop import Agent
 from agent.simulator import Simulation, plan_from_paths, simulate
-from testbed.eventlog import EVENTS
-from testbed.topology import parse
-
-from corridor import corridor
+from testbed.emu.eventlog import EVENTS
+from testbed.model.topology import parse
 
 PATHS = {
     "u1": [(0, 0), (2, 0), (4, 0), (6, 0), (8, 0), (10, 0), (12, 0)],

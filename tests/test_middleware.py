@@ -1,13 +1,13 @@
 """The transmit scheduler: pacing, drop-tail, priorities, throttling; the plan's windows."""
 
 import pytest
-
 from test_transfer_sim import InboxNode, Net
-from testbed import topology
-from testbed.camera import take_picture
-from testbed.middleware import Scheduler, TrafficClass, mission_transfer_steps
-from testbed.traffic import CbrSink, CbrSource
-from testbed.transfer import Sender
+
+from testbed.model import topology
+from testbed.model.camera import take_picture
+from testbed.net.middleware import Scheduler, TrafficClass, mission_transfer_steps
+from testbed.net.traffic import CbrSink, CbrSource
+from testbed.net.transfer import Sender
 
 C, M, B = TrafficClass.CONTROL, TrafficClass.MISSION, TrafficClass.BACKGROUND
 

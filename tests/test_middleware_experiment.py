@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from testbed import topology
+from testbed.model import topology
 
 pytestmark = pytest.mark.slow
 
@@ -28,7 +28,7 @@ def _module():
 def test_the_chain_scenario_is_valid_and_has_at_least_four_hops(tmp_path):
     import yaml
 
-    from testbed.geometry import within_range
+    from testbed.model.geometry import within_range
 
     mod = _module()
     for aware in (False, True):

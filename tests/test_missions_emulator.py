@@ -12,11 +12,11 @@ from pathlib import Path
 
 import pytest
 import yaml
+from emulator_helpers import events, namespaces_left, netns_or_skip
 
 from agent.planner import plan_mission
-from testbed import mission, topology
-
-from emulator_helpers import events, netns_or_skip, namespaces_left
+from testbed.model import topology
+from testbed.run import mission
 
 pytestmark = pytest.mark.slow
 TOPOLOGIES = Path(__file__).resolve().parent.parent / "topologies"

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from testbed import mission
+from testbed.run import mission
 
 pytestmark = pytest.mark.slow
 LAYOUTS = sorted((Path(__file__).parent / "data" / "layouts").glob("*.yaml"))

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from agent.simulator import SimResult, simulate
-from testbed.topology import load
+from testbed.model.topology import load
 
 TOPOLOGIES = sorted(p.stem for p in (Path(__file__).resolve().parent.parent / "topologies").glob("*.yaml"))
 EXPERIMENTS = ("exp1-static-mule", "exp2-data-mule", "exp3-five-targets", "exp4-relay-failure")

@@ -9,15 +9,14 @@ import sys
 from pathlib import Path
 
 import pytest
+from test_planner_model import replay
 
 from agent.errors import NoPlanError
 from agent.planner import MissionPlan, greedy_paths, plan_mission
-from testbed import topology
 from testbed.cli import main
-from testbed.geometry import within_range
-from testbed.topology import parse
-
-from test_planner_model import replay
+from testbed.model import topology
+from testbed.model.geometry import within_range
+from testbed.model.topology import parse
 
 TOPOLOGIES = Path(__file__).resolve().parent.parent / "topologies"
 KEYS = {"scenario", "strategy", "optimal", "mission_length", "total_staleness", "targets", "paths",

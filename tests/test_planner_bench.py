@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from testbed import topology
+from testbed.model import topology
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -6,12 +6,11 @@ import random
 
 import pytest
 from msgspec.structs import replace
+from test_planner_model import optimum, replay
 
 from agent.errors import NoPlanError
 from agent.planner import plan_mission
-from testbed.topology import parse
-
-from test_planner_model import optimum, replay
+from testbed.model.topology import parse
 
 
 def _topo(name: str, width: int, height: int, rng: float, relays, uavs, targets, **extra):

@@ -7,7 +7,7 @@ import pytest
 
 import asp
 from agent import facts
-from testbed.topology import parse
+from testbed.model.topology import parse
 
 # base(0,0) -r1(2,0)- r2(4,0); range 2: base-r1 and r1-r2 linked, base-r2 not.
 TOPO = parse({

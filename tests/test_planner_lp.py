@@ -9,7 +9,7 @@ import pytest
 
 from agent.errors import NoPlanError
 from agent.planner import plan_mission
-from testbed import topology
+from testbed.model import topology
 
 LP = Path(__file__).resolve().parent / "lp"
 CASES = [(p, s) for p in sorted(LP.glob("*.yaml")) for s in ("aware", "unaware", "optimistic")]

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import itertools
 
-from testbed import geometry
-from testbed.topology import Topology
+from testbed.model import geometry
+from testbed.model.topology import Topology
 
 Pos = tuple[int, int]
 
@@ -127,7 +127,7 @@ def optimum(topo: Topology, strategy: str, horizon: int) -> tuple[int, int] | No
 
 # --- the reference model itself ------------------------------------------------------------
 def _line(rng: float):
-    from testbed.topology import parse
+    from testbed.model.topology import parse
 
     return parse({
         "name": "line", "map": {"width": 3, "height": 1}, "radio": {"range": rng},

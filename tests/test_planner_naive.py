@@ -6,11 +6,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from test_planner_bruteforce import INSTANCES
 
 from agent.planner import plan_mission
-from testbed import topology
-
-from test_planner_bruteforce import INSTANCES
+from testbed.model import topology
 
 TOPOLOGIES = Path(__file__).resolve().parent.parent / "topologies"
 CASES = {

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from testbed import plots
+from testbed.report import plots
 
 
 def row(scenario, strategy, ml, ts, failed=False):

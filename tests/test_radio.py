@@ -6,10 +6,10 @@ from __future__ import annotations
 import asyncio
 import socket
 
-from testbed import frames
-from testbed.emuclock import EmuClock
-from testbed.middleware import Scheduler, TrafficClass
-from testbed.node.radio import Radio
+from testbed.emu.node.radio import Radio
+from testbed.emu.wallclock import EmuClock
+from testbed.net import frames
+from testbed.net.middleware import Scheduler, TrafficClass
 
 KEY = b"k" * 32
 

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from testbed import cli, render
-from testbed.eventlog import EventLog
+from testbed import cli
+from testbed.emu.eventlog import EventLog
+from testbed.report import render
 
 TOPOLOGY = """\
 name: tiny

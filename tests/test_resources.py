@@ -12,14 +12,14 @@ from pathlib import Path
 
 import pytest
 
-from testbed import resources
 from testbed.errors import RunError
+from testbed.run import registry
 
 
 @pytest.fixture
 def state(tmp_path, monkeypatch) -> Path:
     path = tmp_path / "state"
-    monkeypatch.setenv(resources.STATE_ENV, str(path))
+    monkeypatch.setenv(registry.STATE_ENV, str(path))
     return path
 
 
@@ -32,29 +32,29 @@ def _dead_harness_record(tmp_path: Path, state: Path, body: str = "") -> str:
     run_id = secrets.token_hex(3)
     code = textwrap.dedent(f"""
         import os, sys
-        from testbed import resources
-        reg = resources.Registry(sys.argv[1], sys.argv[2])
+        from testbed.run import registry
+        reg = registry.Registry(sys.argv[1], sys.argv[2])
         {body}
         os._exit(0)
     """)
-    env = {**os.environ, resources.STATE_ENV: str(state)}
+    env = {**os.environ, registry.STATE_ENV: str(state)}
     subprocess.run([sys.executable, "-c", code, str(tmp_path / f"run-{run_id}"), run_id], check=True, env=env,
                    cwd=Path(__file__).resolve().parent.parent)
     return run_id
 
 
 def test_state_dir_is_overridable(monkeypatch, tmp_path) -> None:
-    monkeypatch.setenv(resources.STATE_ENV, str(tmp_path / "x"))
-    assert resources.state_dir() == tmp_path / "x"
-    monkeypatch.delenv(resources.STATE_ENV)
+    monkeypatch.setenv(registry.STATE_ENV, str(tmp_path / "x"))
+    assert registry.state_dir() == tmp_path / "x"
+    monkeypatch.delenv(registry.STATE_ENV)
     expected = Path("/run/uav-testbed") if os.geteuid() == 0 else None
     if expected is not None:
-        assert resources.state_dir() == expected
+        assert registry.state_dir() == expected
 
 
 def test_registry_writes_both_files_and_close_drops_the_index_entry(tmp_path, state) -> None:
     run_id = secrets.token_hex(3)
-    reg = resources.Registry(tmp_path / "run", run_id)
+    reg = registry.Registry(tmp_path / "run", run_id)
     reg.add_namespace(f"tb-{run_id}-air")
     reg.add_namespace(f"tb-{run_id}-air")  # recorded once
     reg.add_veth(f"tb{run_id}a0", f"tb-{run_id}-air")
@@ -64,12 +64,12 @@ def test_registry_writes_both_files_and_close_drops_the_index_entry(tmp_path, st
     assert on_disk == json.loads((state / f"{run_id}.json").read_text())
     assert [n["name"] for n in on_disk["namespaces"]] == [f"tb-{run_id}-air"]
     assert on_disk["veths"] == [{"name": f"tb{run_id}a0", "namespace": f"tb-{run_id}-air", "removed": False}]
-    assert len(on_disk["pids"]) == 1 and on_disk["pids"][0]["label"] == "again" and on_disk["pids"][0]["create_time"] == resources.process_create_time(os.getpid())
+    assert len(on_disk["pids"]) == 1 and on_disk["pids"][0]["label"] == "again" and on_disk["pids"][0]["create_time"] == registry.process_create_time(os.getpid())
     assert on_disk["harness"]["pid"] == os.getpid()
     reg.remove_namespace(f"tb-{run_id}-air")
     assert json.loads(reg.path.read_text())["namespaces"][0]["removed"] is True
-    assert [r.run_id for r in resources.records()] == [run_id]
-    assert resources.leftovers() == []  # our own harness is alive
+    assert [r.run_id for r in registry.records()] == [run_id]
+    assert registry.leftovers() == []  # our own harness is alive
     reg.close()
     assert not (state / f"{run_id}.json").exists()
     assert json.loads(reg.path.read_text())["closed"] is True
@@ -78,12 +78,12 @@ def test_registry_writes_both_files_and_close_drops_the_index_entry(tmp_path, st
 
 def test_planned_and_batch_removals_take_one_write_each(tmp_path, state) -> None:
     run_id = secrets.token_hex(3)
-    with resources.Registry(tmp_path / "run", run_id) as reg:
+    with registry.Registry(tmp_path / "run", run_id) as reg:
         reg.add_planned([f"tb-{run_id}-air", f"tb-{run_id}-a"], [(f"tb{run_id}a0", f"tb-{run_id}-air")])
-        (record,) = resources.records()
+        (record,) = registry.records()
         assert [n.name for n in record.namespaces] == [f"tb-{run_id}-air", f"tb-{run_id}-a"]
         reg.remove_many(namespaces=[f"tb-{run_id}-a"], veths=[f"tb{run_id}a0"])
-        (record,) = resources.records()
+        (record,) = registry.records()
         namespaces, veths, pids = record.live()
         assert [n.name for n in namespaces] == [f"tb-{run_id}-air"] and veths == [] and pids == []
         with pytest.raises(ValueError):
@@ -92,16 +92,16 @@ def test_planned_and_batch_removals_take_one_write_each(tmp_path, state) -> None
 
 def test_a_run_id_cannot_be_claimed_twice(tmp_path, state) -> None:
     run_id = secrets.token_hex(3)
-    with resources.Registry(tmp_path / "a", run_id):
+    with registry.Registry(tmp_path / "a", run_id):
         with pytest.raises(RunError):
-            resources.Registry(tmp_path / "b", run_id)
+            registry.Registry(tmp_path / "b", run_id)
     with pytest.raises(RunError):
-        resources.Registry(tmp_path / "c", "NOT-HEX")
+        registry.Registry(tmp_path / "c", "NOT-HEX")
 
 
 def test_a_dead_harness_is_a_leftover(tmp_path, state) -> None:
     run_id = _dead_harness_record(tmp_path, state, "reg.add_namespace('tb-%s-air' % sys.argv[2])")
-    (found,) = resources.leftovers()
+    (found,) = registry.leftovers()
     assert found.run_id == run_id and not found.harness_alive()
     assert [n.name for n in found.namespaces] == [f"tb-{run_id}-air"]
 
@@ -111,21 +111,21 @@ def test_clean_kills_recorded_pids_only_while_pid_and_start_time_match(tmp_path,
     gone = subprocess.Popen([sys.executable, "-c", "pass"])
     gone.wait()
     try:
-        true_time = resources.process_create_time(ours.pid)
+        true_time = registry.process_create_time(ours.pid)
         body = (f"reg.add_pid({ours.pid}, 'ours'); "
-                f"reg.add_pid({reused.pid}, 'recycled', create_time={resources.process_create_time(reused.pid) - 100}); "
+                f"reg.add_pid({reused.pid}, 'recycled', create_time={registry.process_create_time(reused.pid) - 100}); "
                 f"reg.add_pid({gone.pid}, 'gone', create_time={true_time})")
         _dead_harness_record(tmp_path, state, body)
-        (record,) = resources.leftovers()
-        dry = resources.clean(record, dry_run=True)
+        (record,) = registry.leftovers()
+        dry = registry.clean(record, dry_run=True)
         assert [p.pid for p in dry.killed] == [ours.pid] and ours.poll() is None
-        report = resources.clean(record, term_timeout=5)
+        report = registry.clean(record, term_timeout=5)
         assert [p.pid for p in report.killed] == [ours.pid]
         assert [p.pid for p in report.reused_pids] == [reused.pid]
         assert [p.pid for p in report.gone_pids] == [gone.pid]
         assert ours.wait(timeout=5) == -15  # SIGTERM was enough
         assert reused.poll() is None and unrelated.poll() is None  # a recycled pid is never killed
-        assert resources.leftovers() == []  # the index entry is gone
+        assert registry.leftovers() == []  # the index entry is gone
         assert any("left alone" in line for line in report.lines())
     finally:
         for proc in (ours, reused, unrelated):
@@ -140,8 +140,8 @@ def test_clean_uses_sigkill_when_sigterm_is_ignored(tmp_path, state) -> None:
     try:
         assert stubborn.stdout.readline().strip() == "ready"
         _dead_harness_record(tmp_path, state, f"reg.add_pid({stubborn.pid}, 'stubborn')")
-        (record,) = resources.leftovers()
-        resources.clean(record, term_timeout=0.3)
+        (record,) = registry.leftovers()
+        registry.clean(record, term_timeout=0.3)
         assert stubborn.wait(timeout=5) == -9
     finally:
         stubborn.kill()
@@ -149,10 +149,10 @@ def test_clean_uses_sigkill_when_sigterm_is_ignored(tmp_path, state) -> None:
 
 
 def test_clean_refuses_a_live_run(tmp_path, state) -> None:
-    with resources.Registry(tmp_path / "run", secrets.token_hex(3)):
-        (record,) = resources.records()
+    with registry.Registry(tmp_path / "run", secrets.token_hex(3)):
+        (record,) = registry.records()
         with pytest.raises(RunError, match="still running"):
-            resources.clean(record)
+            registry.clean(record)
 
 
 def test_unreadable_index_entries_are_skipped(tmp_path, state) -> None:
@@ -160,7 +160,7 @@ def test_unreadable_index_entries_are_skipped(tmp_path, state) -> None:
     (state / "abcdef.json").write_text("{not json")
     (state / "123456.json").write_text(json.dumps({"version": 1, "run_id": "123456"}))
     (state / "654321.json").write_text("")
-    assert resources.records() == []
+    assert registry.records() == []
 
 
 @pytest.mark.parametrize("bad", [
@@ -172,4 +172,4 @@ def test_unreadable_index_entries_are_skipped(tmp_path, state) -> None:
 ])
 def test_malformed_records_raise_value_error(bad) -> None:
     with pytest.raises(ValueError):
-        resources.RunRecord.from_json(bad)
+        registry.RunRecord.from_json(bad)

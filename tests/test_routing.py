@@ -9,7 +9,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from testbed.routing import Codec, OlsrState, next_hops, select_mprs, seq_newer
+from testbed.net.routing import Codec, OlsrState, next_hops, select_mprs, seq_newer
 
 HELLO, TC, HOLD = 0.2, 0.4, 3
 DT = 0.05  # one tick; HELLO every 4 ticks, TC every 8, each node with its own phase

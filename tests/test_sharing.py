@@ -1,12 +1,12 @@
 """Store-and-forward sharing between nodes in contact, over the simulated network."""
 
 import pytest
-
 from test_transfer_sim import Net, SharingNode
-from testbed import transfer as T
-from testbed.camera import take_picture
-from testbed.eventlog import EVENTS
-from testbed.sharing import PeerInfo, Sharing
+
+from testbed.emu.eventlog import EVENTS
+from testbed.model.camera import take_picture
+from testbed.net import transfer as T
+from testbed.net.sharing import PeerInfo, Sharing
 
 
 @pytest.fixture(scope="module")

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import pytest
+from corridor import THREE_TARGETS
+from corridor import corridor as shared_corridor
 
 from agent.planner import plan_mission
 from agent.simulator import Simulation, simulate
-from testbed.topology import load
-
-from corridor import THREE_TARGETS
-from corridor import corridor as shared_corridor
+from testbed.model.topology import load
 
 
 def corridor(*events: dict):

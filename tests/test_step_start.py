@@ -12,8 +12,10 @@ from pathlib import Path
 from typing import Any
 
 from emulator_helpers import write_topology
-from testbed import clock, topology
-from testbed.harness import Harness
+
+from testbed.model import topology
+from testbed.run import stepper
+from testbed.run.harness import Harness
 
 
 class RecordingHarness:
@@ -39,7 +41,7 @@ def _state_calls(tmp_path: Path, ack: bool) -> list[tuple[str, str, dict[str, An
     topo = topology.load(write_topology(tmp_path / "chain.yaml"))
     h = RecordingHarness(topo)
     up = {"base": True, "r1": True, "u1": True}
-    clock._broadcast_state(h, 1, {"u1": (8, 0)}, up, clock.MissionOutcome(), ack=ack)  # type: ignore[arg-type]
+    stepper._broadcast_state(h, 1, {"u1": (8, 0)}, up, stepper.MissionOutcome(), ack=ack)  # type: ignore[arg-type]
     return h.calls
 
 

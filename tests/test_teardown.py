@@ -24,10 +24,10 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-
-from testbed import kernel, resources
-
 from emulator_helpers import netns_or_skip, wait_for_step, write_paths, write_topology
+
+from testbed.emu import kernel
+from testbed.run import registry
 
 pytestmark = pytest.mark.slow
 
@@ -42,7 +42,7 @@ def _isolation(name: str) -> str:
 
 
 def _env(state: Path) -> dict[str, str]:
-    return {**os.environ, resources.STATE_ENV: str(state), "PYTHONUNBUFFERED": "1"}
+    return {**os.environ, registry.STATE_ENV: str(state), "PYTHONUNBUFFERED": "1"}
 
 
 def _record(run_dir: Path) -> dict[str, Any]:
@@ -50,7 +50,7 @@ def _record(run_dir: Path) -> dict[str, Any]:
 
 
 def _same(pid: int, create_time: float | None) -> bool:
-    now = resources.process_create_time(pid)
+    now = registry.process_create_time(pid)
     return now is not None and create_time is not None and abs(now - create_time) <= 1.0
 
 
@@ -198,7 +198,7 @@ def test_sigkill_of_the_harness_then_clean_removes_exactly_what_it_recorded(tmp_
             time.sleep(0.05)
         assert _running(record) == [], "children outlived a SIGKILLed harness"
         assert _namespaces(record["run_id"]) == recorded_ns  # only kernel objects remain
-        (dead,) = resources.leftovers(state)
+        (dead,) = registry.leftovers(state)
         assert dead.run_id == record["run_id"]
 
         # the next run warns about them (and runs: a 2-step mission)
@@ -220,7 +220,7 @@ def test_sigkill_of_the_harness_then_clean_removes_exactly_what_it_recorded(tmp_
         if isolation == "netns":
             assert unrelated_ns in kernel.list_namespaces()
         assert unrelated_proc.poll() is None
-        assert resources.leftovers(state) == []
+        assert registry.leftovers(state) == []
         assert _record(out)["closed"] is True
     finally:
         _stop(proc)
@@ -237,10 +237,11 @@ def test_sigkill_of_the_harness_then_clean_removes_exactly_what_it_recorded(tmp_
 def test_a_stop_signal_whose_interrupt_was_swallowed_still_stops_the_run(tmp_path, monkeypatch, capsys):
     """Python drops an exception raised while it runs a ``__del__`` or a callback ("Exception
     ignored in ..."); a SIGTERM landing there must still end the run, at the next step."""
-    from testbed import cli, mission
+    from testbed import cli
     from testbed.commands import up
+    from testbed.run import mission
 
-    monkeypatch.setenv(resources.STATE_ENV, str(tmp_path / "state"))
+    monkeypatch.setenv(registry.STATE_ENV, str(tmp_path / "state"))
     topo = write_topology(tmp_path / "chain.yaml", targets=[{"name": "t1", "pos": [2, 2]}], clock={"max_steps": 30})
     paths = write_paths(tmp_path / "paths.json", {"u1": [[8, 0]]})
     real_run = mission.run

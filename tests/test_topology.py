@@ -8,9 +8,9 @@ import msgspec
 import pytest
 import yaml
 
-from testbed import topology
 from testbed.errors import TopologyError
-from testbed.topology import (
+from testbed.model import topology
+from testbed.model.topology import (
     AbortEvent,
     DivertEvent,
     FailEvent,

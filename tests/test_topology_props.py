@@ -17,7 +17,7 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from testbed.errors import TopologyError
-from testbed.topology import NAME_PATTERN, Topology, load, parse
+from testbed.model.topology import NAME_PATTERN, Topology, load, parse
 
 # Scenario generation costs ~10 ms an example; the budget of this file is a few seconds.
 SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])

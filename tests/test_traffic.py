@@ -4,7 +4,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from testbed.traffic import CbrSink, CbrSource, PacketError, decode_packet, encode_packet
+from testbed.net.traffic import CbrSink, CbrSource, PacketError, decode_packet, encode_packet
 
 
 def run_source(src: CbrSource, until: float, dt: float) -> list[bytes]:

@@ -3,10 +3,10 @@
 import random
 
 import pytest
-
 from test_transfer_sim import InboxNode, Net, RelayNode, SenderNode
-from testbed import transfer as T
-from testbed.camera import make_picture, take_picture
+
+from testbed.model.camera import make_picture, take_picture
+from testbed.net import transfer as T
 
 
 @pytest.fixture(scope="module")

@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from testbed import transfer as T
-from testbed.camera import make_picture
+from testbed.model.camera import make_picture
+from testbed.net import transfer as T
 
 SHA = "ab" * 32
 PID = bytes.fromhex(SHA)[:8]

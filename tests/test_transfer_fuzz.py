@@ -8,8 +8,8 @@ import zlib
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from testbed import transfer as T
-from testbed.camera import make_picture
+from testbed.model.camera import make_picture
+from testbed.net import transfer as T
 
 CHUNK = 200
 PIC = make_picture("t1", 4, "u2", random.Random(42).randbytes(CHUNK * 7 + 55))  # 8 chunks

@@ -1,6 +1,6 @@
 """A small, seeded, discrete-time network for the transfer tests (and a few tests of it).
 
-Every node has a :class:`testbed.middleware.Scheduler` pacing its radio at ``rate_kbps``;
+Every node has a :class:`testbed.net.middleware.Scheduler` pacing its radio at ``rate_kbps``;
 each hop loses a frame with probability ``loss`` (seeded), may be tampered with by a test
 function, and delivers after the frame's transmission time plus ``delay_s``. Multi-hop
 messages are forwarded along a shortest path of the links that are up (networkx), like the
@@ -20,10 +20,10 @@ from typing import Callable
 
 import networkx as nx
 
-from testbed.camera import Picture
-from testbed.middleware import Scheduler, TrafficClass
-from testbed.sharing import PeerInfo, Sharing
-from testbed.transfer import Inbox, Sender
+from testbed.model.camera import Picture
+from testbed.net.middleware import Scheduler, TrafficClass
+from testbed.net.sharing import PeerInfo, Sharing
+from testbed.net.transfer import Inbox, Sender
 
 OVERHEAD = 43  # 19-byte frame header + 8-byte network header + 16-byte MAC
 

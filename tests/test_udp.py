@@ -6,7 +6,7 @@ import os
 import socket
 import time
 
-from testbed import udp
+from testbed.emu import udp
 
 
 def test_a_full_receive_buffer_drops_are_counted():

@@ -14,19 +14,20 @@ import sys
 from pathlib import Path
 
 import pytest
-
-from testbed import kernel, resources, topology, zygote
-from testbed.errors import KernelError
-from testbed.harness import Harness
-
 from emulator_helpers import netns_or_skip, write_topology
+
+from testbed.emu import kernel, zygote
+from testbed.errors import KernelError
+from testbed.model import topology
+from testbed.run import registry
+from testbed.run.harness import Harness
 
 pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(autouse=True)
 def _state(tmp_path, monkeypatch) -> None:
-    monkeypatch.setenv(resources.STATE_ENV, str(tmp_path / "state"))  # this test's own run index
+    monkeypatch.setenv(registry.STATE_ENV, str(tmp_path / "state"))  # this test's own run index
 
 
 def _maps(pid: int) -> str:
@@ -101,7 +102,7 @@ def test_entering_a_missing_namespace_is_a_one_line_kernel_error_without_pyroute
     with pytest.raises(KernelError) as err:
         kernel.enter_namespace(name)
     assert str(err.value).startswith(f"open namespace {name}: ") and "\n" not in str(err.value)
-    code = "import sys; from testbed import kernel\ntry: kernel.enter_namespace('x')\nexcept Exception: pass\nprint('pyroute2' in sys.modules)"
+    code = "import sys; from testbed.emu import kernel\ntry: kernel.enter_namespace('x')\nexcept Exception: pass\nprint('pyroute2' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "False"
 
@@ -110,7 +111,7 @@ def test_the_node_code_and_the_topology_model_import_neither_pydantic_nor_yaml()
     # What the base zygote preloads is in every one of a run's processes: the scenario model
     # is msgspec, not pydantic (4.9 MB per node at 100 radios); the harness alone reads YAML.
     probe = (
-        "import sys; import testbed.node.runtime, testbed.node.services, testbed.topology; "
+        "import sys; import testbed.emu.node.runtime, testbed.emu.node.services, testbed.model.topology; "
         "print(sorted({m.split('.')[0] for m in sys.modules} & {'pydantic', 'pydantic_core', 'yaml', '_yaml'}))"
     )
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60, check=True)

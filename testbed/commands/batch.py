@@ -15,8 +15,9 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from testbed import batch
 from testbed.commands import whole_number
+from testbed.report import summary
+from testbed.run import batch
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -65,7 +66,7 @@ def summary_table(rows: list[dict[str, Any]]) -> Table:
     for col in ("scenario", "strategy", "runs", "failed", "length", "plan", "staleness", "plan", "agree", "wall s"):
         names = col in ("scenario", "strategy")
         table.add_column(col, justify="left" if names else "right", no_wrap=names)
-    for s in batch.summarize(rows):
+    for s in summary.summarize(rows):
         table.add_row(
             s["scenario"], s["strategy"], str(s["runs"]), str(s["failed"]) if s["failed"] else "-",
             _stat(s["mission_length"]), _s(s["planned_mission_length"]),
@@ -75,7 +76,7 @@ def summary_table(rows: list[dict[str, Any]]) -> Table:
     return table
 
 
-def _stat(stat: batch.Stat | None, digits: int = 1) -> str:
+def _stat(stat: summary.Stat | None, digits: int = 1) -> str:
     if stat is None:
         return "[red]failed[/]"
     mean = f"{stat.mean:.{digits}f}".rstrip("0").rstrip(".") if digits else str(stat.mean)

@@ -1,7 +1,7 @@
 """``testbed clean [--dry-run]``: remove exactly what crashed runs of this program recorded.
 
 A run records every namespace, veth pair and process before creating it (see
-:mod:`testbed.resources`). This command finds the records whose harness process is dead,
+:mod:`testbed.run.registry`). This command finds the records whose harness process is dead,
 kills the recorded processes whose pid and start time still match, deletes the recorded
 veths and namespaces that still exist, and prints what it removed. Nothing is chosen by a
 name pattern. Exit status 0 (also when there is nothing to clean), 1 if something recorded
@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import argparse
 
-from testbed import resources
 from testbed.errors import RunError
+from testbed.run import registry
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -21,14 +21,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    dead = resources.leftovers()
+    dead = registry.leftovers()
     if not dead:
-        print("nothing to clean: no crashed runs recorded in", resources.state_dir())
+        print("nothing to clean: no crashed runs recorded in", registry.state_dir())
         return 0
     failed = 0
     for record in dead:
         try:
-            report = resources.clean(record, dry_run=args.dry_run)
+            report = registry.clean(record, dry_run=args.dry_run)
         except RunError as err:  # its harness came back to life between the two looks
             print(f"run {record.run_id}: skipped ({err})")
             continue

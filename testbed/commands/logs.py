@@ -2,7 +2,7 @@
 
 Merges the per-node logs of a run directory by (t, step, node) and prints one line per event,
 for people, or the events themselves as JSON lines (``--json``). ``--follow`` goes on printing
-what the nodes append until Ctrl-C. The reading is :mod:`testbed.runlogs`.
+what the nodes append until Ctrl-C. The reading is :mod:`testbed.report.logreader`.
 """
 
 from __future__ import annotations
@@ -11,9 +11,9 @@ import argparse
 import os
 import sys
 
-from testbed import runlogs
+from testbed.emu.eventlog import EVENTS
 from testbed.errors import InputError
-from testbed.eventlog import EVENTS
+from testbed.report import logreader
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -32,13 +32,13 @@ def _warn(message: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    events = runlogs.check_events(args.event)
-    logs = runlogs.open_run(args.run_dir, args.nodes, follow=args.follow, warn=_warn)
+    events = logreader.check_events(args.event)
+    logs = logreader.open_run(args.run_dir, args.nodes, follow=args.follow, warn=_warn)
     width = max([8, *(len(n) for n in logs.readers)])
 
-    def show(records: list[runlogs.Record]) -> None:
+    def show(records: list[logreader.Record]) -> None:
         lines = [
-            runlogs.format_json(r) if args.json else runlogs.format_event(r, width)
+            logreader.format_json(r) if args.json else logreader.format_event(r, width)
             for r in records
             if not events or r["event"] in events
         ]

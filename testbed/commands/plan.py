@@ -13,7 +13,7 @@ import sys
 
 from agent.errors import NoPlanError
 from agent.planner import STRATEGIES, MissionPlan, plan_mission
-from testbed import topology
+from testbed.model import topology
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import argparse
 
-from testbed import render
 from testbed.commands import whole_number
+from testbed.report import render
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -10,9 +10,9 @@ from rich.console import Console
 from rich.live import Live
 from rich.table import Table
 
-from testbed import mission, resources
-from testbed.clock import MissionOutcome, StepRecord
-from testbed.harness import Harness
+from testbed.run import mission, registry
+from testbed.run.harness import Harness
+from testbed.run.stepper import MissionOutcome, StepRecord
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -55,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> int:
     console = Console(stderr=False)
     err = Console(stderr=True, soft_wrap=True)  # a warning or status stays one line, whatever the width
-    left = resources.leftovers()
+    left = registry.leftovers()
     if left:
         err.print(f"[yellow]warning:[/] {len(left)} crashed run(s) left namespaces or processes; `testbed clean` removes them")
     live: Live | None = None

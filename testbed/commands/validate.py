@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from testbed import geometry, topology
 from testbed.errors import TopologyError
+from testbed.model import geometry, topology
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

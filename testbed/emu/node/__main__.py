@@ -1,0 +1,69 @@
+"""Entry point of a node process: read the config from the control channel, then serve."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import os
+import signal
+import sys
+from typing import Any
+
+from testbed.emu.control import AsyncControl, ControlClosed
+from testbed.emu.procutil import die_with_parent
+
+
+async def _main(fd: int, preloaded: tuple[str, Any] | None = None) -> int:
+    from testbed.emu.node.runtime import Node, NodeConfig
+
+    control = await AsyncControl.from_fd(fd)
+    try:
+        msg = await control.recv()
+    except ControlClosed:
+        return 1
+    if msg.get("op") != "config":
+        await control.send({"op": "error", "message": f"expected config, got {msg.get('op')!r}"})
+        return 1
+    try:
+        config = NodeConfig.from_message(msg)
+        # The zygote's parsed copy of the run's topology, if it is this run's file.
+        same = preloaded is not None and preloaded[0] == os.path.abspath(config.run_dir / "topology.yaml")
+        node = Node(config, control, topo=preloaded[1] if same else None)
+    except Exception as err:  # tell the harness why, in one line, rather than vanish
+        await control.send({"op": "error", "message": f"{type(err).__name__}: {err}"})
+        raise
+    loop = asyncio.get_running_loop()
+    loop.add_signal_handler(signal.SIGTERM, lambda: [t.cancel() for t in asyncio.all_tasks(loop)])
+    try:
+        await node.serve()
+    except asyncio.CancelledError:
+        pass
+    return 0
+
+
+def run_node(fd: int, preloaded: tuple[str, Any] | None = None) -> int:
+    """Serve as a node on the control socket ``fd`` (also called by the zygote after fork,
+    with the run's topology it already parsed: ``(absolute path, Topology)``)."""
+    logging.basicConfig(level=logging.WARNING, stream=sys.stderr, format="%(name)s: %(message)s")
+    profile_dir = os.environ.get("TESTBED_PROFILE_DIR")  # developers: cProfile every node
+    if not profile_dir:
+        return asyncio.run(_main(fd, preloaded))
+    import cProfile
+
+    with cProfile.Profile() as prof:
+        status = asyncio.run(_main(fd, preloaded))
+    prof.dump_stats(os.path.join(profile_dir, f"node-{os.getpid()}.prof"))
+    return status
+
+
+def main() -> int:
+    die_with_parent()
+    parser = argparse.ArgumentParser(prog="testbed.emu.node")
+    parser.add_argument("--control-fd", type=int, required=True)
+    args = parser.parse_args()
+    return run_node(args.control_fd)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,157 @@
+"""Mission plan distribution and home's published status, over the emulated network.
+
+Home runs the mission planner when the harness asks (``plan`` control op), then sends the
+plan (zlib-compressed JSON, in fragments that fit a frame) to every other node until each
+acknowledges it; relays need it too, for the mission-aware middleware. Home also publishes,
+twice per emulated second, the list of pictures it has received to every UAV it reaches:
+that is how an agent learns what home has ("home_received" in its observations).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import struct
+import zlib
+from typing import TYPE_CHECKING, Any, Callable
+
+from testbed.net.packets import Packet, Proto, TrafficClass
+
+if TYPE_CHECKING:
+    from testbed.emu.node.runtime import Node
+
+logger = logging.getLogger(__name__)
+
+FRAGMENT = struct.Struct("!IHH")  # plan id, index, count
+FRAGMENT_BYTES = 1100
+RESEND_INTERVAL_S = 0.5  # emulated
+STATUS_INTERVAL_S = 0.5
+
+
+def fragments(plan_id: int, data: bytes) -> list[bytes]:
+    pieces = [data[i : i + FRAGMENT_BYTES] for i in range(0, len(data), FRAGMENT_BYTES)] or [b""]
+    return [FRAGMENT.pack(plan_id, i, len(pieces)) + p for i, p in enumerate(pieces)]
+
+
+class PlanAssembler:
+    """Collects plan fragments; ``add`` returns the plan once every fragment arrived."""
+
+    def __init__(self) -> None:
+        self.plan_id: int | None = None
+        self.parts: dict[int, bytes] = {}
+        self.done: set[int] = set()
+
+    def add(self, body: bytes) -> tuple[int, dict[str, Any] | None]:
+        if len(body) < FRAGMENT.size:
+            raise ValueError("short plan fragment")
+        plan_id, index, count = FRAGMENT.unpack_from(body)
+        if plan_id in self.done:
+            return plan_id, None
+        if plan_id != self.plan_id:
+            self.plan_id, self.parts = plan_id, {}
+        if count == 0 or index >= count:
+            raise ValueError("bad fragment index")
+        self.parts[index] = body[FRAGMENT.size :]
+        if len(self.parts) < count:
+            return plan_id, None
+        data = b"".join(self.parts[i] for i in range(count))
+        self.done.add(plan_id)
+        self.parts = {}
+        try:
+            return plan_id, json.loads(zlib.decompress(data))
+        except (zlib.error, json.JSONDecodeError, UnicodeDecodeError) as err:
+            raise ValueError(f"corrupt plan: {err}") from None
+
+
+class PlanService:
+    """On home: plan, distribute and publish status. Elsewhere: receive the plan."""
+
+    def __init__(self, node: "Node", on_plan: Callable[[dict[str, Any]], None] | None = None) -> None:
+        self.node = node
+        self.on_plan_callbacks: list[Callable[[dict[str, Any]], None]] = [on_plan] if on_plan else []
+        self.is_home = node.role == "home"
+        self.plan: dict[str, Any] | None = None
+        self.plan_id = 0
+        self._fragments: list[bytes] = []
+        self.acked: set[str] = set()
+        self.assembler = PlanAssembler()
+        self.home_received: frozenset[str] = frozenset()
+        self.home_status_step = -1
+        self.received_names: Callable[[], list[str]] = lambda: []
+        node.on(Proto.PLAN, self._on_plan_fragment)
+        node.on(Proto.PLAN_ACK, self._on_ack)
+        node.on(Proto.HOME_STATUS, self._on_status)
+
+    # -- home ------------------------------------------------------------------------
+    async def make_plan(self, msg: dict[str, Any]) -> dict[str, Any]:
+        from agent.errors import NoPlanError
+        from agent.planner import plan_mission
+
+        strategy = msg.get("strategy", self.node.config.strategy)
+        try:
+            plan = await asyncio.to_thread(plan_mission, self.node.topo, strategy, None, True)
+        except NoPlanError as err:
+            return {"op": "error", "message": f"no mission plan: {err}"}
+        self.set_plan(plan.to_json())
+        return {"op": "planned", "plan": self.plan}
+
+    def set_plan(self, plan: dict[str, Any]) -> None:
+        self.plan = plan
+        self.plan_id += 1
+        self._fragments = fragments(self.plan_id, zlib.compress(json.dumps(plan, separators=(",", ":")).encode()))
+        self.acked = set()
+        for cb in self.on_plan_callbacks:
+            cb(plan)
+
+    async def loop(self) -> None:
+        if not self.is_home:
+            return
+        clock = self.node.clock
+        while True:
+            if self.node.up:
+                reachable = self.node.reachable()
+                if self._fragments:
+                    for dst in sorted(reachable - self.acked):
+                        for frag in self._fragments:
+                            self.node.send(dst, Proto.PLAN, frag, TrafficClass.MISSION)
+                status = json.dumps(sorted(self.received_names())).encode()
+                for dst in sorted(reachable & set(self.node.topo.uav_names)):
+                    self.node.send(dst, Proto.HOME_STATUS, struct.pack("!H", self.node.step) + status, TrafficClass.MISSION)
+            await clock.sleep(RESEND_INTERVAL_S)
+
+    def _on_ack(self, origin: str, packet: Packet) -> None:
+        if len(packet.body) >= 4 and struct.unpack_from("!I", packet.body)[0] == self.plan_id:
+            self.acked.add(origin)
+
+    # -- everyone else ---------------------------------------------------------------------
+    def _on_plan_fragment(self, origin: str, packet: Packet) -> None:
+        if origin != self.node.topo.home.name:
+            return  # only home plans for the team
+        try:
+            plan_id, plan = self.assembler.add(packet.body)
+        except ValueError as err:
+            self.node.counters["bad_plan_fragment"] += 1
+            logger.debug("plan fragment rejected: %s", err)
+            return
+        self.node.send(origin, Proto.PLAN_ACK, struct.pack("!I", plan_id), TrafficClass.MISSION)
+        if plan is not None:
+            self.plan = plan
+            self.node.emit("plan_received", steps=plan.get("mission_length"))
+            for cb in self.on_plan_callbacks:
+                cb(plan)
+
+    def _on_status(self, origin: str, packet: Packet) -> None:
+        if origin != self.node.topo.home.name or len(packet.body) < 2:
+            return
+        try:
+            names = json.loads(packet.body[2:])
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            self.node.counters["bad_home_status"] += 1
+            return
+        if isinstance(names, list) and all(isinstance(n, str) for n in names):
+            self.home_received = frozenset(names)
+            self.home_status_step = struct.unpack_from("!H", packet.body)[0]
+
+    def report(self) -> dict[str, Any]:
+        return {"plan_acked": sorted(self.acked)} if self.is_home else {"has_plan": self.plan is not None}

@@ -1,0 +1,397 @@
+"""Headless experiments: many missions, one run directory each, one table of results.
+
+    plan_runs(topologies, strategies, repeat, out)  validate everything, name every run
+    run_batch(topologies, ..., runner=None)         execute them, in worker processes
+    summarize(rows)                                  per scenario x strategy: means, min, max
+
+A batch directory holds ``<scenario>-<strategy>-r<k>/`` (one run directory per run, as
+``testbed up`` writes it), ``results.csv`` and ``results.json`` (``{"runs": [row, ...]}``,
+columns :data:`COLUMNS`). Repeats run with the topology's own seed: in lockstep mode they
+must agree, so repeats measure reproducibility, not variance of the scenario.
+
+The runner is ``mission.run`` by default; tests pass any picklable callable with the same
+signature ``runner(topology_file, strategy, isolation, out) -> results dict`` (or set
+:data:`DEFAULT_RUNNER`). A run that raises :class:`~testbed.errors.RunError` is a failed row,
+and the batch goes on. Interrupting the batch (Ctrl-C, SIGTERM) cancels the runs not yet
+started, asks every worker to tear its run down (SIGTERM, which a worker turns into
+``KeyboardInterrupt`` so that the run's context managers clean up) and kills stragglers.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import logging
+import multiprocessing
+import os
+import signal
+import time
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+from testbed import files
+from testbed.errors import InputError, RunError, TestbedError
+from testbed.model import topology
+
+logger = logging.getLogger(__name__)
+
+# kept in sync with testbed.run.mission (importing it here would load the whole emulator)
+STRATEGIES = ("aware", "unaware", "optimistic")
+ISOLATIONS = ("auto", "netns", "process")
+
+COLUMNS = (
+    "scenario",
+    "strategy",
+    "seed",
+    "repeat",
+    "failed",
+    "mission_length",
+    "total_staleness",
+    "planned_mission_length",
+    "planned_total_staleness",
+    "run_dir",
+    "wall_seconds",
+    "error",
+)
+
+TEARDOWN_GRACE_S = 4.0  # after SIGTERM, how long a worker may take to tear its run down
+
+Runner = Callable[[str, str, str, str], dict]
+
+
+def mission_runner(topology_file: str, strategy: str, isolation: str, out: str) -> dict:
+    """The real runner: one mission in the emulator (imported lazily, in the worker)."""
+    from testbed.run import mission
+
+    return mission.run(topology_file, strategy, isolation, out)
+
+
+DEFAULT_RUNNER: Runner = mission_runner
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One planned run of a batch."""
+
+    topology_file: str
+    scenario: str
+    strategy: str
+    repeat: int
+    seed: int
+    run_dir: str
+    isolation: str = "auto"
+
+
+@dataclass
+class BatchResult:
+    out: Path
+    rows: list[dict[str, Any]]
+    interrupted: bool = False
+
+    @property
+    def failed(self) -> int:
+        return sum(1 for r in self.rows if r["failed"])
+
+
+# -- planning --------------------------------------------------------------------------
+def parse_strategies(text: str | Sequence[str]) -> list[str]:
+    """``"aware,unaware"`` -> ["aware", "unaware"]; InputError on an unknown or repeated name."""
+    names = [s.strip() for s in text.split(",")] if isinstance(text, str) else [s.strip() for s in text]
+    if not names or any(not n for n in names):
+        raise InputError(f"--strategies {_joined(text)!r}: expected a comma-separated list of {', '.join(STRATEGIES)}")
+    for n in names:
+        if n not in STRATEGIES:
+            raise InputError(f"--strategies: unknown strategy {n!r}, expected one of {', '.join(STRATEGIES)}")
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise InputError(f"--strategies: {dup[0]!r} given twice")
+    return names
+
+
+def _joined(text: str | Sequence[str]) -> str:
+    return text if isinstance(text, str) else ",".join(text)
+
+
+def plan_runs(
+    topologies: Sequence[str | Path],
+    strategies: str | Sequence[str],
+    repeat: int,
+    out: str | Path,
+    isolation: str = "auto",
+) -> list[RunSpec]:
+    """Validate every input and name every run, before anything runs or is written."""
+    if not topologies:
+        raise InputError("no topology given")
+    names = parse_strategies(strategies)
+    if isolation not in ISOLATIONS:
+        raise InputError(f"--isolation {isolation!r}: expected one of {', '.join(ISOLATIONS)}")
+    if isinstance(repeat, bool) or not isinstance(repeat, int) or repeat < 1:
+        raise InputError(f"--repeat {repeat!r}: expected a whole number >= 1")
+    out = Path(out)
+    loaded: list[tuple[str, topology.Topology]] = []
+    seen: dict[str, str] = {}
+    for file in topologies:
+        topo = topology.load(file)  # TopologyError names the file, the key and the value
+        if topo.name in seen:
+            raise InputError(f"{file}: scenario {topo.name!r} is also the scenario of {seen[topo.name]} (run directories would clash)")
+        seen[topo.name] = str(file)
+        loaded.append((str(file), topo))
+    runs = []
+    for file, topo in loaded:
+        for strategy in names:
+            for k in range(1, repeat + 1):
+                runs.append(
+                    RunSpec(
+                        topology_file=str(Path(file).resolve()),
+                        scenario=topo.name,
+                        strategy=strategy,
+                        repeat=k,
+                        seed=topo.seed,
+                        run_dir=str(out / f"{topo.name}-{strategy}-r{k}"),
+                        isolation=isolation,
+                    )
+                )
+    return runs
+
+
+def check_out(out: str | Path) -> Path:
+    """Refuse an existing non-empty directory (a batch never overwrites one)."""
+    out = Path(out)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise InputError(f"--out {out}: exists and is not an empty directory (a batch never overwrites results)")
+    return out
+
+
+# -- one run, in a worker ------------------------------------------------------------------
+def _worker_init() -> None:
+    """Workers leave Ctrl-C to the parent, and turn SIGTERM into KeyboardInterrupt so that
+    the run's context managers tear everything down."""
+    global _worker_pid
+    _worker_pid = os.getpid()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _raise_interrupt)
+
+
+_stopping = False  # set in a worker once it was asked to stop: it starts no further run
+_worker_pid: int | None = None
+
+
+def _raise_interrupt(signum: int, frame: Any) -> None:
+    global _stopping
+    if os.getpid() != _worker_pid:
+        # A process forked from the worker without exec (pyroute2 does so to enter a
+        # namespace) inherits this handler: there SIGTERM must keep its default meaning.
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        os.kill(os.getpid(), signal.SIGTERM)
+        return
+    if not _stopping:
+        _stopping = True
+        raise KeyboardInterrupt
+
+
+def execute(spec: RunSpec, runner: Runner) -> dict[str, Any]:
+    """Run one mission and turn its outcome into a row; never raises for a failed run."""
+    if _stopping:  # a run queued to this worker before the batch was interrupted
+        return _interrupted_row(spec)
+    started = time.monotonic()
+    error: str | None = None
+    results: dict[str, Any] | None = None
+    try:
+        results = runner(spec.topology_file, spec.strategy, spec.isolation, spec.run_dir)
+    except RunError as err:
+        error = str(err)
+    except KeyboardInterrupt:  # this worker was told to stop (SIGTERM): the run has torn down
+        error = "interrupted during the run"
+    except TestbedError as err:  # bad input found only once running: still one failed row
+        error = f"{err.__class__.__name__}: {err}"
+    except Exception as err:  # a bug in one run must not lose the whole batch
+        logger.exception("run %s crashed", spec.run_dir)
+        error = f"internal error: {err.__class__.__name__}: {err}"
+    if results is None:
+        results = _partial_results(spec.run_dir)
+    return make_row(spec, results, error, time.monotonic() - started)
+
+
+def _partial_results(run_dir: str) -> dict[str, Any]:
+    """What a run that raised left in its results.json (mission.run writes it in finally)."""
+    try:
+        data = files.read_json(Path(run_dir) / "results.json", "results")
+    except InputError:
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def make_row(spec: RunSpec, results: dict[str, Any], error: str | None, wall: float) -> dict[str, Any]:
+    failed = bool(results.get("failed", True)) or error is not None
+    return {
+        "scenario": spec.scenario,
+        "strategy": spec.strategy,
+        "seed": results.get("seed", spec.seed),
+        "repeat": spec.repeat,
+        "failed": failed,
+        "mission_length": None if failed else results.get("mission_length"),
+        "total_staleness": None if failed else results.get("total_staleness"),
+        "planned_mission_length": results.get("planned_mission_length"),
+        "planned_total_staleness": results.get("planned_total_staleness"),
+        "run_dir": spec.run_dir,
+        "wall_seconds": round(float(results.get("wall_seconds") or wall), 3),
+        "error": error or results.get("error"),
+    }
+
+
+def _interrupted_row(spec: RunSpec) -> dict[str, Any]:
+    row = make_row(spec, {}, "interrupted before it finished", 0.0)
+    row["wall_seconds"] = None
+    return row
+
+
+# -- the batch -------------------------------------------------------------------------------
+def run_batch(
+    topologies: Sequence[str | Path],
+    strategies: str | Sequence[str] = ("aware", "unaware"),
+    repeat: int = 1,
+    workers: int = 1,
+    out: str | Path = "batch",
+    isolation: str = "auto",
+    runner: Runner | None = None,
+    on_result: Callable[[dict[str, Any], int, int], None] | None = None,
+    plots: bool = True,
+) -> BatchResult:
+    """Plan, run and record a batch; return its rows (in plan order).
+
+    ``workers >= 1`` runs each mission in a worker process (``spawn``, so that nothing of
+    the parent's threads or sockets leaks into a run); ``workers=0`` runs them one after the
+    other in this process (tests, debugging). ``on_result(row, done, total)`` is called in
+    this process as each run finishes. KeyboardInterrupt propagates after the workers are
+    stopped and the finished runs recorded.
+    """
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 0:
+        raise InputError(f"--workers {workers!r}: expected a whole number >= 1")
+    specs = plan_runs(topologies, strategies, repeat, out, isolation)
+    out = check_out(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise InputError(f"--out {out}: cannot create it ({err.strerror})") from None
+    runner = runner if runner is not None else DEFAULT_RUNNER
+    rows: dict[int, dict[str, Any]] = {}
+
+    def done(i: int, row: dict[str, Any]) -> None:
+        rows[i] = row
+        if on_result is not None:
+            on_result(row, len(rows), len(specs))
+
+    try:
+        if workers == 0:
+            for i, spec in enumerate(specs):
+                done(i, execute(spec, runner))
+        else:
+            _run_pool(specs, runner, workers, done)
+    except KeyboardInterrupt:
+        result = BatchResult(out, [rows.get(i) or _interrupted_row(s) for i, s in enumerate(specs)], interrupted=True)
+        write_results(result)
+        raise
+    result = BatchResult(out, [rows[i] for i in range(len(specs))])
+    write_results(result)
+    if plots:
+        from testbed.report import plots as plotting
+
+        plotting.performance(result.rows, out / "performance.png")
+        for metric in plotting.METRICS:
+            plotting.performance(result.rows, out / f"{metric}.png", metrics=(metric,))
+    return result
+
+
+def _run_pool(specs: list[RunSpec], runner: Runner, workers: int, done: Callable[[int, dict], None]) -> None:
+    ctx = multiprocessing.get_context("spawn")
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(specs)), mp_context=ctx, initializer=_worker_init)
+    previous = signal.getsignal(signal.SIGTERM)
+    if _main_thread():
+        signal.signal(signal.SIGTERM, _parent_sigterm)
+    try:
+        futures: dict[Future, int] = {pool.submit(execute, spec, runner): i for i, spec in enumerate(specs)}
+        pending = set(futures)
+        while pending:
+            finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                i = futures[fut]
+                try:
+                    row = fut.result()
+                except Exception as err:  # the worker process itself died (BrokenProcessPool, ...)
+                    row = make_row(specs[i], {}, f"worker died: {err.__class__.__name__}: {err}", 0.0)
+                done(i, row)
+        pool.shutdown(wait=True)
+    except BaseException:
+        _stop_pool(pool)
+        raise
+    finally:
+        if _main_thread():
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _parent_sigterm(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt  # unwinds run_batch: the workers are stopped, finished runs recorded
+
+
+def _stop_pool(pool: ProcessPoolExecutor) -> None:
+    """Cancel what has not started, SIGTERM the workers (they tear their runs down), then
+    SIGKILL whatever is still there after the grace period."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        _signal(p.pid, signal.SIGTERM)
+    deadline = time.monotonic() + TEARDOWN_GRACE_S
+    for p in procs:
+        p.join(max(0.0, deadline - time.monotonic()))
+    for p in procs:
+        if p.is_alive():
+            _signal(p.pid, signal.SIGKILL)
+            p.join(1.0)
+
+
+def _signal(pid: int | None, sig: int) -> None:
+    if pid is None:
+        return
+    try:
+        os.kill(pid, sig)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
+def _main_thread() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
+
+
+# -- results -----------------------------------------------------------------------------------
+def write_results(result: BatchResult) -> None:
+    """results.json and results.csv, each written atomically."""
+    data: dict[str, Any] = {"runs": result.rows}
+    if result.interrupted:
+        data["interrupted"] = True
+    files.write_json(result.out / "results.json", data)
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n", extrasaction="ignore")
+    writer.writeheader()
+    for row in result.rows:
+        writer.writerow({k: _csv(row.get(k)) for k in COLUMNS})
+    files.write_bytes(result.out / "results.csv", buf.getvalue().encode())
+
+
+def _csv(value: Any) -> Any:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return value
+
+
+def read_results(path: str | Path) -> list[dict[str, Any]]:
+    """The rows of a batch's results.json."""
+    data = files.read_json(path, "batch results")
+    if not isinstance(data, dict) or not isinstance(data.get("runs"), list):
+        raise InputError(f"{path}: not batch results (expected an object with a 'runs' list)")
+    return data["runs"]

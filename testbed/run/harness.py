@@ -1,0 +1,327 @@
+"""A run: everything one mission needs, created in ``__enter__`` and torn down in ``__exit__``.
+
+The harness creates the run directory, the network (namespaces and veth pairs, or nothing in
+process isolation), the broker and one node process per radio, each with its own control
+channel. It records every resource in the run's registry *before* creating it, so that
+``testbed clean`` can remove exactly what a killed harness left. The step clock
+(:mod:`testbed.run.stepper`) then drives the mission through this object.
+"""
+
+from __future__ import annotations
+
+import logging
+import pickle
+import secrets
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from contextlib import ExitStack
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from testbed.emu import kernel
+from testbed.emu.control import ControlClosed, SyncControl
+from testbed.emu.zygote import ForkedProcess, Zygote
+from testbed.errors import InputError, RunError
+from testbed.model.topology import Topology
+from testbed.run import registry, rundir
+
+logger = logging.getLogger(__name__)
+
+BROKER_PORT, NODE_PORT = 4700, 4701
+START_TIMEOUT_S = 30.0
+STOP_TIMEOUT_S = 2.0
+
+
+@dataclass
+class Child:
+    """A broker or node process and its control channel."""
+
+    name: str
+    proc: ForkedProcess
+    control: SyncControl
+    stderr_path: Path
+
+
+@dataclass
+class Harness:
+    topo: Topology
+    topology_file: Path
+    out: Path
+    strategy: str = "aware"
+    isolation: str = "auto"  # auto | netns | process
+    agents: bool = True
+    isolation_used: str = field(init=False, default="")
+    isolation_reason: str = field(init=False, default="")
+    run_id: str = field(init=False, default_factory=lambda: secrets.token_hex(3))
+    broker: Child | None = field(init=False, default=None)
+    nodes: dict[str, Child] = field(init=False, default_factory=dict)
+    keys: dict[str, bytes] = field(init=False, default_factory=dict)
+    ids: dict[str, int] = field(init=False, default_factory=dict)
+    _stack: ExitStack = field(init=False, default_factory=ExitStack)
+    network: Any = field(init=False, default=None)
+    registry: Any = field(init=False, default=None)
+    zygote: Any = field(init=False, default=None)
+    reasoning_zygote: Any = field(init=False, default=None)
+
+    # -- set-up --------------------------------------------------------------------------
+    def __enter__(self) -> "Harness":
+        try:
+            self._choose_isolation()
+            rundir.create(self.out)
+            shutil.copyfile(self.topology_file, self.out / "topology.yaml")
+            self.registry = registry.Registry(self.out, self.run_id)
+            self._stack.callback(self.registry.close)
+            self.ids = {name: i for i, name in enumerate(self.topo.radios)}
+            self.keys = {name: secrets.token_bytes(32) for name in self.topo.radios}
+            if self.isolation_used == "netns":
+                self.network = self._stack.enter_context(
+                    kernel.RunNetwork(self.run_id, list(self.topo.radios), self.registry)
+                )
+            self._start_zygote()
+            self._start_reasoning_zygote()
+            self._stack.callback(self._stop_children)
+            self._start_broker()
+            self._start_nodes()
+        except BaseException:
+            self._stack.close()
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stack.close()
+
+    def _choose_isolation(self) -> None:
+        ok, reason = kernel.netns_available()
+        if self.isolation == "netns" and not ok:
+            raise InputError(f"--isolation netns: network namespaces are not available here ({reason})")
+        if self.isolation == "auto":
+            self.isolation_used = "netns" if ok else "process"
+            self.isolation_reason = "namespaces available" if ok else reason
+        else:
+            self.isolation_used = self.isolation
+            self.isolation_reason = "requested"
+
+    def _start_zygote(self) -> None:
+        """The process that preloads the node code once and forks every child of the run."""
+        parent_sock, child_sock = socket.socketpair()
+        argv = [sys.executable, "-m", "testbed.emu.zygote", "--control-fd", str(child_sock.fileno()),
+                "--topology", str(self.out / "topology.yaml")]
+        with open(self.out / "nodes" / "zygote.stderr", "wb") as err:
+            try:
+                proc = subprocess.Popen(argv, pass_fds=(child_sock.fileno(),), stdin=subprocess.PIPE,
+                                        stdout=subprocess.DEVNULL, stderr=err)
+            finally:
+                child_sock.close()
+        # The model this harness validated, so that the zygote (and every node) needs no YAML
+        # parser: 0.7 MB less in each process.
+        try:
+            assert proc.stdin is not None
+            proc.stdin.write(pickle.dumps(self.topo))
+            proc.stdin.close()
+        except BrokenPipeError:  # it died at once: the first spawn reports it
+            pass
+        self.registry.add_pid(proc.pid, "zygote")
+        self.zygote = Zygote(proc, parent_sock)
+        self._stop_at_exit(self.zygote)
+
+    def _start_reasoning_zygote(self) -> None:
+        """The second-level zygote, forked from the first, that adds the agents' reasoning
+        (clingo) and Pillow and forks home and the UAVs: relays never hold those pages. It
+        imports while the broker and the relays start; it exits when its channel closes."""
+        parent_sock, child_sock = socket.socketpair()
+        label = "zygote-reasoning"
+        try:
+            proc = self.zygote.spawn(label, "zygote", None, child_sock, str(self.out / "nodes" / f"{label}.stderr"))
+        except OSError as err:
+            raise RunError(f"cannot start {label}: {err}") from None
+        finally:
+            child_sock.close()
+        self.registry.add_pid(proc.pid, label)
+        self.reasoning_zygote = Zygote(proc, parent_sock)
+        self._stop_at_exit(self.reasoning_zygote)
+
+    def _stop_at_exit(self, zygote: Zygote) -> None:
+        """At teardown: close the zygote's channel (it exits then), kill it if it lingers."""
+
+        def stop() -> None:
+            zygote.close()
+            try:
+                zygote.proc.wait(STOP_TIMEOUT_S)
+            except subprocess.TimeoutExpired:
+                zygote.proc.kill()
+                zygote.proc.wait()
+            self.registry.remove_pid(zygote.proc.pid)
+
+        self._stack.callback(stop)
+
+    def _reasons(self, name: str) -> bool:
+        """Home plans, UAVs reason and take pictures: forked from the reasoning zygote."""
+        return name == self.topo.home.name or name in self.topo.uav_names
+
+    def _spawn(self, name: str, module: str, namespace: str | None) -> Child:
+        parent_sock, child_sock = socket.socketpair()
+        stderr_path = self.out / "nodes" / f"{name}.stderr"
+        zygote = self.reasoning_zygote if module == "node" and self._reasons(name) else self.zygote
+        try:
+            proc = zygote.spawn(name, module, namespace, child_sock, str(stderr_path))
+        except OSError as err:
+            raise RunError(f"cannot start {name}: {err}") from None
+        finally:
+            child_sock.close()
+        self.registry.add_pid(proc.pid, name)
+        return Child(name, proc, SyncControl(parent_sock, name), stderr_path)
+
+    def _start_broker(self) -> None:
+        netns = self.isolation_used == "netns"
+        self.broker = self._spawn("broker", "broker", self.network.air_namespace if netns else None)
+        radio = self.topo.radio
+        config = {
+            "op": "config",
+            "bind": ["0.0.0.0", BROKER_PORT] if netns else ["127.0.0.1", 0],
+            "radios": {
+                name: {
+                    "id": self.ids[name],
+                    "key": self.keys[name].hex(),
+                    "addr": [self.network.node_addr(name), NODE_PORT] if netns else None,
+                }
+                for name in self.topo.radios
+            },
+            "range": radio.range,
+            "bandwidth_kbps": radio.bandwidth_kbps,
+            "delay_ms": radio.delay_ms,
+            "loss": radio.loss,
+            "loss_edge": radio.loss_edge,
+            "queue_kb": radio.queue_kb,
+            "seed": self.topo.seed,
+            "time_scale": self.topo.clock.time_scale,
+            "log": str(self.out / "nodes" / "broker.jsonl"),
+        }
+        reply = self._request(self.broker, config, START_TIMEOUT_S)
+        self.broker_addr = tuple(reply["addr"])
+
+    def _start_nodes(self) -> None:
+        netns = self.isolation_used == "netns"
+        spawned = {}
+        # relays first: the reasoning zygote is still importing while they fork
+        for name in sorted(self.topo.radios, key=self._reasons):
+            ns = self.network.namespace(name) if netns else None
+            spawned[name] = self._spawn(name, "node", ns)
+        self.nodes = children = {name: spawned[name] for name in self.topo.radios}
+        for name, child in children.items():
+            broker = [self.network.air_addr(name), BROKER_PORT] if netns else list(self.broker_addr)
+            child.control.send(
+                {
+                    "op": "config",
+                    "name": name,
+                    "ids": self.ids,
+                    "key": self.keys[name].hex(),
+                    "broker": broker,
+                    "bind": [self.network.node_addr(name), NODE_PORT] if netns else ["127.0.0.1", 0],
+                    "run_dir": str(self.out.resolve()),
+                    "isolation": self.isolation_used,
+                    "strategy": self.strategy,
+                    "agents": self.agents,
+                }
+            )
+        addrs = {name: self._recv(child, START_TIMEOUT_S)["addr"] for name, child in children.items()}
+        if not netns:
+            self._request(self.broker, {"op": "register", "radios": addrs}, START_TIMEOUT_S)
+
+    # -- talking to children ----------------------------------------------------------------
+    def _recv(self, child: Child, timeout: float) -> dict[str, Any]:
+        try:
+            reply = child.control.recv(timeout)
+            while reply.get("op") == "action":  # a late answer of a realtime agent: too late now
+                reply = child.control.recv(timeout)
+        except (ControlClosed, TimeoutError) as err:
+            raise RunError(f"{child.name}: {err}{self._stderr_tail(child)}") from None
+        if reply.get("op") == "error":
+            raise RunError(f"{child.name}: {reply.get('message')}")
+        return reply
+
+    def _request(self, child: Child, message: dict[str, Any], timeout: float) -> dict[str, Any]:
+        try:
+            child.control.send(message)
+        except ControlClosed as err:
+            raise RunError(f"{child.name}: {err}{self._stderr_tail(child)}") from None
+        return self._recv(child, timeout)
+
+    def send(self, name: str, message: dict[str, Any]) -> None:
+        child = self.broker if name == "broker" else self.nodes[name]
+        assert child is not None
+        try:
+            child.control.send(message)
+        except ControlClosed as err:
+            raise RunError(f"{name}: {err}{self._stderr_tail(child)}") from None
+
+    def request(self, name: str, message: dict[str, Any], timeout: float = 60.0) -> dict[str, Any]:
+        child = self.broker if name == "broker" else self.nodes[name]
+        assert child is not None
+        return self._request(child, message, timeout)
+
+    def expect(self, name: str, op: str, timeout: float) -> dict[str, Any]:
+        """The next answer of ``name``, which must be ``op``."""
+        child = self.broker if name == "broker" else self.nodes[name]
+        assert child is not None
+        reply = self._recv(child, timeout)
+        if reply.get("op") != op:
+            raise RunError(f"{name}: expected {op}, got {reply.get('op')!r}")
+        return reply
+
+    def request_reply(self, name: str, timeout: float) -> dict[str, Any]:
+        """The next answer of an agent; TimeoutError when it has not answered in time."""
+        child = self.nodes[name]
+        try:
+            return child.control.recv(timeout)
+        except ControlClosed as err:
+            raise RunError(f"{name}: {err}{self._stderr_tail(child)}") from None
+
+    def alive(self, name: str) -> bool:
+        child = self.broker if name == "broker" else self.nodes.get(name)
+        return child is not None and child.proc.poll() is None
+
+    @staticmethod
+    def _stderr_tail(child: Child) -> str:
+        try:
+            lines = child.stderr_path.read_text(errors="replace").strip().splitlines()
+        except OSError:
+            return ""
+        return f" (last stderr line: {lines[-1].strip()})" if lines else ""
+
+    # -- teardown ------------------------------------------------------------------------
+    def _stop_children(self) -> None:
+        """Ask every child to stop, then terminate and kill what is left: within a few seconds."""
+        children = [c for c in [*self.nodes.values(), self.broker] if c is not None]
+        for child in children:
+            if child.proc.poll() is None:
+                try:
+                    child.control.send({"op": "stop"})
+                except ControlClosed:
+                    pass
+        deadline = time.monotonic() + STOP_TIMEOUT_S
+        for sig in (signal.SIGTERM, signal.SIGKILL):
+            for child in children:
+                remaining = deadline - time.monotonic()
+                if child.proc.poll() is None and remaining > 0:
+                    try:
+                        child.proc.wait(remaining)
+                    except subprocess.TimeoutExpired:
+                        pass
+            for child in children:
+                if child.proc.poll() is None:
+                    child.proc.send_signal(sig)
+            deadline = time.monotonic() + 1.0
+        for child in children:
+            try:
+                child.proc.wait(1.0)
+            except subprocess.TimeoutExpired:
+                logger.warning("%s (pid %d) did not exit", child.name, child.proc.pid)
+                continue
+            child.control.close()
+            self.registry.remove_pid(child.proc.pid)
+        self.nodes, self.broker = {}, None
