@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING
 import clingo
 
 from agent import facts as F
+from agent.budget import Budget
 from agent.history import History
 from agent.solver import Outcome, Solver
 from agent.world import Pos
@@ -156,7 +157,7 @@ def explain(
     # candidates, which unsatisfiable cores find from below faster than branch-and-bound
     # improves from above (Exp-4, u1 at step 14: 101 ms -> 14 ms of solving).
     solver = Solver(DIAGNOSIS, program, deterministic=deterministic, args=DIAGNOSIS_OPTIONS)
-    out = solver.solve(time_limit_s, statistics=False)
+    out = solver.solve(budget=Budget.of(time_limit_s, deterministic), statistics=False)
     if not out.has_model:
         return None
     exo, moves, off = [], [], set()

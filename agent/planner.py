@@ -31,6 +31,7 @@ from typing import Any
 import clingo
 
 from agent import facts
+from agent.budget import Budget
 from agent.errors import NoPlanError
 from agent.solver import Outcome, Solver
 from testbed.model import geometry
@@ -76,6 +77,8 @@ class MissionPlan:
         return [b if b != a else None for a, b in zip(path, path[1:])]
 
     def to_json(self) -> dict[str, Any]:
+        """The plan itself: what travels to the UAVs (no wall-clock figures, which differ from
+        one machine to the next; see :meth:`timings`)."""
         return {
             "scenario": self.scenario,
             "strategy": self.strategy,
@@ -87,9 +90,11 @@ class MissionPlan:
                 for t, p in self.targets.items()
             },
             "paths": {u: [list(p) for p in path] for u, path in self.paths.items()},
-            "ground_seconds": round(self.ground_seconds, 4),
-            "solve_seconds": round(self.solve_seconds, 4),
         }
+
+    def timings(self) -> dict[str, float]:
+        """How long planning took (wall clock): for plan.json and reports."""
+        return {"ground_seconds": round(self.ground_seconds, 4), "solve_seconds": round(self.solve_seconds, 4)}
 
     @classmethod
     def from_json(cls, data: Mapping[str, Any]) -> MissionPlan:
@@ -102,8 +107,8 @@ class MissionPlan:
             targets={t: TargetPrediction(int(p["taken_step"]), int(p["received_step"]), p["taken_by"])
                      for t, p in data["targets"].items()},
             paths={u: [(int(x), int(y)) for x, y in path] for u, path in data["paths"].items()},
-            ground_seconds=float(data["ground_seconds"]),
-            solve_seconds=float(data["solve_seconds"]),
+            ground_seconds=float(data.get("ground_seconds", 0.0)),
+            solve_seconds=float(data.get("solve_seconds", 0.0)),
         )
 
 
@@ -120,8 +125,8 @@ def plan_mission(
     """
     if strategy not in _ENCODINGS:
         raise ValueError(f"strategy must be one of {STRATEGIES}, got {strategy!r}")
-    t_start = time.perf_counter()
     limit = topo.planner.time_limit_s if time_limit_s is None else time_limit_s
+    spend = _Spending(Budget.of(limit, deterministic))
     lower, upper = bounds(topo, strategy)
     horizon = topo.horizon
     if lower > horizon:
@@ -129,18 +134,22 @@ def plan_mission(
     ground_s = solve_s = 0.0
     stats: dict[str, Any] = {"lengths_refuted": []}
 
-    def elapsed() -> float:
-        return time.perf_counter() - t_start
-
     k = lower
     while k <= horizon:
         solver = _solver(topo, strategy, k, deterministic)
         ground_s += solver.ground()
-        search_left = limit * _SEARCH_SHARE - elapsed()
-        if search_left <= 0:
+        search = spend.left(_SEARCH_SHARE)
+        if search.exhausted:
             break
-        started = elapsed()
-        out = solver.solve(limit - elapsed(), first_model_limit_s=search_left)
+        started = spend.elapsed()
+        if deterministic:
+            # Conflicts, not seconds: the search share is a hard limit; a model found within it
+            # is then optimised with what is left of the whole budget.
+            out = spend.charge(solver.solve(budget=Budget(spend.left().seconds, search.conflicts)))
+            if out.status == "sat" and out.bound == "conflicts" and not spend.left().exhausted:
+                out = spend.charge(solver.solve(budget=spend.left().budget))
+        else:
+            out = spend.charge(solver.solve(spend.left().seconds, first_model_limit_s=search.seconds))
         solve_s += out.solve_seconds
         if out.status == "unsat":
             stats["lengths_refuted"].append(k)
@@ -148,17 +157,17 @@ def plan_mission(
             continue
         if not out.has_model:
             break  # unknown: the budget for the exact search is spent
-        _record_search(stats, out, started, elapsed())
+        _record_search(stats, out, started, spend.elapsed())
         optimal = out.status == "optimal"
         if optimal:
             before = solver.ground_seconds
-            tidy = _tidy(solver, out, limit - elapsed())
+            tidy = _tidy(solver, out, spend.left().seconds)
             ground_s += solver.ground_seconds - before
             if tidy is not None:
                 solve_s += tidy.solve_seconds
                 if tidy.has_model:
                     out = tidy
-        return _plan(topo, strategy, out, ground_s, solve_s, optimal=optimal, stats=stats)
+        return _plan(topo, strategy, out, ground_s, solve_s, optimal=optimal, stats=spend.record(stats))
     else:
         raise NoPlanError(f"{topo.name}: no plan brings every picture home within the horizon of {horizon} steps")
 
@@ -171,22 +180,76 @@ def plan_mission(
     greedy = greedy_paths(topo)
     top = min(horizon, max(upper, k))
     for fallback in dict.fromkeys((min(top, k + max(1, (top - k) // 3)), top)):
-        left = limit - elapsed()
-        if left <= 0:
+        left = spend.left()
+        if left.exhausted:
             break
         logger.info("%s: no plan at length %d yet; anytime search at horizon %d", topo.name, k, fallback)
         solver = _solver(topo, strategy, fallback, deterministic, hint=greedy)
         ground_s += solver.ground()
-        started = elapsed()
-        out = solver.solve(limit - elapsed(), first_model_limit_s=None if fallback == top else left / 4)
+        started = spend.elapsed()
+        last = fallback == top
+        if deterministic:
+            out = spend.charge(solver.solve(budget=left.budget if last else left.part(0.25)))
+        else:
+            out = spend.charge(solver.solve(left.seconds, first_model_limit_s=None if last else left.seconds / 4))
         solve_s += out.solve_seconds
         if out.has_model:
             stats["fallback_horizon"] = fallback
-            _record_search(stats, out, started, elapsed())
-            return _plan(topo, strategy, out, ground_s, solve_s, optimal=out.status == "optimal", stats=stats)
+            _record_search(stats, out, started, spend.elapsed())
+            return _plan(topo, strategy, out, ground_s, solve_s, optimal=out.status == "optimal",
+                         stats=spend.record(stats))
         if out.status == "unsat" and fallback == horizon:
             raise NoPlanError(f"{topo.name}: no plan brings every picture home within the horizon of {horizon} steps")
     raise NoPlanError(f"{topo.name}: no plan found within the time limit of {limit:g} s")
+
+
+@dataclass
+class _Left:
+    """What is left of a planning budget: wall seconds and (deterministic mode) conflicts."""
+
+    seconds: float
+    conflicts: int | None
+
+    @property
+    def exhausted(self) -> bool:
+        return self.seconds <= 0 or (self.conflicts is not None and self.conflicts <= 0)
+
+    @property
+    def budget(self) -> Budget:
+        return Budget(self.seconds, self.conflicts)
+
+    def part(self, fraction: float) -> Budget:
+        return Budget(self.seconds * fraction, None if self.conflicts is None else max(1, int(self.conflicts * fraction)))
+
+
+class _Spending:
+    """A planning call's budget and what its solves have used of it."""
+
+    def __init__(self, budget: Budget) -> None:
+        self.budget = budget
+        self.t0 = time.perf_counter()
+        self.conflicts = 0
+        self.bounds: list[str] = []
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.t0
+
+    def left(self, fraction: float = 1.0) -> _Left:
+        b = self.budget
+        seconds = (b.seconds if b.seconds is not None else float("inf")) * fraction - self.elapsed()
+        conflicts = None if b.conflicts is None else int(b.conflicts * fraction) - self.conflicts
+        return _Left(seconds, conflicts)
+
+    def charge(self, out: Outcome) -> Outcome:
+        self.conflicts += int(out.stats.get("conflicts", 0))
+        if out.bound is not None:
+            self.bounds.append(out.bound)
+        return out
+
+    def record(self, stats: dict[str, Any]) -> dict[str, Any]:
+        stats["conflicts_total"] = self.conflicts
+        stats["budget_bound"] = sorted(set(self.bounds))  # which limits cut a search short
+        return stats
 
 
 def _record_search(stats: dict[str, Any], out: Outcome, started: float, ended: float) -> None:

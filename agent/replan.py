@@ -21,6 +21,7 @@ from functools import lru_cache
 from typing import TYPE_CHECKING
 
 from agent import facts as F
+from agent.budget import Budget
 from agent.diagnosis import Paths, State, Timing, plan_paths
 from agent.errors import NoPlanError
 from agent.solver import Outcome, Solver
@@ -145,7 +146,7 @@ def compute_plan(
     for k in sorted({min(remaining, 2 * left + 4), remaining}):
         facts = _facts(topo, me, paths, state, now, off_plan, k, resuming, strategy) + _previous(previous, now, k)
         solver = Solver(encodings(strategy), facts, deterministic=deterministic)
-        out = solver.solve(time_limit_s)
+        out = solver.solve(budget=Budget.of(time_limit_s, deterministic))
         ground_s += solver.ground_seconds
         solve_s += out.solve_seconds
         if out.has_model:

@@ -17,6 +17,7 @@ from pathlib import Path
 import clingo
 
 import asp
+from agent.budget import Budget
 from agent.facts import program
 
 logger = logging.getLogger(__name__)
@@ -38,6 +39,7 @@ class Outcome:
 
     status: str
     symbols: tuple[clingo.Symbol, ...] = ()
+    bound: str | None = None  # "conflicts" or "wall": the budget that ended the search
     cost: tuple[int, ...] = ()
     models: int = 0
     solve_seconds: float = 0.0
@@ -95,6 +97,7 @@ class Solver:
         assumptions: Sequence[tuple[clingo.Symbol, bool]] = (),
         conflict_limit: int | None = None,
         statistics: bool = True,
+        budget: Budget | None = None,
     ) -> Outcome:
         """Solve (optimising if the program has #minimize) within ``time_limit_s`` seconds.
 
@@ -102,8 +105,11 @@ class Solver:
         (the caller has a better use for the rest of the budget). ``conflict_limit``: stop
         after that many conflicts -- unlike a time limit, the same on every machine.
         ``statistics``: fill ``Outcome.stats`` (clingo builds its whole statistics tree for it,
-        about 1 ms: the agent's per-step calls leave it out).
+        about 1 ms: the agent's per-step calls leave it out). ``budget`` sets both limits at
+        once (:class:`agent.budget.Budget`).
         """
+        if budget is not None:
+            time_limit_s, conflict_limit = budget.seconds, budget.conflicts
         self.ground()
         limit = "umax" if conflict_limit is None else f"{conflict_limit},umax"
         self.control.configuration.solve.solve_limit = limit
@@ -132,9 +138,14 @@ class Solver:
             # model without exhausting the search: that model is as good as any.
             status = "optimal" if finished and (result.exhausted or not best[0][1]) else "sat"
         symbols, cost = best[0] if best else ((), ())
+        bound = None
+        if not finished:
+            bound = "wall"
+        elif conflict_limit is not None and status in ("sat", "unknown"):
+            bound = "conflicts"
         logger.debug("solve: %s cost=%s models=%d in %.3fs", status, cost, count[0], seconds)
         stats = self.statistics() if statistics else {}
-        return Outcome(status, symbols, cost, count[0], seconds, stats, tuple(trace))
+        return Outcome(status, symbols, bound, cost, count[0], seconds, stats, tuple(trace))
 
     def statistics(self) -> dict[str, float]:
         s = self.control.statistics

@@ -1,7 +1,7 @@
 """``testbed plan TOPOLOGY [--strategy S] [--json]``: run only the mission planner.
 
 Prints the plan, its predicted metrics, whether clingo proved it optimal, and the times.
-With ``--json`` exactly one JSON object (``MissionPlan.to_json()``) goes to stdout. No plan
+With ``--json`` exactly one JSON object (``MissionPlan.to_json()`` and its timings) goes to stdout. No plan
 within the horizon: one line on stderr and exit status 1.
 """
 
@@ -22,18 +22,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     p.add_argument("--time-limit", type=float, metavar="SECONDS", default=None,
                    help="solver budget (default: the scenario's planner.time_limit_s)")
-    p.add_argument("--deterministic", action="store_true", help="one solver thread: the same plan on every run")
+    p.add_argument("--deterministic", action="store_true",
+                   help="budget in solver conflicts, not seconds: the same plan on every machine (always on for "
+                        "lockstep scenarios, which plan as their runs do)")
 
 
 def run(args: argparse.Namespace) -> int:
     topo = topology.load(args.topology)
     try:
-        plan = plan_mission(topo, args.strategy, time_limit_s=args.time_limit, deterministic=args.deterministic)
+        deterministic = args.deterministic or topo.clock.mode == "lockstep"
+        plan = plan_mission(topo, args.strategy, time_limit_s=args.time_limit, deterministic=deterministic)
     except NoPlanError as err:
         print(f"testbed plan: {err}", file=sys.stderr)
         return 1
     if args.json:
-        print(json.dumps(plan.to_json()))
+        print(json.dumps({**plan.to_json(), **plan.timings()}))
     else:
         _print_tables(plan)
     return 0

@@ -2,17 +2,19 @@
 
 Out of the emulated air: a Unix stream socket (one end of a ``socketpair`` that the child
 inherits as a file descriptor, so it works across network namespaces without any path).
-Messages are JSON objects, one per line, each with an ``op`` key. It carries only ticks,
-faults, a UAV's own position, its chosen move, configuration and statistics: never mission
-data (design.md, "Time").
+Messages are the typed structs of :mod:`testbed.emu.protocol`, one JSON line each; a
+receiver decodes with the decoder of the messages it accepts.
 """
 
 from __future__ import annotations
 
 import asyncio
-import json
 import socket
 from typing import Any
+
+import msgspec
+
+from testbed.emu import protocol
 
 MAX_LINE = 16 * 1024 * 1024  # a plan or a statistics report fits easily
 
@@ -33,14 +35,16 @@ class AsyncControl:
         reader, writer = await asyncio.open_unix_connection(sock=sock, limit=MAX_LINE)
         return cls(reader, writer)
 
-    async def recv(self) -> dict[str, Any]:
+    async def recv(self, decoder: msgspec.json.Decoder) -> Any:
+        """The next message; :class:`~testbed.emu.protocol.ProtocolViolation` if it is not one
+        that ``decoder`` accepts."""
         line = await self._reader.readline()
         if not line:
             raise ControlClosed("control channel closed")
-        return json.loads(line)
+        return protocol.decode(decoder, line)
 
-    async def send(self, message: dict[str, Any]) -> None:
-        self._writer.write(json.dumps(message, separators=(",", ":")).encode() + b"\n")
+    async def send(self, message: protocol.Message) -> None:
+        self._writer.write(protocol.encode(message))
         await self._writer.drain()
 
     def close(self) -> None:
@@ -54,13 +58,14 @@ class SyncControl:
         self.sock, self.peer = sock, peer
         self._buf = b""
 
-    def send(self, message: dict[str, Any]) -> None:
+    def send(self, message: protocol.Message) -> None:
         try:
-            self.sock.sendall(json.dumps(message, separators=(",", ":")).encode() + b"\n")
+            self.sock.sendall(protocol.encode(message))
         except OSError as err:
             raise ControlClosed(f"{self.peer}: {err.strerror or err}") from None
 
-    def recv(self, timeout: float | None = None) -> dict[str, Any]:
+    def recv(self, timeout: float | None = None) -> Any:
+        """The next message a child sends (:data:`~testbed.emu.protocol.ToHarness`)."""
         self.sock.settimeout(timeout)
         while b"\n" not in self._buf:
             try:
@@ -75,9 +80,12 @@ class SyncControl:
             if len(self._buf) > MAX_LINE:
                 raise ControlClosed(f"{self.peer} sent an oversized control message")
         line, self._buf = self._buf.split(b"\n", 1)
-        return json.loads(line)
+        try:
+            return protocol.decode(_TO_HARNESS, line)
+        except protocol.ProtocolViolation as err:
+            raise ControlClosed(f"{self.peer} sent an unreadable control message: {err}") from None
 
-    def request(self, message: dict[str, Any], timeout: float | None = None) -> dict[str, Any]:
+    def request(self, message: protocol.Message, timeout: float | None = None) -> Any:
         self.send(message)
         return self.recv(timeout)
 
@@ -86,3 +94,6 @@ class SyncControl:
 
     def close(self) -> None:
         self.sock.close()
+
+
+_TO_HARNESS = protocol.decoder(protocol.ToHarness)

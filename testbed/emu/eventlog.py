@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any, Iterator
 
 EVENTS: dict[str, str] = {
-    "start": "the node process started (fields: role, isolation, addr)",
+    "start": "the process started (field: role; the broker: mode)",
     "stop": "the node process is shutting down",
     "link_up": "a neighbour became symmetric (field: neighbour)",
     "link_down": "a neighbour's entry expired (field: neighbour)",
@@ -28,7 +28,8 @@ EVENTS: dict[str, str] = {
     "traffic": "background flow counters for the step (fields: flow, sent, received)",
     "fault": "a fault was applied to this node (field: kind: fail|recover|abort|divert)",
     "position": "this UAV's position for the step (field: pos)",
-    "plan_received": "this node received the mission plan (field: steps)",
+    "plan_received": "this node holds the mission plan (fields: steps, via: briefing before launch | air)",
+    "waiting": "this UAV hovers and says why, once per reason (field: reason: no plan | plan ended | ...)",
     "mission_window": "steps in which the plan moves pictures home across this node; the mission-aware middleware throttles background flows then (field: steps)",
     "obs": "observations the agent recorded (field: obs, a list of ASP atoms)",
     "unexpected": "observations that contradict the expectation (field: atoms)",
@@ -41,7 +42,16 @@ EVENTS: dict[str, str] = {
     "error": "a recoverable error inside the node (field: message)",
 }
 
+# Fields that measure the wall clock (how long a reasoning call took): the one part of a
+# lockstep run that may differ between machines. Everything else is the determinism contract.
+WALL_FIELDS = frozenset({"seconds", "ground_seconds", "solve_seconds"})
+
 logger = logging.getLogger(__name__)
+
+
+def comparable(record: dict[str, Any]) -> dict[str, Any]:
+    """An event without its wall-clock fields: what two lockstep runs must agree on."""
+    return {k: v for k, v in record.items() if k not in WALL_FIELDS}
 
 
 class EventLog:

@@ -35,7 +35,6 @@ import ctypes
 import errno
 import logging
 import os
-import re
 import signal
 import subprocess
 import sys
@@ -43,13 +42,12 @@ import time
 from dataclasses import dataclass
 from typing import IO, Any, Mapping, Protocol, Sequence
 
+from testbed import constants
 from testbed.errors import KernelError
 
 logger = logging.getLogger(__name__)
 
 NETNS_DIR = "/var/run/netns"  # where ``ip netns`` and pyroute2 bind-mount named namespaces
-RUN_ID_PATTERN = re.compile(r"^[0-9a-f]{6}$")
-NODE_NAME_PATTERN = re.compile(r"^[a-z][a-z0-9_-]{0,31}$")
 AIR = "air"
 PREFIXLEN = 30
 MAX_NODES = 1 << 14  # /30 subnets in 10.77.0.0/16
@@ -316,15 +314,20 @@ def _configure(ipr: Any, namespace: str, ifname: str, address: str, prefixlen: i
         index = ipr.link("get", ifname=ifname)[0]["index"]
         ipr.addr("add", index=index, address=address, prefixlen=prefixlen)
         if group is None:
-            ipr.link("set", index=index, state="up")
+            ipr.link("set", index=index, state="up", mtu=VETH_MTU)
         else:
-            ipr.link("set", index=index, state="up", group=group)
+            ipr.link("set", index=index, state="up", group=group, mtu=VETH_MTU)
         if lo:
             ipr.link("set", ifname="lo", state="up")
     except KernelError:
         raise
     except Exception as err:
         raise KernelError(f"configure {ifname} in {namespace}", _reason(err)) from None
+
+
+# A lockstep window's frames travel to and from the broker as one datagram (a bundle of
+# frames, testbed.emu.lockstep): an MTU as large as loopback's keeps bundles unfragmented.
+VETH_MTU = 65535
 
 
 def disable_forwarding(namespace: str) -> None:
@@ -461,14 +464,14 @@ class RunNetwork:
     """
 
     def __init__(self, run_id: str, nodes: Sequence[str], registry: RegistryLike) -> None:
-        if not RUN_ID_PATTERN.match(run_id):
+        if not constants.RUN_ID_RE.match(run_id):
             raise KernelError("run network", f"run id {run_id!r} is not 6 lowercase hex characters")
         if len(set(nodes)) != len(nodes):
             raise KernelError("run network", "node names are not unique")
         if len(nodes) > MAX_NODES:
             raise KernelError("run network", f"{len(nodes)} nodes, at most {MAX_NODES} fit in 10.77.0.0/16")
         for name in nodes:
-            if not NODE_NAME_PATTERN.match(name):
+            if not constants.NAME_RE.match(name):
                 raise KernelError("run network", f"node name {name!r} is not a valid name")
             if name == AIR:
                 raise KernelError("run network", f"node name {AIR!r} clashes with the air namespace")

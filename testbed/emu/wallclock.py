@@ -1,9 +1,11 @@
-"""Emulated time: a clock that runs only during data phases, ``time_scale`` times wall speed.
+"""Emulated time paced by the wall clock, for ``realtime`` runs: ``time_scale`` times wall speed.
+
+Lockstep runs never read it: their time is virtual (:mod:`testbed.emu.lockstep`).
 
 ``run(t0, t1)`` sets the clock to ``t0`` and lets it run until ``t1``; there it freezes by
 itself, exactly at ``t1``. While frozen, ``now()`` does not move and sleepers keep waiting,
-so nothing in the broker or the nodes moves while agents reason (lockstep). Every rate and
-timer of the air and of the nodes is in emulated seconds.
+so nothing in the broker or the nodes moves while it is frozen. Every rate and timer of
+the air and of the nodes is in emulated seconds.
 
 Two ways to wait:
 
@@ -24,7 +26,7 @@ import time
 from typing import Callable
 
 
-class EmuClock:
+class WallClock:
     def __init__(self, time_scale: float, start: float = 0.0) -> None:
         if not time_scale > 0:
             raise ValueError(f"time_scale must be > 0, got {time_scale!r}")

@@ -24,10 +24,10 @@ importing pyroute2. The base zygote also holds the run's topology, the model the
 validated (pickled on its stdin), and every node gets that frozen model: no node process
 needs the YAML parser.
 
-Priorities: nodes run at niceness +``NODE_NICE``, the broker at ``BROKER_NICE`` where the
-process may lower it (root). When a run has more work than CPU (100 radios on two cores)
-the air must keep up: an unread broker socket overflows and the kernel drops datagrams
-that no counter sees; paced in the nodes' own queues, frames wait where they are counted.
+Priorities (realtime runs only; a lockstep run's results do not depend on them): nodes run
+at niceness +``NODE_NICE``, the broker at ``BROKER_NICE`` where the process may lower it
+(root), so that when a run has more work than CPU the air keeps up and frames wait in the
+nodes' own paced, counted queues rather than overflow the broker's socket unseen.
 
 Protocol on a zygote's control socket (JSON lines, the child's control socket passed with
 SCM_RIGHTS alongside the request): ``{"op": "spawn", "name", "module": "node" | "broker" |
@@ -124,8 +124,8 @@ class Zygote:
 # -- zygote side -------------------------------------------------------------------------
 BASE = "base"
 REASONING = "reasoning"
-NODE_NICE = 10  # added to a node's niceness
-BROKER_NICE = -10  # added to the broker's, where the process may (root)
+NODE_NICE = 10  # added to a node's niceness (realtime)
+BROKER_NICE = -10  # added to the broker's, where the process may (root; realtime)
 _TOPOLOGY: "tuple[str, Any] | None" = None  # (absolute path, the loaded Topology)
 
 
@@ -232,11 +232,6 @@ def _child(control: socket.socket, fd: int, module: str, netns: str | None, stde
     if module == "broker":
         import asyncio
 
-        try:
-            os.nice(BROKER_NICE)
-        except PermissionError:  # not root: the nodes' own niceness still favours the air
-            pass
-
         from testbed.emu import broker
         from testbed.emu.control import AsyncControl
 
@@ -245,14 +240,17 @@ def _child(control: socket.socket, fd: int, module: str, netns: str | None, stde
 
         asyncio.run(run())
         return 0
-    # The air must not starve: when the run has more work than CPU, the broker (and the
-    # harness's step clock) get it first and the nodes share the rest, so that frames wait
-    # in the nodes' own queues, where they are paced and counted, rather than overflow the
-    # broker's socket buffer, where the kernel drops them unseen.
-    os.nice(NODE_NICE)
     from testbed.emu.node.__main__ import run_node
 
     return run_node(fd, preloaded=_TOPOLOGY)
+
+
+def realtime_priority(broker: bool) -> None:
+    """Realtime runs: the air before the nodes (see the module docstring)."""
+    try:
+        os.nice(BROKER_NICE if broker else NODE_NICE)
+    except PermissionError:  # not root: the nodes' own niceness still favours the air
+        pass
 
 
 def serve(fd: int) -> int:
@@ -303,3 +301,4 @@ def main() -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+

@@ -18,10 +18,11 @@ from typing import Annotated, Any, Literal
 import msgspec
 from msgspec import Meta, field
 
+from testbed import constants
 from testbed.errors import TopologyError
 
-NAME_PATTERN = r"^[a-z][a-z0-9_-]{0,31}$"  # as shown to users
-_NAME_RE = re.compile(r"^[a-z][a-z0-9_-]{0,31}\Z")  # as checked: ``$`` would accept a trailing newline
+NAME_PATTERN = constants.NAME_PATTERN
+_NAME_RE = constants.NAME_RE
 MAX_WAYPOINTS = 40_000  # beyond this the ASP ground programs stop being practical
 MAX_STEPS = 1000
 

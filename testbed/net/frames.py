@@ -4,21 +4,22 @@ Pure: no sockets. Layout (big-endian, ``docs/architecture.md``)::
 
     offset  size  field
     0       1     magic 0x7B
-    1       1     version (1)
-    2       1     kind (HELLO 1, TC 2, DATA 3)
+    1       1     version (2)
+    2       1     kind (HELLO 1, TC 2, DATA 3; SYNC 4: lockstep, to the broker only)
     3       2     src radio id (u16)
     5       2     dst radio id (u16, 0xFFFF = broadcast)
-    7       4     seq (u32, strictly increasing per sender; the broker rejects replays)
-    11      2     payload length (u16)
-    13      n     payload
-    13+n    16    keyed BLAKE2b-128 of header and payload, keyed with the sender's key
+    7       4     seq (u32, strictly increasing per sender; the broker rejects repeats)
+    11      8     t: the emulated time the frame left its radio (f64 seconds)
+    19      2     payload length (u16)
+    21      n     payload
+    21+n    16    keyed BLAKE2b-128 of header and payload, keyed with the sender's key
 
-A frame is at most ``MAX_FRAME`` bytes on the wire, so ``MAX_PAYLOAD`` = 1400 - 13 - 16.
+A frame is at most ``MAX_FRAME`` bytes on the wire, so ``MAX_PAYLOAD`` = 1400 - 21 - 16.
 
 :func:`decode` checks, in this order, and raises :class:`FrameError` with ``reason``:
 ``short`` (shorter than header + MAC), ``version`` (bad magic or version), ``length``
 (longer than ``MAX_FRAME`` or the length field disagrees with the datagram), ``kind``
-(unknown kind), ``unknown_source`` (``key_for(src)`` gave None), ``mac`` (MAC mismatch,
+(unknown kind), ``time`` (a send time that is not a finite number), ``unknown_source`` (``key_for(src)`` gave None), ``mac`` (MAC mismatch,
 compared in constant time). ``key_for=None`` skips the MAC (nodes, which accept datagrams
 only from the broker, which has verified it).
 """
@@ -33,21 +34,22 @@ from hashlib import blake2b
 from typing import Callable
 
 MAGIC = 0x7B
-VERSION = 1
+VERSION = 2
 BROADCAST = 0xFFFF
 MAX_FRAME = 1400
 MAC_LEN = 16
-_HEADER = struct.Struct(">BBBHHIH")
-HEADER_LEN = _HEADER.size  # 13
-MAX_PAYLOAD = MAX_FRAME - HEADER_LEN - MAC_LEN  # 1371
+HEADER = struct.Struct(">BBBHHIdH")
+HEADER_LEN = HEADER.size  # 21
+MAX_PAYLOAD = MAX_FRAME - HEADER_LEN - MAC_LEN  # 1363
 MIN_FRAME = HEADER_LEN + MAC_LEN
-REASONS = frozenset({"short", "version", "length", "unknown_source", "mac", "kind"})
+REASONS = frozenset({"short", "version", "length", "unknown_source", "mac", "kind", "time"})
 
 
 class Kind(IntEnum):
     HELLO = 1
     TC = 2
     DATA = 3
+    SYNC = 4
 
 
 _KINDS = {int(k): k for k in Kind}
@@ -69,6 +71,7 @@ class Frame:
     dst: int
     seq: int
     payload: bytes = b""
+    t: float = 0.0  # emulated send time
 
     def __post_init__(self) -> None:
         if not 0 <= self.src <= 0xFFFF or not 0 <= self.dst <= 0xFFFF:
@@ -95,13 +98,13 @@ def mac(key: bytes, data: bytes) -> bytes:
 
 def encode(frame: Frame, key: bytes) -> bytes:
     """The datagram for ``frame``, authenticated with the sender's ``key``."""
-    body = _HEADER.pack(MAGIC, VERSION, int(frame.kind), frame.src, frame.dst, frame.seq, len(frame.payload))
+    body = HEADER.pack(MAGIC, VERSION, int(frame.kind), frame.src, frame.dst, frame.seq, frame.t, len(frame.payload))
     body += bytes(frame.payload)
     return body + mac(key, body)
 
 
-def peek_header(data: bytes) -> tuple[int, int, int, int, int]:
-    """Structural checks only; returns ``(kind, src, dst, seq, payload_len)``.
+def peek_header(data: bytes) -> tuple[int, int, int, int, float, int]:
+    """Structural checks only; returns ``(kind, src, dst, seq, t, payload_len)``.
 
     Raises :class:`FrameError` for ``short``, ``version``, ``length`` and ``kind``; the broker
     uses it to find the claimed sender before it looks up that sender's key.
@@ -109,14 +112,16 @@ def peek_header(data: bytes) -> tuple[int, int, int, int, int]:
     n = len(data)
     if n < MIN_FRAME:
         raise FrameError("short", f"{n} bytes, need at least {MIN_FRAME}")
-    magic, version, kind, src, dst, seq, length = _HEADER.unpack_from(data)
+    magic, version, kind, src, dst, seq, t, length = HEADER.unpack_from(data)
     if magic != MAGIC or version != VERSION:
         raise FrameError("version", f"magic 0x{magic:02x} version {version}")
     if n > MAX_FRAME or length != n - MIN_FRAME:
         raise FrameError("length", f"datagram of {n} bytes, payload length field {length}")
     if kind not in _KINDS:
         raise FrameError("kind", f"kind {kind}")
-    return kind, src, dst, seq, length
+    if t != t or t in (float("inf"), float("-inf")):
+        raise FrameError("time", f"send time {t}")
+    return kind, src, dst, seq, t, length
 
 
 def verify(data: bytes, key: bytes) -> bool:
@@ -127,11 +132,27 @@ def verify(data: bytes, key: bytes) -> bool:
 def decode(data: bytes, key_for: Callable[[int], bytes | None] | None) -> Frame:
     """Parse and (unless ``key_for`` is None) authenticate one datagram."""
     data = bytes(data)
-    kind, src, dst, seq, length = peek_header(data)
+    kind, src, dst, seq, t, length = peek_header(data)
     if key_for is not None:
         key = key_for(src)
         if key is None:
             raise FrameError("unknown_source", f"src {src}")
         if not verify(data, key):
             raise FrameError("mac", f"src {src}")
-    return Frame(_KINDS[kind], src, dst, seq, data[HEADER_LEN : HEADER_LEN + length])
+    return Frame(_KINDS[kind], src, dst, seq, data[HEADER_LEN : HEADER_LEN + length], t)
+
+
+def split(data: bytes) -> list[bytes]:
+    """The frames of a bundle: frames back to back in one datagram (each delimited by its own
+    length field). Raises :class:`FrameError` (``short`` or ``length``) if ``data`` is not a
+    whole number of frames."""
+    out, off, n = [], 0, len(data)
+    while off < n:
+        if n - off < MIN_FRAME:
+            raise FrameError("short", f"{n - off} bytes left at offset {off}")
+        end = off + MIN_FRAME + int.from_bytes(data[off + HEADER_LEN - 2 : off + HEADER_LEN], "big")
+        if end > n or end - off > MAX_FRAME:
+            raise FrameError("length", f"a frame at offset {off} runs past the bundle")
+        out.append(data[off:end])
+        off = end
+    return out

@@ -68,11 +68,11 @@ from typing import Any, Mapping
 
 import networkx as nx
 
+from testbed.net import frames
+
 logger = logging.getLogger(__name__)
 
-MAX_FRAME = 1400
-FRAME_OVERHEAD = 19 + 16  # header (with margin) + truncated MAC of frames.py
-MAX_PAYLOAD = MAX_FRAME - FRAME_OVERHEAD  # 1365 bytes
+MAX_PAYLOAD = frames.MAX_PAYLOAD  # a HELLO or TC fills at most one frame
 
 KIND_HELLO = 1
 KIND_TC = 2

@@ -31,15 +31,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from testbed import files
+from testbed import constants, files
 from testbed.errors import InputError, RunError, TestbedError
 from testbed.model import topology
 
 logger = logging.getLogger(__name__)
 
 # kept in sync with testbed.run.mission (importing it here would load the whole emulator)
-STRATEGIES = ("aware", "unaware", "optimistic")
-ISOLATIONS = ("auto", "netns", "process")
+STRATEGIES = constants.STRATEGIES
+ISOLATIONS = constants.ISOLATIONS
 
 COLUMNS = (
     "scenario",

@@ -23,7 +23,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from testbed.emu import kernel
+from testbed import constants
+from testbed.emu import kernel, protocol
 from testbed.emu.control import ControlClosed, SyncControl
 from testbed.emu.zygote import ForkedProcess, Zygote
 from testbed.errors import InputError, RunError
@@ -39,12 +40,53 @@ STOP_TIMEOUT_S = 2.0
 
 @dataclass
 class Child:
-    """A broker or node process and its control channel."""
+    """A broker or node process and its control channel: the harness's handle on it."""
 
     name: str
     proc: ForkedProcess
     control: SyncControl
     stderr_path: Path
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def send(self, message: protocol.Message) -> None:
+        try:
+            self.control.send(message)
+        except ControlClosed as err:
+            raise RunError(f"{self.name}: {err}{self.stderr_tail()}") from None
+
+    def recv(self, timeout: float | None, action: bool = False) -> Any:
+        """The next answer; an :class:`~testbed.emu.protocol.Error` is a RunError. Unless an
+        ``action`` is awaited, an Action is a realtime agent's late answer: skipped."""
+        try:
+            reply = self.control.recv(timeout)
+            while isinstance(reply, protocol.Action) and not action:
+                reply = self.control.recv(timeout)
+        except (ControlClosed, TimeoutError) as err:
+            raise RunError(f"{self.name}: {err}{self.stderr_tail()}") from None
+        if isinstance(reply, protocol.Error):
+            raise RunError(f"{self.name}: {reply.message}")
+        return reply
+
+    def ask(self, message: protocol.Message, kind: type, timeout: float | None = 60.0) -> Any:
+        """Send ``message`` and return the answer, which must be a ``kind``."""
+        self.send(message)
+        return self.expect(kind, timeout)
+
+    def expect(self, kind: type, timeout: float | None) -> Any:
+        """The next answer, which must be a ``kind``."""
+        reply = self.recv(timeout, action=kind is protocol.Action)
+        if not isinstance(reply, kind):
+            raise RunError(f"{self.name}: expected {kind.__name__}, got {type(reply).__name__}")
+        return reply
+
+    def stderr_tail(self) -> str:
+        try:
+            lines = self.stderr_path.read_text(errors="replace").strip().splitlines()
+        except OSError:
+            return ""
+        return f" (last stderr line: {lines[-1].strip()})" if lines else ""
 
 
 @dataclass
@@ -111,7 +153,7 @@ class Harness:
         parent_sock, child_sock = socket.socketpair()
         argv = [sys.executable, "-m", "testbed.emu.zygote", "--control-fd", str(child_sock.fileno()),
                 "--topology", str(self.out / "topology.yaml")]
-        with open(self.out / "nodes" / "zygote.stderr", "wb") as err:
+        with open(self.out / "nodes" / f"{constants.ZYGOTE}.stderr", "wb") as err:
             try:
                 proc = subprocess.Popen(argv, pass_fds=(child_sock.fileno(),), stdin=subprocess.PIPE,
                                         stdout=subprocess.DEVNULL, stderr=err)
@@ -134,7 +176,7 @@ class Harness:
         (clingo) and Pillow and forks home and the UAVs: relays never hold those pages. It
         imports while the broker and the relays start; it exits when its channel closes."""
         parent_sock, child_sock = socket.socketpair()
-        label = "zygote-reasoning"
+        label = constants.REASONING_ZYGOTE
         try:
             proc = self.zygote.spawn(label, "zygote", None, child_sock, str(self.out / "nodes" / f"{label}.stderr"))
         except OSError as err:
@@ -164,6 +206,7 @@ class Harness:
         return name == self.topo.home.name or name in self.topo.uav_names
 
     def _spawn(self, name: str, module: str, namespace: str | None) -> Child:
+        """Fork a child of the run; ``name`` is a radio's, or an ``@`` name of the emulator's."""
         parent_sock, child_sock = socket.socketpair()
         stderr_path = self.out / "nodes" / f"{name}.stderr"
         zygote = self.reasoning_zygote if module == "node" and self._reasons(name) else self.zygote
@@ -178,31 +221,29 @@ class Harness:
 
     def _start_broker(self) -> None:
         netns = self.isolation_used == "netns"
-        self.broker = self._spawn("broker", "broker", self.network.air_namespace if netns else None)
+        self.broker = self._spawn(constants.BROKER, "broker", self.network.air_namespace if netns else None)
         radio = self.topo.radio
-        config = {
-            "op": "config",
-            "bind": ["0.0.0.0", BROKER_PORT] if netns else ["127.0.0.1", 0],
-            "radios": {
-                name: {
-                    "id": self.ids[name],
-                    "key": self.keys[name].hex(),
-                    "addr": [self.network.node_addr(name), NODE_PORT] if netns else None,
-                }
+        config = protocol.BrokerConfig(
+            bind=("0.0.0.0", BROKER_PORT) if netns else ("127.0.0.1", 0),
+            radios={
+                name: protocol.RadioEntry(
+                    self.ids[name], self.keys[name].hex(), (self.network.node_addr(name), NODE_PORT) if netns else None
+                )
                 for name in self.topo.radios
             },
-            "range": radio.range,
-            "bandwidth_kbps": radio.bandwidth_kbps,
-            "delay_ms": radio.delay_ms,
-            "loss": radio.loss,
-            "loss_edge": radio.loss_edge,
-            "queue_kb": radio.queue_kb,
-            "seed": self.topo.seed,
-            "time_scale": self.topo.clock.time_scale,
-            "log": str(self.out / "nodes" / "broker.jsonl"),
-        }
-        reply = self._request(self.broker, config, START_TIMEOUT_S)
-        self.broker_addr = tuple(reply["addr"])
+            range=radio.range,
+            bandwidth_kbps=radio.bandwidth_kbps,
+            delay_ms=radio.delay_ms,
+            loss=radio.loss,
+            loss_edge=radio.loss_edge,
+            queue_kb=radio.queue_kb,
+            seed=self.topo.seed,
+            mode=self.topo.clock.mode,
+            time_scale=self.topo.clock.time_scale,
+            log=str(self.out / "nodes" / f"{constants.BROKER}.jsonl"),
+        )
+        reply = self.broker.ask(config, protocol.Ready, START_TIMEOUT_S)
+        self.broker_addr = tuple(reply.addr)
 
     def _start_nodes(self) -> None:
         netns = self.isolation_used == "netns"
@@ -213,85 +254,29 @@ class Harness:
             spawned[name] = self._spawn(name, "node", ns)
         self.nodes = children = {name: spawned[name] for name in self.topo.radios}
         for name, child in children.items():
-            broker = [self.network.air_addr(name), BROKER_PORT] if netns else list(self.broker_addr)
-            child.control.send(
-                {
-                    "op": "config",
-                    "name": name,
-                    "ids": self.ids,
-                    "key": self.keys[name].hex(),
-                    "broker": broker,
-                    "bind": [self.network.node_addr(name), NODE_PORT] if netns else ["127.0.0.1", 0],
-                    "run_dir": str(self.out.resolve()),
-                    "isolation": self.isolation_used,
-                    "strategy": self.strategy,
-                    "agents": self.agents,
-                }
+            broker = (self.network.air_addr(name), BROKER_PORT) if netns else self.broker_addr
+            child.send(
+                protocol.NodeConfig(
+                    name=name,
+                    ids=self.ids,
+                    key=self.keys[name].hex(),
+                    broker=broker,
+                    bind=(self.network.node_addr(name), NODE_PORT) if netns else ("127.0.0.1", 0),
+                    run_dir=str(self.out.resolve()),
+                    isolation=self.isolation_used,
+                    mode=self.topo.clock.mode,
+                    strategy=self.strategy,
+                    agents=self.agents,
+                )
             )
-        addrs = {name: self._recv(child, START_TIMEOUT_S)["addr"] for name, child in children.items()}
+        addrs = {name: child.expect(protocol.Ready, START_TIMEOUT_S).addr for name, child in children.items()}
         if not netns:
-            self._request(self.broker, {"op": "register", "radios": addrs}, START_TIMEOUT_S)
+            self.broker.ask(protocol.Register(addrs), protocol.Registered, START_TIMEOUT_S)
 
     # -- talking to children ----------------------------------------------------------------
-    def _recv(self, child: Child, timeout: float) -> dict[str, Any]:
-        try:
-            reply = child.control.recv(timeout)
-            while reply.get("op") == "action":  # a late answer of a realtime agent: too late now
-                reply = child.control.recv(timeout)
-        except (ControlClosed, TimeoutError) as err:
-            raise RunError(f"{child.name}: {err}{self._stderr_tail(child)}") from None
-        if reply.get("op") == "error":
-            raise RunError(f"{child.name}: {reply.get('message')}")
-        return reply
-
-    def _request(self, child: Child, message: dict[str, Any], timeout: float) -> dict[str, Any]:
-        try:
-            child.control.send(message)
-        except ControlClosed as err:
-            raise RunError(f"{child.name}: {err}{self._stderr_tail(child)}") from None
-        return self._recv(child, timeout)
-
-    def send(self, name: str, message: dict[str, Any]) -> None:
-        child = self.broker if name == "broker" else self.nodes[name]
-        assert child is not None
-        try:
-            child.control.send(message)
-        except ControlClosed as err:
-            raise RunError(f"{name}: {err}{self._stderr_tail(child)}") from None
-
-    def request(self, name: str, message: dict[str, Any], timeout: float = 60.0) -> dict[str, Any]:
-        child = self.broker if name == "broker" else self.nodes[name]
-        assert child is not None
-        return self._request(child, message, timeout)
-
-    def expect(self, name: str, op: str, timeout: float) -> dict[str, Any]:
-        """The next answer of ``name``, which must be ``op``."""
-        child = self.broker if name == "broker" else self.nodes[name]
-        assert child is not None
-        reply = self._recv(child, timeout)
-        if reply.get("op") != op:
-            raise RunError(f"{name}: expected {op}, got {reply.get('op')!r}")
-        return reply
-
-    def request_reply(self, name: str, timeout: float) -> dict[str, Any]:
-        """The next answer of an agent; TimeoutError when it has not answered in time."""
-        child = self.nodes[name]
-        try:
-            return child.control.recv(timeout)
-        except ControlClosed as err:
-            raise RunError(f"{name}: {err}{self._stderr_tail(child)}") from None
-
-    def alive(self, name: str) -> bool:
-        child = self.broker if name == "broker" else self.nodes.get(name)
-        return child is not None and child.proc.poll() is None
-
-    @staticmethod
-    def _stderr_tail(child: Child) -> str:
-        try:
-            lines = child.stderr_path.read_text(errors="replace").strip().splitlines()
-        except OSError:
-            return ""
-        return f" (last stderr line: {lines[-1].strip()})" if lines else ""
+    def children(self) -> list[Child]:
+        """The broker and every node, the broker first."""
+        return [c for c in [self.broker, *self.nodes.values()] if c is not None]
 
     # -- teardown ------------------------------------------------------------------------
     def _stop_children(self) -> None:
@@ -300,7 +285,7 @@ class Harness:
         for child in children:
             if child.proc.poll() is None:
                 try:
-                    child.control.send({"op": "stop"})
+                    child.control.send(protocol.Stop())
                 except ControlClosed:
                     pass
         deadline = time.monotonic() + STOP_TIMEOUT_S

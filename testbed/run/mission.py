@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
-from testbed import files
+from testbed import constants, files
 from testbed.errors import InputError, RunError
 from testbed.model import geometry, topology
 from testbed.report.results import metrics, write
@@ -18,8 +18,8 @@ from testbed.run.stepper import MissionOutcome, StepRecord, run_mission
 
 logger = logging.getLogger(__name__)
 
-STRATEGIES = ("aware", "unaware", "optimistic")
-ISOLATIONS = ("auto", "netns", "process")
+STRATEGIES = constants.STRATEGIES
+ISOLATIONS = constants.ISOLATIONS
 MAX_PATHS_FILE_BYTES = 16 * 1024 * 1024  # a plan of the largest map is far below this
 
 

@@ -26,7 +26,6 @@ from __future__ import annotations
 import json
 import logging
 import os
-import re
 import signal
 import tempfile
 import threading
@@ -37,6 +36,7 @@ from typing import Any, Sequence
 
 import psutil
 
+from testbed import constants
 from testbed.errors import KernelError, RunError
 
 logger = logging.getLogger(__name__)
@@ -44,7 +44,6 @@ logger = logging.getLogger(__name__)
 STATE_ENV = "TESTBED_STATE_DIR"
 FILE_NAME = "resources.json"
 FORMAT_VERSION = 1
-RUN_ID_PATTERN = re.compile(r"^[0-9a-f]{6}$")
 TERM_TIMEOUT_S = 2.0
 # psutil derives create_time from the boot time, which can shift by a second when the clock is
 # stepped; a pid is recycled only after the pid space wraps, never within a second of the start.
@@ -148,7 +147,7 @@ class RunRecord:
             if not isinstance(data, dict) or data.get("version") != FORMAT_VERSION:
                 raise ValueError("not a resources record of this version")
             run_id = data["run_id"]
-            if not isinstance(run_id, str) or not RUN_ID_PATTERN.match(run_id):
+            if not isinstance(run_id, str) or not constants.RUN_ID_RE.match(run_id):
                 raise ValueError(f"bad run id {run_id!r}")
             harness = data["harness"]
             record = cls(
@@ -211,7 +210,7 @@ class Registry:
     """The record of one run, kept on disk as it changes (thread-safe)."""
 
     def __init__(self, run_dir: str | os.PathLike[str], run_id: str, *, state: str | os.PathLike[str] | None = None) -> None:
-        if not RUN_ID_PATTERN.match(run_id):
+        if not constants.RUN_ID_RE.match(run_id):
             raise RunError(f"run id {run_id!r} is not 6 lowercase hex characters")
         self.run_dir = Path(run_dir)
         self.path = self.run_dir / FILE_NAME

@@ -1,10 +1,16 @@
 """The step clock: drives a mission through a :class:`~testbed.run.harness.Harness`.
 
-Per step s: apply the faults of s, tell the broker and every node the positions and radio
-states of s, run the data phase (``step_seconds`` of emulated time), read what home has
-received, then ask each UAV for its move (agents) or take it from the given paths. In
-``lockstep`` every clock is frozen while agents reason; in ``realtime`` the air keeps running
-and an agent that has not answered within one step's wall time hovers.
+Before step 0, home plans the mission and every UAV is briefed with the plan (as real UAVs
+are loaded before take-off). Per step s: apply the faults of s, tell the broker and every
+node the positions and radio states of s, run the data phase (``step_seconds`` of emulated
+time), read what home has received, then ask each UAV for its move (agents) or take it from
+the given paths.
+
+In ``lockstep`` the data phase is the broker's: it keeps every node's virtual time
+(:mod:`testbed.emu.lockstep`) and answers :class:`~testbed.emu.protocol.Ran` when the phase
+has run, however long that takes on the wall clock; agents reason while time stands still.
+In ``realtime`` the air and the nodes follow the wall clock and an agent that has not
+answered within one step's wall time hovers.
 """
 
 from __future__ import annotations
@@ -15,15 +21,19 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
+from testbed import constants
+from testbed.emu import protocol
 from testbed.emu.eventlog import EventLog
 from testbed.errors import RunError
 from testbed.model.faults import FaultState
 from testbed.model.topology import Pos
-from testbed.run.harness import Harness
+from testbed.run.harness import Child, Harness
 
 logger = logging.getLogger(__name__)
 
-SYNC_TIMEOUT_S = 60.0  # a child that cannot finish a data phase in this long is broken
+SYNC_TIMEOUT_S = 60.0  # a child that cannot apply a step in this long is broken
+PHASE_TIMEOUT_S = 1800.0  # a lockstep data phase that has not finished in this long is stuck
+POLL_S = 0.5  # while a phase runs: how often to look for node processes that died
 DEATH_GRACE_S = 2.0  # after its control channel closed, how long a killed node may take to be gone
 
 
@@ -44,6 +54,7 @@ class MissionOutcome:
     received: dict[str, dict[str, Any]] = field(default_factory=dict)  # home's report per target
     completed_step: int | None = None
     plan: dict[str, Any] | None = None
+    briefed: dict[str, bool] = field(default_factory=dict)  # UAV -> held the plan at step 0
     reports: dict[str, dict[str, Any]] = field(default_factory=dict)
     broker_stats: dict[str, Any] = field(default_factory=dict)
     crashed: list[str] = field(default_factory=list)
@@ -71,42 +82,45 @@ def run_mission(
     topo = h.topo
     out = outcome if outcome is not None else MissionOutcome()
     started = time.monotonic()
-    log = EventLog(h.out / "nodes" / "clock.jsonl", "clock")
+    log = EventLog(h.out / "nodes" / f"{constants.STEPPER}.jsonl", constants.STEPPER)
     faults = FaultState(topo)
     positions: dict[str, Pos] = dict(topo.uav_starts)
     step_s, scale = topo.clock.step_seconds, topo.clock.time_scale
     realtime = topo.clock.mode == "realtime"
     targets = {t.name for t in topo.targets}
-    home = topo.home.name
+    home = h.nodes[topo.home.name]
+    broker = h.broker
+    assert broker is not None
     t = 0.0
     out.plan = plan
     try:
         if h.agents:
             timeout = plan_timeout_s if plan_timeout_s is not None else topo.planner.time_limit_s + 60
-            reply = h.request(home, {"op": "plan", "strategy": h.strategy}, timeout)
-            out.plan = reply.get("plan")
+            planned = home.ask(protocol.MakePlan(h.strategy), protocol.Planned, timeout)
+            out.plan = {**planned.plan, **planned.timings}
+            _brief(h, planned.plan, out)
         for step in range(topo.clock.max_steps + 1):
             applied = faults.apply(step)
             for f in applied:
                 log.emit("fault", t=t, step=step, **f)
             up = _effective_up(h, faults.up, out)
-            _broadcast_state(h, step, positions, up, out, ack=not realtime)
+            _broadcast_state(h, step, t, positions, up, out, ack=not realtime)
             t_end = t + step_s
-            h.send("broker", {"op": "run", "step": step, "t0": t, "t1": t_end})
-            for name in _live(h):
-                _tolerant(h, name, out, lambda n=name: h.send(n, {"op": "run", "step": step, "t0": t, "t1": t_end}))
-            time.sleep(step_s / scale)
+            if realtime:
+                _run_realtime(h, step, t, t_end, out)
+                time.sleep(step_s / scale)
+            else:
+                _run_lockstep(h, step, t, t_end, out)
             t = t_end
-            if not h.alive("broker"):
+            if not broker.alive():
                 raise BrokerDied(step)
-            if not realtime:
-                _barrier(h, out)
             home_report: dict[str, Any] = {}
-            if up.get(home) and h.alive(home):
-                home_report = _tolerant(h, home, out, lambda: h.request(home, {"op": "report"}, 30.0)) or {}
+            if up.get(home.name) and home.alive():
+                reply = _tolerant(h, home.name, out, lambda: home.ask(protocol.GetReport(t), protocol.Report, 30.0))
+                home_report = reply.report if reply is not None else {}
             for target, info in home_report.get("received", {}).items():
                 out.received.setdefault(target, info)
-            moves, t = _decide(h, step, positions, faults, paths, up, t, realtime, out)
+            moves, t = _decide(h, step, t, paths, up, realtime, out)
             record = StepRecord(
                 step=step,
                 positions=dict(positions),
@@ -123,15 +137,14 @@ def run_mission(
                 out.completed_step = step
                 break
             positions = _advance(faults, positions, moves)
-        out.broker_stats = h.request("broker", {"op": "stats"}, 30.0)
-        for name in h.nodes:
-            if h.alive(name):
-                report = _tolerant(h, name, out, lambda n=name: h.request(n, {"op": "report"}, 30.0))
-                if report is not None:
-                    out.reports[name] = report
+        out.broker_stats = broker.ask(protocol.GetStats(), protocol.Stats, 30.0).stats
+        for name, child in h.nodes.items():
+            if child.alive():
+                reply = _tolerant(h, name, out, lambda c=child: c.ask(protocol.GetReport(t), protocol.Report, 30.0))
+                if reply is not None:
+                    out.reports[name] = reply.report
     except RunError as err:
-        broker = h.broker
-        if broker is not None and not isinstance(err, BrokerDied) and _died(broker.proc):
+        if not isinstance(err, BrokerDied) and _died(broker.proc):
             # however its death showed (a closed channel, a missing answer): one clear message
             raise BrokerDied(len(out.steps)) from None
         raise
@@ -146,17 +159,51 @@ class BrokerDied(RunError):
         super().__init__(f"the broker died (noticed at step {step}); logs and partial results are kept")
 
 
-def _barrier(h: Harness, out: MissionOutcome) -> None:
-    """Wait until the broker and every node have run the whole data phase (lockstep).
+def _brief(h: Harness, plan: dict[str, Any], out: MissionOutcome) -> None:
+    """Load every UAV with the mission plan before launch, wherever it starts."""
+    for uav in h.topo.uav_names:
+        child = h.nodes[uav]
+        ok = _tolerant(h, uav, out, lambda c=child: c.ask(protocol.Brief(plan), protocol.Briefed, 30.0))
+        out.briefed[uav] = ok is not None
 
-    A process that a loaded machine starved of CPU finishes its phase late; reading its
-    observations early would make results depend on machine speed.
-    """
-    h.send("broker", {"op": "sync"})
-    names = [n for n in _live(h) if _tolerant(h, n, out, lambda n=n: h.send(n, {"op": "sync"}) or True)]
-    h.expect("broker", "synced", SYNC_TIMEOUT_S)
-    for name in names:
-        _tolerant(h, name, out, lambda n=name: h.expect(n, "synced", SYNC_TIMEOUT_S))
+
+def _run_lockstep(h: Harness, step: int, t0: float, t1: float, out: MissionOutcome) -> None:
+    """The broker runs the data phase in virtual time; meanwhile, a node that dies is told to it."""
+    broker = h.broker
+    assert broker is not None
+    broker.send(protocol.Run(step, t0, t1))
+    started = time.monotonic()
+    while True:
+        try:
+            reply = broker.control.recv(POLL_S)
+        except TimeoutError:
+            if not broker.alive():
+                raise BrokerDied(step) from None
+            dead = [n for n, c in h.nodes.items() if not c.alive() and n not in out.crashed]
+            if dead:
+                out.crashed.extend(dead)
+                logger.warning("%s died during step %d; failed radios from now on", ", ".join(dead), step)
+                broker.send(protocol.Dead(dead))
+            if time.monotonic() - started > PHASE_TIMEOUT_S:
+                raise RunError(f"the data phase of step {step} did not finish within {PHASE_TIMEOUT_S:.0f} s") from None
+            continue
+        except Exception as err:  # noqa: BLE001 - a closed channel: the broker is gone
+            if not broker.alive() or _died(broker.proc):
+                raise BrokerDied(step) from None
+            raise RunError(f"{broker.name}: {err}") from None
+        if isinstance(reply, protocol.Ran):
+            return
+        if isinstance(reply, protocol.Error):
+            raise RunError(f"{broker.name}: {reply.message}")
+        raise RunError(f"{broker.name}: expected Ran, got {type(reply).__name__}")
+
+
+def _run_realtime(h: Harness, step: int, t0: float, t1: float, out: MissionOutcome) -> None:
+    run = protocol.Run(step, t0, t1)
+    assert h.broker is not None
+    h.broker.send(run)
+    for name in _live(h):
+        _tolerant(h, name, out, lambda c=h.nodes[name]: c.send(run))
 
 
 def _died(proc: Any) -> bool:
@@ -190,14 +237,14 @@ def _tolerant(h: Harness, name: str, out: MissionOutcome, call: Callable[[], Any
 
 def _live(h: Harness) -> list[str]:
     """Nodes whose process is alive (a failed radio is alive but down: it still gets ticks)."""
-    return [name for name in h.nodes if h.alive(name)]
+    return [name for name, child in h.nodes.items() if child.alive()]
 
 
 def _effective_up(h: Harness, up: dict[str, bool], out: MissionOutcome) -> dict[str, bool]:
     """A node whose process died is a radio that failed (kill -9 of a relay is a relay failure)."""
     effective = dict(up)
     for name in up:
-        if not h.alive(name):
+        if not h.nodes[name].alive():
             effective[name] = False
             if name not in out.crashed:
                 out.crashed.append(name)
@@ -205,39 +252,33 @@ def _effective_up(h: Harness, up: dict[str, bool], out: MissionOutcome) -> dict[
 
 
 def _broadcast_state(
-    h: Harness, step: int, positions: dict[str, Pos], up: dict[str, bool], out: MissionOutcome, ack: bool
+    h: Harness, step: int, t: float, positions: dict[str, Pos], up: dict[str, bool], out: MissionOutcome, ack: bool
 ) -> None:
     """Tell the broker and every node the state of ``step``; with ``ack``, wait until all applied it.
 
-    Applying a step can take a node milliseconds (a UAV at a target renders and stores its
-    picture). Each process starts its clock when its ``run`` arrives, so one still busy then
-    would start late and run behind the others for the whole step: in lockstep the data
-    phase starts only once everyone is ready. In realtime an agent may still be reasoning
-    (its node reads control messages in order), so nobody waits.
+    In realtime an agent may still be reasoning (its node reads control messages in order),
+    so nobody waits; in lockstep time stands still until everyone has applied the step.
     """
-    all_positions = {**{k: list(v) for k, v in h.topo.fixed_positions.items()}, **{k: list(v) for k, v in positions.items()}}
-    h.send("broker", {"op": "state", "step": step, "positions": all_positions, "up": up, "ack": ack})
+    assert h.broker is not None
+    all_positions = {**h.topo.fixed_positions, **positions}
+    h.broker.send(protocol.AirState(step, {k: (int(v[0]), int(v[1])) for k, v in all_positions.items()}, up, ack))
     names = []
     for name in _live(h):
-        msg: dict[str, Any] = {"op": "state", "step": step, "up": up[name], "ack": ack}
-        if name in positions:
-            msg["pos"] = list(positions[name])
-        if _tolerant(h, name, out, lambda n=name, m=msg: h.send(n, m) or True):
+        msg = protocol.NodeState(step, t, up[name], positions.get(name), ack)
+        if _tolerant(h, name, out, lambda c=h.nodes[name], m=msg: c.send(m) or True):
             names.append(name)
     if ack:
-        h.expect("broker", "stated", SYNC_TIMEOUT_S)
+        h.broker.expect(protocol.Stated, SYNC_TIMEOUT_S)
         for name in names:
-            _tolerant(h, name, out, lambda n=name: h.expect(n, "stated", SYNC_TIMEOUT_S))
+            _tolerant(h, name, out, lambda c=h.nodes[name]: c.expect(protocol.Stated, SYNC_TIMEOUT_S))
 
 
 def _decide(
     h: Harness,
     step: int,
-    positions: dict[str, Pos],
-    faults: FaultState,
+    t: float,
     paths: dict[str, list[Pos]] | None,
     up: dict[str, bool],
-    t: float,
     realtime: bool,
     out: MissionOutcome,
 ) -> tuple[dict[str, Pos | None], float]:
@@ -248,33 +289,44 @@ def _decide(
             path = paths.get(uav, [])
             moves[uav] = tuple(path[step + 1]) if step + 1 < len(path) else None  # type: ignore[assignment]
         return moves, t
-    asked = [u for u in h.topo.uav_names if h.alive(u) and up.get(u, False)]
+    asked = [u for u in h.topo.uav_names if h.nodes[u].alive() and up.get(u, False)]
     scale, step_s = h.topo.clock.time_scale, h.topo.clock.step_seconds
     started = time.monotonic()
     if realtime:
         # The air keeps running while the agents reason: one step's worth of emulated time.
-        h.send("broker", {"op": "run", "step": step, "t0": t, "t1": t + step_s})
-        for name in _live(h):
-            _tolerant(h, name, out, lambda n=name: h.send(n, {"op": "run", "step": step, "t0": t, "t1": t + step_s}))
-    asked = [u for u in asked if _tolerant(h, u, out, lambda u=u: h.send(u, {"op": "observe", "step": step}) or True)]
+        _run_realtime(h, step, t, t + step_s, out)
+    observe = protocol.Observe(step, t)
+    asked = [u for u in asked if _tolerant(h, u, out, lambda c=h.nodes[u]: c.send(observe) or True)]
     deadline = step_s / scale if realtime else h.topo.planner.time_limit_s + 60
     for uav in asked:
         remaining = max(0.05, deadline - (time.monotonic() - started))
+        child = h.nodes[uav]
         try:
-            reply = _tolerant(h, uav, out, lambda u=uav: h.request_reply(u, remaining))
+            reply = _tolerant(h, uav, out, lambda c=child: _action(c, remaining))
         except TimeoutError:
             moves[uav] = None  # late: it hovers (realtime) ...
             if not realtime:
                 raise RunError(f"{uav} did not choose an action within {deadline:.0f} s") from None
             continue
-        if reply is None:  # it died while reasoning: a crashed UAV stays where it is
-            moves[uav] = None
-            continue
-        move = reply.get("move")
-        moves[uav] = (int(move[0]), int(move[1])) if move is not None else None
+        moves[uav] = reply.move if reply is not None else None  # None: it died while reasoning
     if realtime:
         t += min(step_s, (time.monotonic() - started) * scale)
     return moves, t
+
+
+def _action(child: Child, timeout: float) -> protocol.Action:
+    """An agent's answer; TimeoutError when it has not answered in time."""
+    try:
+        reply = child.control.recv(timeout)
+    except TimeoutError:
+        raise
+    except Exception as err:  # noqa: BLE001 - a closed channel or a malformed answer
+        raise RunError(f"{child.name}: {err}{child.stderr_tail()}") from None
+    if isinstance(reply, protocol.Error):
+        raise RunError(f"{child.name}: {reply.message}")
+    if not isinstance(reply, protocol.Action):
+        raise RunError(f"{child.name}: expected Action, got {type(reply).__name__}")
+    return reply
 
 
 def _advance(faults: FaultState, positions: dict[str, Pos], moves: dict[str, Pos | None]) -> dict[str, Pos]:

@@ -10,6 +10,7 @@ import signal
 import sys
 from typing import Any
 
+from testbed.emu import protocol
 from testbed.emu.control import AsyncControl, ControlClosed
 from testbed.emu.procutil import die_with_parent
 
@@ -19,19 +20,23 @@ async def _main(fd: int, preloaded: tuple[str, Any] | None = None) -> int:
 
     control = await AsyncControl.from_fd(fd)
     try:
-        msg = await control.recv()
+        msg = await control.recv(protocol.decoder(protocol.NodeConfig))
     except ControlClosed:
         return 1
-    if msg.get("op") != "config":
-        await control.send({"op": "error", "message": f"expected config, got {msg.get('op')!r}"})
+    except protocol.ProtocolViolation as err:
+        await control.send(protocol.Error(f"expected the node's configuration: {err}"))
         return 1
+    if msg.mode == "realtime":
+        from testbed.emu.zygote import realtime_priority
+
+        realtime_priority(broker=False)
     try:
         config = NodeConfig.from_message(msg)
         # The zygote's parsed copy of the run's topology, if it is this run's file.
         same = preloaded is not None and preloaded[0] == os.path.abspath(config.run_dir / "topology.yaml")
         node = Node(config, control, topo=preloaded[1] if same else None)
     except Exception as err:  # tell the harness why, in one line, rather than vanish
-        await control.send({"op": "error", "message": f"{type(err).__name__}: {err}"})
+        await control.send(protocol.Error(f"{type(err).__name__}: {err}"))
         raise
     loop = asyncio.get_running_loop()
     loop.add_signal_handler(signal.SIGTERM, lambda: [t.cancel() for t in asyncio.all_tasks(loop)])

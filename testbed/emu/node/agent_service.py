@@ -13,6 +13,8 @@ import logging
 from typing import TYPE_CHECKING, Any, Callable
 
 from agent.world import Observation
+from testbed.emu import protocol
+from testbed.emu.node.services import Service
 
 if TYPE_CHECKING:
     from testbed.emu.node.runtime import Node
@@ -20,13 +22,14 @@ if TYPE_CHECKING:
 logger = logging.getLogger(__name__)
 
 
-class AgentService:
+class AgentService(Service):
     def __init__(self, node: "Node", home_received: Callable[[], frozenset[str] | None], pictures: Callable[[], frozenset[str]]) -> None:
         self.node = node
         self.home_received = home_received
         self.pictures = pictures
         self.agent: Any = None
         self.timings: list[dict[str, Any]] = []
+        self._waiting: str | None = None  # what this UAV waits for, logged once
         # (emulated time, radios reachable, UAV positions heard), sampled during data phases
         self._samples: list[tuple[float, frozenset[str], dict[str, tuple[int, int]]]] = []
 
@@ -54,27 +57,28 @@ class AgentService:
     def _sample(self) -> tuple[frozenset[str], dict[str, tuple[int, int]]]:
         node = self.node
         uavs = set(node.topo.uav_names)
-        heard = node.routing.heard_positions(node.clock.now()) if node.up else {}
+        heard = node.routing.heard_positions(node.now()) if node.up else {}
         positions = {n: (round(p[0]), round(p[1])) for n, p in heard.items() if n in uavs and n != node.name}
         return node.reachable(), positions
 
-    async def loop(self) -> None:
-        """Sample reachability and heard UAVs during data phases (the clock sleeps between)."""
+    def start(self) -> None:
+        """Sample reachability and heard UAVs every HELLO interval of the data phases."""
         interval = self.node.topo.routing.hello_interval
-        while True:
-            await self.node.clock.sleep(interval)
-            now = self.node.clock.now()
-            reachable, heard = self._sample()
-            self._samples.append((now, reachable, heard))
-            keep = now - self.node.topo.clock.step_seconds
-            if self._samples[0][0] < keep:
-                self._samples = [x for x in self._samples if x[0] >= keep]
+        self.node.timeline.every(interval, self._sample_tick, first=interval)
+
+    def _sample_tick(self) -> None:
+        now = self.node.now()
+        reachable, heard = self._sample()
+        self._samples.append((now, reachable, heard))
+        keep = now - self.node.topo.clock.step_seconds
+        if self._samples[0][0] < keep:
+            self._samples = [x for x in self._samples if x[0] >= keep]
 
     def observation(self, step: int) -> Observation:
         node = self.node
         reachable, heard = self._sample()
         if node.up:
-            since = node.clock.end - self.WINDOW * node.topo.clock.step_seconds
+            since = node.now() - self.WINDOW * node.topo.clock.step_seconds  # now: the phase's end
             for t, r, h in self._samples:
                 if t >= since:
                     reachable |= r
@@ -88,17 +92,29 @@ class AgentService:
             home_received=self.home_received() if node.topo.home.name in reachable else None,
         )
 
-    async def decide(self, step: int) -> dict[str, Any]:
+    async def decide(self, step: int) -> protocol.Message:
         if self.agent is None:
-            return {"op": "action", "step": step, "move": None, "why": "no plan"}
+            why = "no plan" if self.node.config.agents else "moved along given paths"
+            self._wait(why)
+            return protocol.Action(step, None, why)
         obs = self.observation(step)
         try:
             move = await asyncio.to_thread(self.agent.decide, obs)
         except Exception as err:  # the agent failing is this UAV hovering, not the run dying
             logger.exception("agent failed")
             self.node.emit("error", message=f"agent failed: {err}")
-            move = None
-        return {"op": "action", "step": step, "move": list(move) if move is not None else None}
+            return protocol.Action(step, None, "agent failed")
+        if move is None and not self.agent.goal_achieved:
+            self._wait("plan ended")
+        elif move is not None:
+            self._waiting = None
+        return protocol.Action(step, (int(move[0]), int(move[1])) if move is not None else None)
+
+    def _wait(self, why: str) -> None:
+        """A UAV that hovers for a reason says so once (again only if the reason changes)."""
+        if why != self._waiting:
+            self._waiting = why
+            self.node.emit("waiting", reason=why)
 
     def report(self) -> dict[str, Any]:
         return {"solver_calls": self.timings}

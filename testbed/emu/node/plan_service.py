@@ -1,10 +1,12 @@
 """Mission plan distribution and home's published status, over the emulated network.
 
-Home runs the mission planner when the harness asks (``plan`` control op), then sends the
-plan (zlib-compressed JSON, in fragments that fit a frame) to every other node until each
-acknowledges it; relays need it too, for the mission-aware middleware. Home also publishes,
-twice per emulated second, the list of pictures it has received to every UAV it reaches:
-that is how an agent learns what home has ("home_received" in its observations).
+Home runs the mission planner when the harness asks (:class:`~testbed.emu.protocol.MakePlan`),
+then sends the plan (zlib-compressed JSON, in fragments that fit a frame) to every other node
+until each acknowledges it: relays need it for the mission-aware middleware, and a UAV that
+missed its briefing (:class:`~testbed.emu.protocol.Brief`, before launch) gets it this way.
+Home also publishes, twice per emulated second, the list of pictures it has received to
+every UAV it reaches: that is how an agent learns what home has ("home_received" in its
+observations).
 """
 
 from __future__ import annotations
@@ -16,6 +18,8 @@ import struct
 import zlib
 from typing import TYPE_CHECKING, Any, Callable
 
+from testbed.emu import protocol
+from testbed.emu.node.services import Service
 from testbed.net.packets import Packet, Proto, TrafficClass
 
 if TYPE_CHECKING:
@@ -64,12 +68,17 @@ class PlanAssembler:
             raise ValueError(f"corrupt plan: {err}") from None
 
 
-class PlanService:
+class PlanService(Service):
     """On home: plan, distribute and publish status. Elsewhere: receive the plan."""
 
-    def __init__(self, node: "Node", on_plan: Callable[[dict[str, Any]], None] | None = None) -> None:
+    def __init__(
+        self,
+        node: "Node",
+        received_names: Callable[[], list[str]] = lambda: [],
+        on_plan: Callable[[dict[str, Any]], None] = lambda plan: None,
+    ) -> None:
         self.node = node
-        self.on_plan_callbacks: list[Callable[[dict[str, Any]], None]] = [on_plan] if on_plan else []
+        self.announce = on_plan
         self.is_home = node.role == "home"
         self.plan: dict[str, Any] | None = None
         self.plan_id = 0
@@ -78,47 +87,56 @@ class PlanService:
         self.assembler = PlanAssembler()
         self.home_received: frozenset[str] = frozenset()
         self.home_status_step = -1
-        self.received_names: Callable[[], list[str]] = lambda: []
+        self.briefed = False
+        self.received_names = received_names
         node.on(Proto.PLAN, self._on_plan_fragment)
         node.on(Proto.PLAN_ACK, self._on_ack)
         node.on(Proto.HOME_STATUS, self._on_status)
 
     # -- home ------------------------------------------------------------------------
-    async def make_plan(self, msg: dict[str, Any]) -> dict[str, Any]:
+    async def make_plan(self, strategy: str) -> protocol.Message:
         from agent.errors import NoPlanError
         from agent.planner import plan_mission
 
-        strategy = msg.get("strategy", self.node.config.strategy)
+        if not self.is_home:
+            return protocol.Error(f"{self.node.name} is not home: it does not plan the mission")
         try:
             plan = await asyncio.to_thread(plan_mission, self.node.topo, strategy, None, True)
         except NoPlanError as err:
-            return {"op": "error", "message": f"no mission plan: {err}"}
+            return protocol.Error(f"no mission plan: {err}")
         self.set_plan(plan.to_json())
-        return {"op": "planned", "plan": self.plan}
+        assert self.plan is not None
+        return protocol.Planned(self.plan, plan.timings())
 
     def set_plan(self, plan: dict[str, Any]) -> None:
         self.plan = plan
         self.plan_id += 1
         self._fragments = fragments(self.plan_id, zlib.compress(json.dumps(plan, separators=(",", ":")).encode()))
         self.acked = set()
-        for cb in self.on_plan_callbacks:
-            cb(plan)
+        self.announce(plan)
 
-    async def loop(self) -> None:
-        if not self.is_home:
+    def brief(self, plan: dict[str, Any]) -> None:
+        """Loaded before launch: the mission plan, as home made it."""
+        if self.plan is None:
+            self.plan, self.briefed = plan, True
+            self.node.emit("plan_received", steps=plan.get("mission_length"), via="briefing")
+            self.announce(plan)
+
+    def start(self) -> None:
+        if self.is_home:
+            self.node.timeline.every(RESEND_INTERVAL_S, self._tick, first=0.0)
+
+    def _tick(self) -> None:
+        if not self.node.up:
             return
-        clock = self.node.clock
-        while True:
-            if self.node.up:
-                reachable = self.node.reachable()
-                if self._fragments:
-                    for dst in sorted(reachable - self.acked):
-                        for frag in self._fragments:
-                            self.node.send(dst, Proto.PLAN, frag, TrafficClass.MISSION)
-                status = json.dumps(sorted(self.received_names())).encode()
-                for dst in sorted(reachable & set(self.node.topo.uav_names)):
-                    self.node.send(dst, Proto.HOME_STATUS, struct.pack("!H", self.node.step) + status, TrafficClass.MISSION)
-            await clock.sleep(RESEND_INTERVAL_S)
+        reachable = self.node.reachable()
+        if self._fragments:
+            for dst in sorted(reachable - self.acked):
+                for frag in self._fragments:
+                    self.node.send(dst, Proto.PLAN, frag, TrafficClass.MISSION)
+        status = json.dumps(sorted(self.received_names())).encode()
+        for dst in sorted(reachable & set(self.node.topo.uav_names)):
+            self.node.send(dst, Proto.HOME_STATUS, struct.pack("!H", self.node.step) + status, TrafficClass.MISSION)
 
     def _on_ack(self, origin: str, packet: Packet) -> None:
         if len(packet.body) >= 4 and struct.unpack_from("!I", packet.body)[0] == self.plan_id:
@@ -135,11 +153,10 @@ class PlanService:
             logger.debug("plan fragment rejected: %s", err)
             return
         self.node.send(origin, Proto.PLAN_ACK, struct.pack("!I", plan_id), TrafficClass.MISSION)
-        if plan is not None:
+        if plan is not None and plan != self.plan:
             self.plan = plan
-            self.node.emit("plan_received", steps=plan.get("mission_length"))
-            for cb in self.on_plan_callbacks:
-                cb(plan)
+            self.node.emit("plan_received", steps=plan.get("mission_length"), via="air")
+            self.announce(plan)
 
     def _on_status(self, origin: str, packet: Packet) -> None:
         if origin != self.node.topo.home.name or len(packet.body) < 2:
@@ -154,4 +171,6 @@ class PlanService:
             self.home_status_step = struct.unpack_from("!H", packet.body)[0]
 
     def report(self) -> dict[str, Any]:
-        return {"plan_acked": sorted(self.acked)} if self.is_home else {"has_plan": self.plan is not None}
+        if self.is_home:
+            return {"plan_acked": sorted(self.acked)}
+        return {"has_plan": self.plan is not None, "briefed": self.briefed}

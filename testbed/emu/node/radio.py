@@ -1,20 +1,26 @@
 """A node's radio: its UDP socket towards the broker, behind the transmit scheduler.
 
-Everything a node sends goes through :class:`~testbed.net.middleware.Scheduler` (traffic classes,
-pacing at ``bandwidth_kbps`` of emulated time), then out as an authenticated frame to the
-broker, which is the only peer the socket ever talks to; datagrams from anyone else are
-dropped and counted.
+Everything a node sends goes through :class:`~testbed.net.middleware.Scheduler` (traffic
+classes, pacing at ``bandwidth_kbps`` of emulated time) and leaves at its departure instant
+on the node's timeline, as an authenticated frame stamped with that instant, to the broker:
+the only peer the socket talks to (datagrams from anyone else are dropped and counted).
+What the broker delivers arrives stamped with its emulated arrival time and is handed to
+``on_frame`` as an event at that time. In lockstep the node's timeline runs only as far as
+the broker grants (:class:`testbed.emu.lockstep.Follower`); in realtime a wall-clock pump
+drives it (:class:`RealtimePump`).
 """
 
 from __future__ import annotations
 
 import asyncio
 import logging
+import math
 from collections import Counter
 from typing import Callable
 
-from testbed.emu import udp
-from testbed.emu.wallclock import EmuClock
+from testbed.emu import lockstep, udp
+from testbed.emu.timeline import Event, Timeline
+from testbed.emu.wallclock import WallClock
 from testbed.net import frames
 from testbed.net.middleware import Scheduler, TrafficClass
 
@@ -34,6 +40,30 @@ class _Protocol(asyncio.DatagramProtocol):
         self.radio.counters["send_errors"] += 1
 
 
+class RealtimePump:
+    """Realtime: runs a timeline as the wall clock reaches its events."""
+
+    def __init__(self, timeline: Timeline, clock: WallClock) -> None:
+        self.timeline, self.clock = timeline, clock
+        self._timer: asyncio.TimerHandle | None = None
+        clock.add_listener(self.pump)
+
+    def pump(self) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
+        self.timeline.run_until(math.nextafter(self.clock.now(), math.inf))
+        nxt = self.timeline.next_time()
+        when = self.clock.wall_deadline(nxt) if math.isfinite(nxt) else None
+        if when is not None:
+            self._timer = asyncio.get_running_loop().call_at(when, self.pump)
+
+    def close(self) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+        self.clock.remove_listener(self.pump)
+
+
 class Radio:
     """Sends frames paced by the scheduler; hands received frames to ``on_frame``."""
 
@@ -42,19 +72,20 @@ class Radio:
         node_id: int,
         key: bytes,
         broker: tuple[str, int],
-        clock: EmuClock,
+        timeline: Timeline,
         scheduler: Scheduler,
         on_frame: Receiver,
+        pump: RealtimePump | None = None,
     ) -> None:
         self.node_id, self.key, self.broker = node_id, key, (broker[0], int(broker[1]))
-        self.clock, self.scheduler, self.on_frame = clock, scheduler, on_frame
+        self.timeline, self.scheduler, self.on_frame = timeline, scheduler, on_frame
+        self.pump = pump  # None: lockstep
+        self.follower = None if pump is not None else lockstep.Follower(self._run_window, self._done_frame, self._transmit)
         self.counters: Counter[str] = Counter()
         self.transport: asyncio.DatagramTransport | None = None
         self.enabled = True
         self._seq = 0
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._timer: asyncio.TimerHandle | None = None
-        self._armed_for = float("inf")  # the emulated departure time the timer is set for
+        self._departure: Event | None = None
 
     async def open(self, bind: tuple[str, int]) -> tuple[str, int]:
         loop = asyncio.get_running_loop()
@@ -67,68 +98,88 @@ class Radio:
         """Queue a frame for transmission; False when the scheduler dropped it (queue full)."""
         if not self.enabled:
             return False
-        # Queued with sequence number 0, so the scheduler paces the exact wire size; sealed
-        # again when it leaves, so that sequence numbers follow transmission order (the
-        # broker rejects non-increasing ones as replays).
+        # Queued with sequence number 0 and time 0, so the scheduler paces the exact wire
+        # size; sealed again when it leaves, so that sequence numbers follow transmission
+        # order and the stamp is its departure.
         draft = frames.encode(frames.Frame(kind, self.node_id, dst, 0, payload), self.key)
-        accepted = self.scheduler.enqueue(draft, tclass, flow=flow, now=self.clock.now())
-        self._kick()
+        accepted = self.scheduler.enqueue(draft, tclass, flow=flow, now=self.timeline.now)
+        self.reschedule()
         return accepted
 
-    # The transmitter is event driven: one timer for the next departure, re-armed when a
-    # frame is queued and whenever the emulated clock starts or freezes (no polling loop).
-    def start(self) -> None:
-        self._loop = asyncio.get_running_loop()
-        self.clock.add_listener(self.reschedule)
-
-    def _kick(self) -> None:
-        if self._timer is None:
-            self._arm()
-            return
-        # A frame of a higher class may leave before the one the timer waits for (e.g. a
-        # picture chunk queued behind throttled background): wake up earlier for it.
-        departure = self.scheduler.next_departure(self.clock.now())
-        if departure is not None and departure < self._armed_for:
-            self.reschedule()
-
     def reschedule(self) -> None:
-        """Recompute the next departure (the clock or the scheduler's policy changed)."""
-        if self._timer is not None:
-            self._timer.cancel()
-            self._timer = None
-        self._arm()
+        """(Re)arm the departure event for the scheduler's next frame (its policy, its queue
+        or the clock changed); a frame of a higher class may leave before the one waited for."""
+        departure = self.scheduler.next_departure(self.timeline.now)
+        current = self._departure
+        if current is not None and not current.cancelled:
+            if departure is not None and departure >= current.t:
+                return
+            current.cancel()
+        self._departure = self.timeline.call_at(departure, self._depart) if departure is not None else None
 
-    def _arm(self) -> None:
-        if self._loop is None or not self.clock.running:
-            return
-        departure = self.scheduler.next_departure(self.clock.now())
-        if departure is None:
-            return
-        wall = self.clock.wall_deadline(departure)
-        if wall is not None:
-            self._timer = self._loop.call_at(wall, self._fire)
-            self._armed_for = departure
-
-    def _fire(self) -> None:
-        self._timer = None
-        if not self.clock.running:
-            return
-        now = self.clock.now()
+    def _depart(self) -> None:
+        self._departure = None
+        now = self.timeline.now
         while (draft := self.scheduler.dequeue(now)) is not None:
-            self._seq += 1
             f = frames.decode(draft, None)
-            data = frames.encode(frames.Frame(f.kind, f.src, f.dst, self._seq, f.payload), self.key)
-            if self.transport is not None and self.enabled:
+            self._emit(frames.Frame(f.kind, f.src, f.dst, self._next_seq(), f.payload, now))
+        self.reschedule()
+
+    def _next_seq(self) -> int:
+        self._seq += 1
+        return self._seq
+
+    def _emit(self, frame: frames.Frame) -> None:
+        """A frame leaves: in lockstep it goes with the window's bundle, in realtime at once."""
+        data = frames.encode(frame, self.key)
+        if self.transport is None or not self.enabled:
+            return
+        self.counters["frames_sent"] += 1
+        self.counters["bytes_sent"] += len(data)
+        if self.follower is not None:
+            self.follower.sent(data)
+        else:
+            self.transport.sendto(data, self.broker)
+
+    # -- lockstep ---------------------------------------------------------------------
+    def _run_window(self, horizon: float, deliveries: list[lockstep.Deliver]) -> float:
+        call_at, receive = self.timeline.call_at, self._receive
+        for d in deliveries:
+            call_at(d.t, receive, d.frame)
+        self.timeline.run_until(horizon)
+        return self.timeline.next_time()
+
+    def _done_frame(self, window: int, sent: int, next_t: float) -> bytes:
+        payload = lockstep.encode_done(window, sent, next_t)
+        frame = frames.Frame(frames.Kind.SYNC, self.node_id, frames.BROADCAST, self._next_seq(), payload, self.timeline.now)
+        return frames.encode(frame, self.key)
+
+    def _transmit(self, datagrams: list[bytes]) -> None:
+        if self.transport is not None:
+            for data in datagrams:
                 self.transport.sendto(data, self.broker)
-                self.counters["frames_sent"] += 1
-                self.counters["bytes_sent"] += len(data)
-        self._arm()
 
     # -- receiving --------------------------------------------------------------------
     def _datagram(self, data: bytes, addr: tuple) -> None:
         if (addr[0], addr[1]) != self.broker:
             self.counters["dropped_foreign"] += 1
             return
+        try:
+            if self.follower is not None:
+                self.follower.datagram(data)
+                return
+            records = lockstep.decode_broker(data)
+        except lockstep.ProtocolError:
+            self.counters["dropped_malformed"] += 1
+            return
+        if self.pump is not None:
+            self.pump.pump()  # what was due before this arrival runs first
+            for msg in records:
+                if isinstance(msg, lockstep.Deliver):
+                    self.timeline.call_at(self.timeline.now, self._receive, msg.frame)
+            self.pump.pump()
+
+    def _receive(self, data: bytes) -> None:
         if not self.enabled:
             self.counters["dropped_down"] += 1
             return
@@ -146,7 +197,7 @@ class Radio:
             self.counters["handler_errors"] += 1
 
     def close(self) -> None:
-        if self._timer is not None:
-            self._timer.cancel()
+        if self.pump is not None:
+            self.pump.close()
         if self.transport is not None:
             self.transport.close()

@@ -1,28 +1,30 @@
 """The node runtime: one process per radio node (home, relay or UAV).
 
-It owns the node's emulated clock, radio, OLSR-style routing, routed network layer and the
-services that run over it (picture sharing, plan distribution, home status, background
-traffic, and on UAVs the agent). The harness drives it only through the control channel
-(``config``, ``state``, ``run``, ``observe``, ``report``, ``stop``); everything mission-related
-travels over the emulated air.
+It owns the node's timeline, radio, OLSR-style routing, routed network layer and the
+services that run over it (:mod:`testbed.emu.node.services`). The harness drives it only
+through the control channel (:data:`testbed.emu.protocol.ToNode`); everything
+mission-related travels over the emulated air. Every periodic task is an event on the
+node's timeline, in emulated seconds.
 
 The node API the services use: :meth:`Node.send` (routed, by name), :meth:`Node.routes`,
-:meth:`Node.neighbours`, :attr:`Node.pos`, :attr:`Node.step`, :meth:`Node.emit` (log).
+:meth:`Node.hops`, :meth:`Node.neighbours`, :meth:`Node.now`, :attr:`Node.pos`,
+:attr:`Node.step`, :meth:`Node.emit` (log), :attr:`Node.timeline` (timers).
 """
 
 from __future__ import annotations
 
-import asyncio
 import logging
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
+from testbed.emu import protocol
 from testbed.emu.control import AsyncControl, ControlClosed
 from testbed.emu.eventlog import EventLog
-from testbed.emu.node.radio import Radio
-from testbed.emu.wallclock import EmuClock
+from testbed.emu.node.radio import Radio, RealtimePump
+from testbed.emu.timeline import Timeline
+from testbed.emu.wallclock import WallClock
 from testbed.model import topology
 from testbed.net import frames
 from testbed.net.middleware import Scheduler
@@ -30,8 +32,6 @@ from testbed.net.packets import DEFAULT_TTL, Packet, PacketError, Proto, Traffic
 from testbed.net.routing import OlsrState
 
 logger = logging.getLogger(__name__)
-
-BURST_FRAMES = 2  # frames the transmit scheduler may send ahead of its pacing schedule
 
 Handler = Callable[[str, Packet], None]
 
@@ -47,26 +47,30 @@ class NodeConfig:
     bind: tuple[str, int]
     run_dir: Path
     isolation: str
+    mode: str
     strategy: str
     agents: bool  # False: UAVs are moved along given paths, no reasoning
 
     @classmethod
-    def from_message(cls, msg: dict[str, Any]) -> "NodeConfig":
+    def from_message(cls, msg: protocol.NodeConfig) -> "NodeConfig":
         return cls(
-            name=msg["name"],
-            ids={k: int(v) for k, v in msg["ids"].items()},
-            key=bytes.fromhex(msg["key"]),
-            broker=(msg["broker"][0], int(msg["broker"][1])),
-            bind=(msg["bind"][0], int(msg["bind"][1])),
-            run_dir=Path(msg["run_dir"]),
-            isolation=msg["isolation"],
-            strategy=msg.get("strategy", "aware"),
-            agents=bool(msg.get("agents", True)),
+            name=msg.name,
+            ids=dict(msg.ids),
+            key=bytes.fromhex(msg.key),
+            broker=(msg.broker[0], int(msg.broker[1])),
+            bind=(msg.bind[0], int(msg.bind[1])),
+            run_dir=Path(msg.run_dir),
+            isolation=msg.isolation,
+            mode=msg.mode,
+            strategy=msg.strategy,
+            agents=msg.agents,
         )
 
 
 class Node:
     def __init__(self, config: NodeConfig, control: AsyncControl, topo: topology.Topology | None = None) -> None:
+        from testbed.emu.node.services import Services
+
         self.config, self.control = config, control
         self.name = config.name
         self.topo = topo if topo is not None else topology.load(config.run_dir / "topology.yaml")
@@ -76,29 +80,32 @@ class Node:
         self.role = (
             "home" if self.name == self.topo.home.name else "uav" if self.name in self.topo.uav_names else "relay"
         )
-        self.clock = EmuClock(self.topo.clock.time_scale)
+        self.timeline = Timeline()
+        self.clock = WallClock(self.topo.clock.time_scale) if config.mode == "realtime" else None
+        self.pump = RealtimePump(self.timeline, self.clock) if self.clock is not None else None
         self.step = 0
         self.up = True
         self.pos: tuple[int, int] = self.topo.fixed_positions.get(self.name) or self.topo.uav_starts[self.name]
         self.log = EventLog(config.run_dir / "nodes" / f"{self.name}.jsonl", self.name)
         self.scheduler = self._new_scheduler()
-        self.radio = Radio(self.id, config.key, config.broker, self.clock, self.scheduler, self._on_frame)
+        self.radio = Radio(self.id, config.key, config.broker, self.timeline, self.scheduler, self._on_frame, self.pump)
         self.routing = self._new_routing()
         self.counters: Counter[str] = Counter()
         self.handlers: dict[Proto, Handler] = {}
-        self.services: list[Any] = []
-        self._tasks: list[asyncio.Task] = []
+        self.services = Services(self)
+        self.control_handlers: dict[type, Callable[[Any], Any]] = {
+            protocol.NodeState: self._state,
+            protocol.Run: self._run,
+            protocol.Brief: self._brief,
+            protocol.MakePlan: self._make_plan,
+            protocol.Observe: self._observe,
+            protocol.GetReport: self._report,
+            protocol.Stop: lambda msg: protocol.Stopped(),
+        }
 
     def _new_scheduler(self) -> Scheduler:
         radio = self.topo.radio
-        # Two frames of slack absorb late timer wake-ups (see Scheduler) without letting the
-        # node run ahead of the broker's rate by more than two frames.
-        return Scheduler(
-            radio.bandwidth_kbps,
-            int(radio.queue_kb * 1000),
-            self.topo.middleware.mission_aware,
-            burst_bytes=BURST_FRAMES * frames.MAX_FRAME,
-        )
+        return Scheduler(radio.bandwidth_kbps, int(radio.queue_kb * 1000), self.topo.middleware.mission_aware)
 
     def _drop_queue(self) -> None:
         """A failed radio loses what it had queued; its counters carry on."""
@@ -113,19 +120,22 @@ class Node:
         return OlsrState(self.name, r.hello_interval, r.tc_interval, r.hold_factor, ids=self.ids)
 
     # -- the node API ------------------------------------------------------------------
+    def now(self) -> float:
+        return self.timeline.now
+
     def emit(self, event: str, **fields: Any) -> None:
-        self.log.emit(event, t=self.clock.now(), step=self.step, **fields)
+        self.log.emit(event, t=self.timeline.now, step=self.step, **fields)
 
     def routes(self) -> dict[str, str]:
         """Destination -> next hop, from this node's own link-state table."""
-        return self.routing.routes(self.clock.now()) if self.up else {}
+        return self.routing.routes(self.timeline.now) if self.up else {}
 
     def hops(self) -> dict[str, int]:
         """Destination -> number of hops on this node's route (itself excluded)."""
-        return self.routing.hop_counts(self.clock.now()) if self.up else {}
+        return self.routing.hop_counts(self.timeline.now) if self.up else {}
 
     def neighbours(self) -> set[str]:
-        return set(self.routing.neighbours(self.clock.now())) if self.up else set()
+        return set(self.routing.neighbours(self.timeline.now)) if self.up else set()
 
     def reachable(self) -> frozenset[str]:
         return frozenset(self.routes())
@@ -152,7 +162,7 @@ class Node:
         if src is None:
             self.counters["unknown_src"] += 1
             return
-        now = self.clock.now()
+        now = self.timeline.now
         if frame.kind == frames.Kind.HELLO:
             try:
                 self.routing.on_hello(src, frame.payload, now)
@@ -193,116 +203,114 @@ class Node:
 
     # -- periodic work -------------------------------------------------------------------
     def _send_hello(self) -> None:
-        payload = self.routing.make_hello(self.clock.now(), self.pos)
+        payload = self.routing.make_hello(self.timeline.now, self.pos)
         self.radio.send(frames.Kind.HELLO, frames.BROADCAST, payload, TrafficClass.CONTROL)
 
-    def _send_tc(self) -> None:
-        payload = self.routing.make_tc(self.clock.now())
-        if payload is not None:
-            self.radio.send(frames.Kind.TC, frames.BROADCAST, payload, TrafficClass.CONTROL)
+    def _hello_tick(self) -> None:
+        if self.up:
+            self._send_hello()
 
-    async def _hello_loop(self) -> None:
-        interval = self.topo.routing.hello_interval
-        while True:
-            if self.up:
-                self._send_hello()
-            await self.clock.sleep(interval)
+    def _tc_tick(self) -> None:
+        if self.up:
+            payload = self.routing.make_tc(self.timeline.now)
+            if payload is not None:
+                self.radio.send(frames.Kind.TC, frames.BROADCAST, payload, TrafficClass.CONTROL)
 
-    async def _tc_loop(self) -> None:
-        interval = self.topo.routing.tc_interval
-        await self.clock.sleep(interval / 2)  # desynchronise TC from HELLO
-        while True:
-            if self.up:
-                self._send_tc()
-            await self.clock.sleep(interval)
-
-    async def _watch_loop(self) -> None:
+    def _watch_tick(self) -> None:
         """Log link, MPR and route changes; a changed neighbourhood triggers a TC at once.
 
         Triggered TCs (as OLSR allows) spread a UAV's new links in one flood instead of up to
         one ``tc_interval`` later, so routes converge early in each data phase.
         """
-        while True:
-            await self.clock.sleep(self.topo.routing.hello_interval / 2)
-            if self.up:
-                changes = self.routing.pop_changes(self.clock.now())
-                for change in changes:
-                    self.log.emit(change.event, t=change.t, step=self.step, **change.fields)
-                if any(c.event in ("link_up", "link_down") for c in changes):
-                    self._send_tc()
+        if self.up:
+            changes = self.routing.pop_changes(self.timeline.now)
+            for change in changes:
+                self.log.emit(change.event, t=change.t, step=self.step, **change.fields)
+            if any(c.event in ("link_up", "link_down") for c in changes):
+                self._tc_tick()
+
+    def _start_timers(self) -> None:
+        r, tl = self.topo.routing, self.timeline
+        tl.every(r.hello_interval, self._hello_tick, first=0.0)
+        tl.every(r.tc_interval, self._tc_tick, first=r.tc_interval / 2)  # desynchronised from HELLO
+        tl.every(r.hello_interval / 2, self._watch_tick, first=r.hello_interval / 2)
+        self.services.start()
 
     # -- control channel -----------------------------------------------------------------
     async def serve(self) -> None:
         addr = await self.radio.open(self.config.bind)
-        from testbed.emu.node.services import install_services  # after the radio: services may send
-
-        self.services = install_services(self)
-        self.emit("start", role=self.role, isolation=self.config.isolation, addr=list(addr))
-        await self.control.send({"op": "ready", "addr": list(addr)})
-        self.radio.start()
-        loops = [self._hello_loop(), self._tc_loop(), self._watch_loop()]
-        loops += [s.loop() for s in self.services if hasattr(s, "loop")]
-        self._tasks = [asyncio.create_task(c) for c in loops]
+        self.emit("start", role=self.role)
+        await self.control.send(protocol.Ready((addr[0], addr[1])))
+        self._start_timers()
+        dec = protocol.decoder(protocol.ToNode)
         try:
             while True:
-                msg = await self.control.recv()
-                reply = await self._control(msg)
+                try:
+                    msg = await self.control.recv(dec)
+                except protocol.ProtocolViolation as err:
+                    await self.control.send(protocol.Error(f"{self.name}: unreadable control message: {err}"))
+                    continue
+                handler = self.control_handlers.get(type(msg))
+                if handler is None:
+                    reply = protocol.Error(f"{self.name}: unexpected control message {type(msg).__name__}")
+                else:
+                    reply = handler(msg)
+                    if hasattr(reply, "__await__"):
+                        reply = await reply
+                if self.pump is not None:
+                    self.pump.pump()
                 if reply is not None:
                     await self.control.send(reply)
-                if msg.get("op") == "stop":
+                if isinstance(msg, protocol.Stop):
                     break
         except ControlClosed:
             pass
         finally:
-            for t in self._tasks:
-                t.cancel()
             self.emit("stop")
             self.radio.close()
             self.log.close()
 
-    async def _control(self, msg: dict[str, Any]) -> dict[str, Any] | None:
-        op = msg.get("op")
-        if op == "state":
-            self._set_state(int(msg["step"]), msg.get("pos"), bool(msg.get("up", True)))
-            for s in self.services:
-                if hasattr(s, "on_step"):
-                    s.on_step(self.step)
-            return {"op": "stated", "step": self.step} if msg.get("ack") else None
-        if op == "run":
-            self.clock.run(float(msg["t0"]), float(msg["t1"]))
-            return None
-        if op == "sync":  # lockstep barrier: the whole data phase has run here
-            await self.clock.sleep_until(self.clock.end)
-            return {"op": "synced", "t": self.clock.now()}
-        if op == "observe":
-            for s in self.services:
-                if hasattr(s, "decide"):
-                    return await s.decide(int(msg["step"]))
-            return {"op": "action", "step": msg["step"], "move": None}
-        if op == "plan":
-            for s in self.services:
-                if hasattr(s, "make_plan"):
-                    return await s.make_plan(msg)
-            return {"op": "error", "message": f"{self.name} is not home"}
-        if op == "report":
-            report: dict[str, Any] = {
-                "op": "report",
-                "node": self.name,
-                "step": self.step,
-                "routes": self.routes(),
-                "radio": dict(self.radio.counters),
-                "node_counters": dict(self.counters),
-                "scheduler": self.scheduler.stats.as_dict(),
-            }
-            for s in self.services:
-                if hasattr(s, "report"):
-                    report.update(s.report())
-            return report
-        if op == "stop":
-            return {"op": "stopped"}
-        return {"op": "error", "message": f"unknown control op {op!r}"}
+    def _at(self, t: float | None) -> None:
+        """The harness says what time it is (a step's start or end): nothing is left before it."""
+        if t is not None and self.clock is None:
+            self.timeline.advance(t)
 
-    def _set_state(self, step: int, pos: list[int] | None, up: bool) -> None:
+    def _state(self, msg: protocol.NodeState) -> protocol.Message | None:
+        self._at(msg.t)
+        self._set_state(msg.step, msg.pos, msg.up)
+        self.services.on_step(self.step)
+        return protocol.Stated(self.step) if msg.ack else None
+
+    def _run(self, msg: protocol.Run) -> None:
+        if self.clock is None:
+            raise ValueError("run: a lockstep node's time is the broker's to grant")
+        self.clock.run(msg.t0, msg.t1)
+
+    def _brief(self, msg: protocol.Brief) -> protocol.Message:
+        self.services.brief(msg.plan)
+        return protocol.Briefed()
+
+    async def _make_plan(self, msg: protocol.MakePlan) -> protocol.Message:
+        return await self.services.make_plan(msg.strategy)
+
+    async def _observe(self, msg: protocol.Observe) -> protocol.Message:
+        self._at(msg.t)
+        return await self.services.decide(msg.step)
+
+    def _report(self, msg: protocol.GetReport) -> protocol.Message:
+        self._at(msg.t)
+        report: dict[str, Any] = {
+            "node": self.name,
+            "step": self.step,
+            "routes": self.routes(),
+            "radio": dict(self.radio.counters),
+            "node_counters": dict(self.counters),
+            "scheduler": self.scheduler.stats.as_dict(),
+        }
+        report.update(self.services.report())
+        return protocol.Report(report)
+
+    def _set_state(self, step: int, pos: tuple[int, int] | None, up: bool) -> None:
         self.step = step
         if pos is not None:
             new = (int(pos[0]), int(pos[1]))
@@ -320,4 +328,3 @@ class Node:
                 self._drop_queue()
             self.up = up
             self.radio.enabled = up
-

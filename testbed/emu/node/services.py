@@ -1,30 +1,83 @@
-"""Which services a node runs, by role: the one place that wires them together."""
+"""The services a node runs, by role, and what a service is: the one place that wires them.
+
+A :class:`Service` reacts to the node's events: ``start`` (schedule its timers on the node's
+timeline), ``on_step`` (the harness applied a step), ``on_plan`` (a mission plan arrived)
+and ``report`` (its figures). Every node runs picture sharing, plan distribution and
+background traffic; a UAV also runs its agent.
+"""
 
 from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-from testbed.emu.node.agent_service import AgentService
-from testbed.emu.node.plan_service import PlanService
-from testbed.emu.node.sharing_service import SharingService
-from testbed.emu.node.traffic_service import TrafficService
+from testbed.emu import protocol
 
 if TYPE_CHECKING:
     from testbed.emu.node.runtime import Node
 
 
-def install_services(node: "Node") -> list[Any]:
-    sharing = SharingService(node)
-    plans = PlanService(node)
-    plans.received_names = lambda: sorted(sharing.received)
-    plans.on_plan_callbacks.append(sharing.on_plan)
-    services: list[Any] = [sharing, plans, TrafficService(node)]
-    if node.role == "uav":
-        agent = AgentService(
-            node,
-            home_received=lambda: plans.home_received,
-            pictures=lambda: frozenset(sharing.targets()),
-        )
-        plans.on_plan_callbacks.append(agent.on_plan)
-        services.append(agent)
-    return services
+class Service:
+    """A node service; every hook is optional (the defaults do nothing)."""
+
+    def start(self) -> None:
+        """Schedule the service's timers (the node's timeline starts at emulated time 0)."""
+
+    def on_step(self, step: int) -> None:
+        """The harness applied ``step`` (position, radio state) at the step's start."""
+
+    def on_plan(self, plan: dict[str, Any]) -> None:
+        """A mission plan arrived (briefed before launch, or over the air)."""
+
+    def report(self) -> dict[str, Any]:
+        return {}
+
+
+class Services:
+    """The node's services, with the role-specific entry points the control channel needs."""
+
+    def __init__(self, node: "Node") -> None:
+        from testbed.emu.node.agent_service import AgentService
+        from testbed.emu.node.plan_service import PlanService
+        from testbed.emu.node.sharing_service import SharingService
+        from testbed.emu.node.traffic_service import TrafficService
+
+        self.sharing = SharingService(node)
+        self.plans = PlanService(node, received_names=lambda: sorted(self.sharing.received), on_plan=self._on_plan)
+        self.agent: AgentService | None = None
+        self.all: list[Service] = [self.sharing, self.plans, TrafficService(node)]
+        if node.role == "uav":
+            self.agent = AgentService(
+                node,
+                home_received=lambda: self.plans.home_received,
+                pictures=lambda: frozenset(self.sharing.targets()),
+            )
+            self.all.append(self.agent)
+
+    def _on_plan(self, plan: dict[str, Any]) -> None:
+        for s in self.all:
+            s.on_plan(plan)
+
+    def start(self) -> None:
+        for s in self.all:
+            s.start()
+
+    def on_step(self, step: int) -> None:
+        for s in self.all:
+            s.on_step(step)
+
+    def report(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for s in self.all:
+            out.update(s.report())
+        return out
+
+    def brief(self, plan: dict[str, Any]) -> None:
+        self.plans.brief(plan)
+
+    async def make_plan(self, strategy: str) -> protocol.Message:
+        return await self.plans.make_plan(strategy)
+
+    async def decide(self, step: int) -> protocol.Message:
+        if self.agent is None:
+            return protocol.Error("observe: not a UAV")
+        return await self.agent.decide(step)

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 import networkx as nx
 
 from testbed import files
+from testbed.emu.node.services import Service
 from testbed.model.camera import take_picture
 from testbed.net.packets import Packet, Proto, TrafficClass
 from testbed.net.sharing import PeerInfo, Sharing
@@ -29,7 +30,7 @@ POLL_INTERVAL_S = 0.1
 PEERS_TTL_S = 0.1  # the routing view handed to it is recomputed at most this often
 
 
-class SharingService:
+class SharingService(Service):
     def __init__(self, node: "Node") -> None:
         self.node = node
         self.home = node.topo.home.name
@@ -49,12 +50,12 @@ class SharingService:
             for target, pos in sorted(node.topo.target_positions.items()):
                 if tuple(pos) == tuple(node.pos) and target not in self.taken and not self.sharing.has_target(target):
                     pic = take_picture(target, step, node.name, node.topo.images.size_kb, node.topo.seed)
-                    self.sharing.add_picture(pic, node.clock.now())
+                    self.sharing.add_picture(pic, node.now())
                     self.taken[target] = {"taken_step": step, "taken_by": node.name}
                     files.write_bytes(self.images / f"{target}.png", pic.data)
                     node.emit("picture_taken", target=target, sha256=pic.sha256, bytes=pic.size)
                     if node.up:  # offer it at once (queued now, sent when the data phase runs)
-                        self._send(self.sharing.poll(node.clock.now(), self._peers()))
+                        self._send(self.sharing.poll(node.now(), self._peers()))
         self._set_window(step in self.mission_steps)
         self._drain_events()
 
@@ -77,22 +78,22 @@ class SharingService:
             self.node.radio.reschedule()  # background may now leave earlier (or later)
 
     def _on_message(self, origin: str, packet: Packet) -> None:
-        now = self.node.clock.now()
+        now = self.node.now()
         self._send(self.sharing.on_message(origin, packet.body, now))
         self._send(self.sharing.poll(now, self._peers()))
         self._drain_events()
 
     # -- the floor ---------------------------------------------------------------------
-    async def loop(self) -> None:
-        node = self.node
-        while True:
-            if node.up and node.clock.running:
-                self._send(self.sharing.poll(node.clock.now(), self._peers()))
-                self._drain_events()
-            await node.clock.sleep(POLL_INTERVAL_S)
+    def start(self) -> None:
+        self.node.timeline.every(POLL_INTERVAL_S, self._poll, first=0.0)
+
+    def _poll(self) -> None:
+        if self.node.up:
+            self._send(self.sharing.poll(self.node.now(), self._peers()))
+            self._drain_events()
 
     def _peers(self) -> dict[str, PeerInfo]:
-        now = self.node.clock.now()
+        now = self.node.now()
         if self._peers_cache is None or not (self._peers_cache[0] <= now < self._peers_cache[0] + PEERS_TTL_S):
             self._peers_cache = (now, self._compute_peers(now))
         return self._peers_cache[1]

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
+from testbed.emu.node.services import Service
+from testbed.emu.timeline import Event
 from testbed.net.packets import Packet, Proto, TrafficClass
 from testbed.net.traffic import CbrSink, CbrSource, PacketError
 
@@ -13,33 +15,44 @@ if TYPE_CHECKING:
 IDLE_S = 0.5  # emulated seconds between checks while no flow of this node is active
 
 
-class TrafficService:
+class TrafficService(Service):
     def __init__(self, node: "Node") -> None:
         self.node = node
         self.flows = [f for f in node.topo.traffic if f.from_ == node.name]
         self.sources = {f.name: CbrSource(f.name, f.kbps, active=False) for f in self.flows}
         self.sinks = {f.name: CbrSink(f.name) for f in node.topo.traffic if f.to == node.name}
+        self._timer: Event | None = None
         node.on(Proto.TRAFFIC, self._on_packet)
 
     def on_step(self, step: int) -> None:
-        now = self.node.clock.now()
+        now = self.node.now()
         for f in self.flows:
             active = step >= f.start_step and (f.stop_step is None or step < f.stop_step)
             self.sources[f.name].set_active(active, now)
+        if self.flows:
+            self._arm()
 
-    async def loop(self) -> None:
-        if not self.flows:
-            return
+    def start(self) -> None:
+        if self.flows:
+            self._arm()
+
+    def _arm(self) -> None:
+        """One timer, at the next packet due (or a while from now, if every flow is idle)."""
+        if self._timer is not None:
+            self._timer.cancel()
+        now = self.node.now()
+        due = [d for s in self.sources.values() if (d := s.next_departure()) is not None]
+        self._timer = self.node.timeline.call_at(max(min(due), now) if due else now + IDLE_S, self._tick)
+
+    def _tick(self) -> None:
+        self._timer = None
         node = self.node
-        while True:
-            if node.up and node.clock.running:
-                now = node.clock.now()
-                for f in self.flows:
-                    for packet in self.sources[f.name].poll(now):
-                        node.send(f.to, Proto.TRAFFIC, packet, TrafficClass.BACKGROUND, flow=f.name)
-            due = [d for s in self.sources.values() if (d := s.next_departure()) is not None]
-            # Sleep to the next packet due (or a while, if every flow is idle now).
-            await node.clock.sleep_until(max(min(due), node.clock.now() + 1e-6) if due else node.clock.now() + IDLE_S)
+        if node.up:
+            now = node.now()
+            for f in self.flows:
+                for packet in self.sources[f.name].poll(now):
+                    node.send(f.to, Proto.TRAFFIC, packet, TrafficClass.BACKGROUND, flow=f.name)
+        self._arm()
 
     def _on_packet(self, origin: str, packet: Packet) -> None:
         try:
@@ -51,7 +64,7 @@ class TrafficService:
             return
         sink = self.sinks.get(flow)
         if sink is not None:
-            sink.on_packet(packet.body, self.node.clock.now(), self.node.step)
+            sink.on_packet(packet.body, self.node.now(), self.node.step)
 
     def report(self) -> dict[str, Any]:
         if not self.sources and not self.sinks:
