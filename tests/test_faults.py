@@ -25,8 +25,8 @@ import psutil
 import pytest
 from emulator_helpers import events, netns_or_skip, wait_for_step, write_paths, write_topology
 
-from testbed import cli
-from testbed.emu import kernel
+from testbed import cli, constants
+from testbed.emu import kernel, protocol
 from testbed.run import mission, registry
 from testbed.run.harness import Harness
 
@@ -73,21 +73,22 @@ def _children() -> set[int]:
     return {p.pid for p in psutil.Process().children(recursive=True)}
 
 
-def kill_after(h: Harness, name: str, op: str, step: int) -> None:
-    """kill -9 of node ``name`` right after the clock sent it ``op`` at ``step`` (and wait until
-    it is gone): the clock then waits for an answer from a dead node, the worst moment."""
-    send = h.send
-    seen = {"step": -1}
+def kill_after(h: Harness, name: str, kind: type, step: int, via_broker: bool = False) -> None:
+    """kill -9 of node ``name`` right after the clock sent it (or the broker) a ``kind``
+    message of ``step`` (and wait until it is gone): the clock, or the broker running the
+    data phase, then waits for an answer from a dead node, the worst moment."""
+    child = h.broker if via_broker else h.nodes[name]
+    assert child is not None
+    send = child.send
 
-    def wrapped(to: str, message: dict[str, Any]) -> None:
-        seen["step"] = message.get("step", seen["step"])
-        send(to, message)
-        if to == name and message["op"] == op and seen["step"] == step:
+    def wrapped(message: Any) -> None:
+        send(message)
+        if isinstance(message, kind) and getattr(message, "step", None) == step:
             proc = h.nodes[name].proc
             os.kill(proc.pid, signal.SIGKILL)
             proc.wait(10)
 
-    h.send = wrapped  # type: ignore[method-assign]
+    child.send = wrapped  # type: ignore[method-assign]
 
 
 # -- a relay -------------------------------------------------------------------------------
@@ -103,7 +104,7 @@ def test_killed_relay_is_a_relay_failure_and_the_run_goes_on(tmp_path, isolation
 
     def on_start(h: Harness) -> None:
         pid["r1"] = h.nodes["r1"].proc.pid
-        kill_after(h, "r1", "sync", 2)  # killed while the step-2 barrier waits for it
+        kill_after(h, "r1", protocol.Run, 2, via_broker=True)  # killed while the step-2 data phase runs
 
     results = mission.run(topo, isolation=isolation, out=out, paths_file=paths, on_start=on_start)
     assert results["error"] is None and results["failed"]  # failed: t1 was never photographed
@@ -165,7 +166,7 @@ def test_killed_uav_is_diagnosed_by_the_other_uav(tmp_path):
     before = _children()
 
     def on_start(h: Harness) -> None:
-        kill_after(h, "u1", "observe", 2)  # killed while the clock waits for its decision
+        kill_after(h, "u1", protocol.Observe, 2)  # killed while the clock waits for its decision
 
     results = mission.run(topo, "aware", "process", out, on_start=on_start)
     assert results["error"] is None
@@ -205,7 +206,7 @@ def test_broker_crash_ends_the_run_with_one_line_and_leaves_nothing(tmp_path, is
     out = tmp_path / "run"
     try:
         wait_for_step(proc, 1)
-        pid, created = pid_of(out, "broker")
+        pid, created = pid_of(out, constants.BROKER)
         assert _same(pid, created)
         os.kill(pid, signal.SIGKILL)
         _, stderr = proc.communicate(timeout=60)

@@ -87,10 +87,11 @@ def test_random_bytes_never_crash(blob):
 
 
 def test_specific_reasons():
-    f = Frame(Kind.HELLO, 3, BROADCAST, 7, b"hi")
+    f = Frame(Kind.HELLO, 3, BROADCAST, 7, b"hi", 12.5)
     wire = encode(f, KEY)
-    assert wire[0] == 0x7B and wire[1] == 1 and wire[2] == 1
-    assert struct.unpack(">HHIH", wire[3:13]) == (3, 0xFFFF, 7, 2)
+    assert wire[0] == 0x7B and wire[1] == 2 and wire[2] == 1
+    assert struct.unpack(">HHIdH", wire[3:21]) == (3, 0xFFFF, 7, 12.5, 2)
+    assert decode(wire, keys()).t == 12.5
 
     def reason(data, key_for=keys()):
         with pytest.raises(FrameError) as err:
@@ -99,7 +100,8 @@ def test_specific_reasons():
 
     assert reason(wire[:10]) == "short"
     assert reason(b"\x7c" + wire[1:]) == "version"
-    assert reason(wire[:1] + b"\x02" + wire[2:]) == "version"
+    assert reason(wire[:1] + b"\x01" + wire[2:]) == "version"
+    assert reason(wire[:11] + struct.pack(">d", float("nan")) + wire[19:]) == "time"
     assert reason(wire + b"x") == "length"
     big = encode(Frame(Kind.DATA, 1, 2, 3, b"x" * MAX_PAYLOAD), KEY)
     assert reason(big + b"\0" * 10) == "length"

@@ -19,8 +19,8 @@ from testbed.model.geometry import within_range
 from testbed.model.topology import parse
 
 TOPOLOGIES = Path(__file__).resolve().parent.parent / "topologies"
-KEYS = {"scenario", "strategy", "optimal", "mission_length", "total_staleness", "targets", "paths",
-        "ground_seconds", "solve_seconds"}
+KEYS = {"scenario", "strategy", "optimal", "mission_length", "total_staleness", "targets", "paths"}
+TIMINGS = {"ground_seconds", "solve_seconds"}  # wall clock: beside the plan, never inside it
 
 
 @pytest.fixture(scope="module")
@@ -95,7 +95,7 @@ def test_deterministic_mode_repeats_the_same_plan(exp2):
 def test_json_round_trip(exp2):
     _, plans = exp2
     data = plans["aware"].to_json()
-    assert set(data) == KEYS
+    assert set(data) == KEYS and set(plans["aware"].timings()) == TIMINGS
     back = MissionPlan.from_json(json.loads(json.dumps(data)))
     assert back.paths == plans["aware"].paths and back.targets == plans["aware"].targets
     assert back.mission_length == plans["aware"].mission_length
@@ -106,7 +106,7 @@ def test_cli_json_prints_one_object(capsys):
     out = capsys.readouterr().out
     assert len(out.strip().splitlines()) == 1
     data = json.loads(out)
-    assert set(data) == KEYS
+    assert set(data) == KEYS | TIMINGS
     assert data["total_staleness"] == 0 and data["optimal"] is True
     assert all(set(t) == {"taken_step", "received_step", "taken_by"} for t in data["targets"].values())
     assert all(len(p) == data["mission_length"] + 1 for p in data["paths"].values())

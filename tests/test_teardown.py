@@ -26,6 +26,7 @@ from typing import Any
 import pytest
 from emulator_helpers import netns_or_skip, wait_for_step, write_paths, write_topology
 
+from testbed import constants
 from testbed.emu import kernel
 from testbed.run import registry
 
@@ -120,7 +121,7 @@ def test_signal_to_up_tears_everything_down_within_5s(tmp_path, isolation, how):
     try:
         wait_for_step(proc, 1)
         record = _record(out)
-        assert {p["label"] for p in _running(record)} >= {"zygote", "broker", "base", "r1", "u1"}
+        assert {p["label"] for p in _running(record)} >= {"@zygote", "@broker", "base", "r1", "u1"}
     except BaseException:
         _stop(proc)
         raise
@@ -133,9 +134,10 @@ def test_signal_to_up_tears_everything_down_within_5s(tmp_path, isolation, how):
 
 
 def _batch_scenario(tmp_path: Path) -> Path:
-    """A mission with agents whose steps take a wall second each: a batch run lasts long enough."""
+    """A mission with agents and long data phases (thousands of lockstep windows each): a
+    batch run lasts long enough to be interrupted while a phase runs."""
     return write_topology(tmp_path / "chain.yaml", uavs=[{"name": "u1", "start": [0, 0]}],
-                          clock={"step_seconds": 3.0, "time_scale": 3.0, "max_steps": 14})
+                          clock={"step_seconds": 30.0, "max_steps": 14})
 
 
 @pytest.mark.parametrize("how, isolation", [("sigterm", "netns"), ("ctrl-c", "process")])
@@ -149,10 +151,10 @@ def test_signal_to_batch_tears_the_running_mission_down_within_5s(tmp_path, how,
         deadline = time.monotonic() + 60
         record: dict[str, Any] = {}
         while time.monotonic() < deadline:  # until the mission's nodes are up and its steps run
-            found = list(out.glob("*/nodes/clock.jsonl"))
+            found = list(out.glob(f"*/nodes/{constants.STEPPER}.jsonl"))
             if found:
                 record = _record(found[0].parent.parent)
-                if {"broker", "base", "r1", "u1"} <= {p["label"] for p in _running(record)}:
+                if {"@broker", "base", "r1", "u1"} <= {p["label"] for p in _running(record)}:
                     break
             assert proc.poll() is None, proc.communicate()
             time.sleep(0.1)

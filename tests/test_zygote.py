@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 from emulator_helpers import netns_or_skip, write_topology
 
-from testbed.emu import kernel, zygote
+from testbed.emu import kernel, protocol
 from testbed.errors import KernelError
 from testbed.model import topology
 from testbed.run import registry
@@ -77,21 +77,17 @@ def test_relays_do_not_carry_the_reasoning_home_and_uavs_do(tmp_path, isolation)
                 ns = os.path.join(kernel.NETNS_DIR, h.network.namespace(name))
                 assert os.stat(f"/proc/{child.proc.pid}/ns/net").st_ino == os.stat(ns).st_ino, name
 
-        # The air before the nodes when CPU is short: the broker runs at a higher priority
-        # (lower niceness) than every node, and no node above the harness (this process).
+        # Lockstep: results do not depend on priorities, so nobody is reniced (only realtime
+        # runs put the air before the nodes).
         mine = os.getpriority(os.PRIO_PROCESS, 0)
-        broker_nice = os.getpriority(os.PRIO_PROCESS, h.broker.proc.pid)
-        for name, child in h.nodes.items():
-            node_nice = os.getpriority(os.PRIO_PROCESS, child.proc.pid)
-            assert node_nice == min(19, mine + zygote.NODE_NICE) and broker_nice < node_nice, name
-        if os.geteuid() == 0:
-            assert broker_nice == max(-20, mine + zygote.BROKER_NICE)
+        for child in [h.broker, *h.nodes.values()]:
+            assert os.getpriority(os.PRIO_PROCESS, child.proc.pid) == mine, child.name
 
         for name in ("r1", "u1"):  # the nodes serve
-            assert h.request(name, {"op": "report"}, 30.0).get("op") == "report"
+            assert isinstance(h.nodes[name].ask(protocol.GetReport(), protocol.Report, 30.0), protocol.Report)
 
         record = json.loads((run / "resources.json").read_text())
-        assert {p["label"] for p in record["pids"]} >= {"zygote", "zygote-reasoning", "broker", "base", "r1", "u1"}
+        assert {p["label"] for p in record["pids"]} >= {"@zygote", "@zygote-reasoning", "@broker", "base", "r1", "u1"}
         pids = [p["pid"] for p in record["pids"]]
     assert [pid for pid in pids if _running(pid)] == []
     assert all(p.get("removed") for p in json.loads((run / "resources.json").read_text())["pids"])

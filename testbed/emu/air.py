@@ -55,6 +55,7 @@ _BCAST = frames.BROADCAST
 _MIN, _MAX, _MAC = frames.MIN_FRAME, frames.MAX_FRAME, frames.MAC_LEN
 _unpack = frames.HEADER.unpack_from
 _KINDS = frozenset(int(k) for k in frames.Kind)
+_SYNC = int(frames.Kind.SYNC)
 _compare = hmac.compare_digest
 _LOSS_KEY = struct.Struct(">HIH")
 Addr = tuple[str, int]
@@ -164,7 +165,8 @@ class Air:
         self.by_addr: dict[Addr, AirRadio] = {r.addr: r for r in self.by_name.values() if r.addr}
         self.step = -1
         self.glob: Counter[str] = Counter()
-        self.datagrams = 0
+        self.datagrams = 0  # read from the socket (the broker counts them)
+        self.frames_seen = 0  # handed to accept(): a datagram may bundle several
         self.finishes = Timeline(late_ok=True)  # transmissions that end
         self.deliveries = Timeline(late_ok=True)  # copies that arrive
         self._sec_per_byte = 8.0 / (1000.0 * params.bandwidth_kbps)
@@ -210,13 +212,13 @@ class Air:
             "t": now,
             "step": self.step,
             "radios": {name: r.counters(now) for name, r in self.by_name.items()},
-            "global": {"datagrams": self.datagrams, **self.glob},
+            "global": {"datagrams": self.datagrams, "frames": self.frames_seen, **self.glob},
         }
 
     # -- the datagram path (hot: keep it flat) -------------------------------------------
     def accept(self, data: bytes, addr: Addr) -> Accepted | None:
-        """Parse and authenticate one datagram; None (and counted) if it is rejected."""
-        self.datagrams += 1
+        """Parse and authenticate one frame; None (and counted) if it is rejected."""
+        self.frames_seen += 1
         n = len(data)
         if n < _MIN or n > _MAX:
             self._malformed(data, addr)
@@ -240,6 +242,8 @@ class Air:
             self.glob["spoofed"] += 1
             r.dropped["spoofed"] += 1
             return None
+        if kind == _SYNC:  # freshness is its window number (testbed.emu.lockstep), not seq
+            return Accepted(r, kind, dst, seq, t, data)
         if seq <= r.last_seq:  # its own radio repeating itself (a lockstep resend)
             self.glob["duplicate"] += 1
             r.dropped["duplicate"] += 1

@@ -45,6 +45,7 @@ class Broker:
         self.stopped = asyncio.Event()
         self._timer: asyncio.TimerHandle | None = None
         self._run_step = -1
+        self._t = 0.0  # lockstep: where the last phase ended (or the current one will)
         self.handlers: dict[type, Callable[[Any], Any]] = {
             protocol.BrokerConfig: self.configure,
             protocol.Register: self.register,
@@ -106,17 +107,18 @@ class Broker:
         air = self._configured()
         air.step = self._run_step = msg.step
         if self.coordinator is not None:
-            live = [r.name for r in air.by_name.values() if r.addr is not None]
-            self.coordinator.start_phase(msg.t0, msg.t1, live, self._phase_ended)
+            self._t = msg.t1
+            unknown = [n for n in msg.nodes if n not in air.by_name or air.by_name[n].addr is None]
+            if unknown:
+                raise ValueError(f"run: unknown or unregistered nodes {unknown}")
+            self.coordinator.start_phase(msg.t0, msg.t1, msg.nodes, self._phase_ended)
             self.coordinator.mark_sent(time.monotonic())
         else:
             assert self.clock is not None
             self.clock.run(msg.t0, msg.t1)
 
     def _phase_ended(self, windows: int) -> None:
-        assert self.coordinator is not None
-        t = self.coordinator.horizon
-        asyncio.get_running_loop().create_task(self.control.send(protocol.Ran(self._run_step, t, windows)))
+        asyncio.get_running_loop().create_task(self.control.send(protocol.Ran(self._run_step, self._t, windows)))
 
     def dead(self, msg: protocol.Dead) -> None:
         if self.coordinator is not None:
@@ -125,7 +127,7 @@ class Broker:
 
     def stats(self, msg: protocol.GetStats) -> protocol.Message:
         air = self._configured()
-        now = self.coordinator.horizon if self.coordinator is not None else self.clock.now()  # type: ignore[union-attr]
+        now = self._t if self.coordinator is not None else self.clock.now()  # type: ignore[union-attr]
         stats = air.stats(now)
         # Datagrams lost before the broker could read them: a run short of CPU shows here.
         stats["global"]["kernel_dropped"] = udp.kernel_drops(self.sock) if self.sock is not None else None
@@ -148,9 +150,10 @@ class Broker:
             except OSError:  # e.g. an ICMP error reported on the socket
                 air.glob["recv_errors"] += 1
                 continue
+            air.datagrams += 1
             try:
                 try:
-                    parts = frames.split(data)
+                    parts = frames.split(data) or [data]  # an empty datagram is malformed too
                 except frames.FrameError:
                     parts = [data]  # accept() counts it as malformed
                 for part in parts:
@@ -210,7 +213,7 @@ class Broker:
             self.sock.close()
             self.sock = None
         if self.log is not None:
-            self.log.emit("stop", t=self.coordinator.horizon if self.coordinator else 0.0, step=self._run_step)
+            self.log.emit("stop", t=self._t if self.coordinator else 0.0, step=self._run_step)
             self.log.close()
             self.log = None
 

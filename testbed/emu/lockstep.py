@@ -225,6 +225,13 @@ class Follower:
         self._transmit(self._sent)
 
 
+def _delivery_order(entry: tuple[float, bytes]) -> tuple[float, int, int]:
+    """Copies arriving at one node: by time, then sender id and sequence number, so that the
+    order of simultaneous arrivals is fixed, whatever order the air produced them in."""
+    t, data = entry
+    return t, int.from_bytes(data[3:5], "big"), int.from_bytes(data[7:11], "big")
+
+
 # -- the broker's side -----------------------------------------------------------------------
 class _Member:
     """What the coordinator knows of one node."""
@@ -365,7 +372,7 @@ class Coordinator:
         self._waiting = 0
         for rid in sorted(self.members):
             m = self.members[rid]
-            box = outboxes.get(rid, ())
+            box = sorted(outboxes.get(rid, ()), key=_delivery_order)
             if m.next >= h and not box:
                 continue
             m.granted, m.complete, m.done, m.frames = True, False, None, []

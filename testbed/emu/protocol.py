@@ -70,11 +70,13 @@ class AirState(Message, tag="air_state"):
 
 
 class Run(Message, tag="run"):
-    """Run the emulated air (and, in realtime, a node's clock) from ``t0`` to ``t1``."""
+    """Run the emulated air (and, in realtime, a node's clock) from ``t0`` to ``t1``; in
+    lockstep ``nodes`` are the node processes alive, whose time the broker keeps."""
 
     step: int
     t0: float
     t1: float
+    nodes: list[str] = []
 
 
 class Dead(Message, tag="dead"):

@@ -167,7 +167,7 @@ class Harness:
             proc.stdin.close()
         except BrokenPipeError:  # it died at once: the first spawn reports it
             pass
-        self.registry.add_pid(proc.pid, "zygote")
+        self.registry.add_pid(proc.pid, constants.ZYGOTE)
         self.zygote = Zygote(proc, parent_sock)
         self._stop_at_exit(self.zygote)
 

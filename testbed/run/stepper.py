@@ -171,7 +171,7 @@ def _run_lockstep(h: Harness, step: int, t0: float, t1: float, out: MissionOutco
     """The broker runs the data phase in virtual time; meanwhile, a node that dies is told to it."""
     broker = h.broker
     assert broker is not None
-    broker.send(protocol.Run(step, t0, t1))
+    broker.send(protocol.Run(step, t0, t1, _live(h)))
     started = time.monotonic()
     while True:
         try:

@@ -151,7 +151,10 @@ class Radio:
 
     def _done_frame(self, window: int, sent: int, next_t: float) -> bytes:
         payload = lockstep.encode_done(window, sent, next_t)
-        frame = frames.Frame(frames.Kind.SYNC, self.node_id, frames.BROADCAST, self._next_seq(), payload, self.timeline.now)
+        # Numbered by its window, not from the air frames' sequence: how many windows a node
+        # took part in must not shift the numbers its frames' losses are drawn from.
+        frame = frames.Frame(frames.Kind.SYNC, self.node_id, frames.BROADCAST, window & 0xFFFFFFFF, payload,
+                             self.timeline.now)
         return frames.encode(frame, self.key)
 
     def _transmit(self, datagrams: list[bytes]) -> None:

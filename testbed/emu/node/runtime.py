@@ -254,9 +254,12 @@ class Node:
                 if handler is None:
                     reply = protocol.Error(f"{self.name}: unexpected control message {type(msg).__name__}")
                 else:
-                    reply = handler(msg)
-                    if hasattr(reply, "__await__"):
-                        reply = await reply
+                    try:
+                        reply = handler(msg)
+                        if hasattr(reply, "__await__"):
+                            reply = await reply
+                    except (ValueError, RuntimeError) as err:  # a message this node cannot carry out
+                        reply = protocol.Error(f"{self.name}: {type(msg).__name__}: {err}")
                 if self.pump is not None:
                     self.pump.pump()
                 if reply is not None:

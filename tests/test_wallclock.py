@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from testbed.emu.wallclock import EmuClock
+from testbed.emu.wallclock import WallClock
 
 
 def arun(coro):
@@ -15,13 +15,13 @@ def arun(coro):
 
 
 def test_frozen_at_start_and_validation():
-    c = EmuClock(10.0)
+    c = WallClock(10.0)
     assert c.now() == 0.0 and not c.running
     assert c.wall_seconds(5.0) == 0.5
     assert c.wall_deadline(1.0) is None
     assert c.wall_deadline(0.0) is not None
     with pytest.raises(ValueError):
-        EmuClock(0)
+        WallClock(0)
 
     async def bad():
         c.run(2.0, 1.0)
@@ -32,7 +32,7 @@ def test_frozen_at_start_and_validation():
 
 def test_run_then_freezes_exactly_at_t1():
     async def main():
-        c = EmuClock(200.0)
+        c = WallClock(200.0)
         changes = []
         c.add_listener(lambda: changes.append(c.running))
         c.run(0.0, 2.0)
@@ -52,7 +52,7 @@ def test_run_then_freezes_exactly_at_t1():
 
 def test_sleepers_wait_through_frozen_periods_and_wake_on_start():
     async def main():
-        c = EmuClock(100.0)
+        c = WallClock(100.0)
         c.run(0.0, 0.5)
         order = []
 
@@ -79,7 +79,7 @@ def test_sleepers_wait_through_frozen_periods_and_wake_on_start():
 
 def test_freeze_stops_time_and_sleep_relative():
     async def main():
-        c = EmuClock(100.0)
+        c = WallClock(100.0)
         c.run(0.0, 100.0)
         await c.sleep(0.5)
         c.freeze()
@@ -99,7 +99,7 @@ def test_freeze_stops_time_and_sleep_relative():
 
 def test_wall_deadline_and_listeners():
     async def main():
-        c = EmuClock(10.0)
+        c = WallClock(10.0)
         calls = []
         cb = lambda: calls.append(c.now())  # noqa: E731
         c.add_listener(cb)
