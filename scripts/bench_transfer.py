@@ -4,7 +4,7 @@
 Simulated (always): the transfer protocol (testbed.net.transfer Sender/Inbox) and the transmit
 scheduler (testbed.net.middleware.Scheduler pacing each side at bandwidth_kbps) over an
 in-process, event-driven link model: per-frame loss (seeded), delay_ms latency, and the
-real frame overhead (19-byte frame header + 8-byte network header + 16-byte MAC per
+real frame overhead (21-byte frame header + 7-byte network header + 16-byte MAC per
 message).
 
 Emulator (``--emulator``): the same over one real hop of the emulator, with the broker and
@@ -43,10 +43,11 @@ import yaml
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from testbed.model.camera import take_picture
+from testbed.net import frames, packets
 from testbed.net.middleware import Scheduler, TrafficClass
 from testbed.net.transfer import Inbox, Sender
 
-OVERHEAD = 19 + 8 + 16
+OVERHEAD = frames.HEADER_LEN + packets.HEADER.size + frames.MAC_LEN  # frame header, network header, MAC
 BANDWIDTHS = (64, 128, 256, 512, 1024, 2048)
 LOSSES = (0.0, 0.05)
 GOALS = {0.0: 0.90, 0.05: 0.80}

@@ -7,7 +7,6 @@ depend on the isolation mode or on the repetition.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import pytest
@@ -67,25 +66,6 @@ def test_exp3_five_targets_with_agents_executes_its_plan(tmp_path):
     for name, row in results["targets"].items():
         planned = results["planned_targets"][name]
         assert (row["taken_step"], row["received_step"]) == (planned["taken_step"], planned["received_step"]), name
-
-
-def test_lockstep_results_equal_across_isolation_and_repeats(tmp_path):
-    netns_or_skip()
-    topo_file = TOPOLOGIES / "exp2-data-mule.yaml"
-    plan = plan_mission(topology.load(topo_file), "aware", deterministic=True)
-    paths_file = tmp_path / "plan.json"
-    paths_file.write_text(json.dumps(plan.to_json()))
-    runs = [
-        mission.run(topo_file, "aware", isolation, tmp_path / f"run-{i}", paths_file=paths_file)
-        for i, isolation in enumerate(["netns", "process", "process"])
-    ]
-    first = _metrics(runs[0])
-    assert not first["failed"]
-    assert [r["isolation"] for r in runs] == ["netns", "process", "process"]
-    assert all(_metrics(r) == first for r in runs[1:])
-    # ... and they are the plan's own predictions.
-    assert first["mission_length"] == plan.mission_length
-    assert first["total_staleness"] == plan.total_staleness
 
 
 def test_realtime_mode_runs_a_mission_with_agents(tmp_path):

@@ -113,8 +113,14 @@ def summary_table(results: dict[str, Any]) -> Table:
     table.add_section()
     table.add_row("mission length", "", "", _s(results["mission_length"]), "", "", _s(results.get("planned_mission_length")))
     table.add_row("total staleness", "", "", "", _s(results["total_staleness"]), "", _s(results.get("planned_total_staleness")))
-    if results.get("error"):
-        table.caption = results["error"]
+    notes = [results["error"]] if results.get("error") else []
+    if results.get("no_plan_at_start"):
+        notes.append(f"no mission plan at step 0: {', '.join(results['no_plan_at_start'])} hovered without one")
+    unbriefed = sorted(u for u, ok in (results.get("briefed") or {}).items() if not ok)
+    if unbriefed:
+        notes.append(f"not briefed before launch: {', '.join(unbriefed)}")
+    if notes:
+        table.caption = "; ".join(notes)
     return table
 
 

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import ctypes
 import errno
+import functools
 import logging
 import os
 import signal
@@ -129,13 +130,15 @@ except Exception as err:
 """
 
 
+@functools.lru_cache(maxsize=1)
 def netns_available() -> tuple[bool, str]:
     """Can this process build a run's network? ``(ok, reason)``, the reason saying why not.
 
     Needs root, a writable ``/var/run/netns``, and a probe: a short-lived child process
     unshares a new network namespace and creates a veth pair in it. That namespace belongs to
     the child alone and vanishes with it, so the probe can leave nothing behind whatever
-    happens to this process.
+    happens to this process. Asked once per process (the probe costs half a second, and a
+    batch worker asks before every run).
     """
     if not sys.platform.startswith("linux"):
         return False, f"network namespaces need Linux, this is {sys.platform}"

@@ -19,17 +19,14 @@ from typing import Any, Callable
 class Event:
     """A scheduled call; ``cancel()`` it to drop it."""
 
-    __slots__ = ("t", "seq", "fn", "args", "cancelled")
+    __slots__ = ("t", "fn", "args", "cancelled")
 
-    def __init__(self, t: float, seq: int, fn: Callable[..., Any], args: tuple[Any, ...]) -> None:
-        self.t, self.seq, self.fn, self.args = t, seq, fn, args
+    def __init__(self, t: float, fn: Callable[..., Any], args: tuple[Any, ...]) -> None:
+        self.t, self.fn, self.args = t, fn, args
         self.cancelled = False
 
     def cancel(self) -> None:
         self.cancelled = True
-
-    def __lt__(self, other: "Event") -> bool:
-        return (self.t, self.seq) < (other.t, other.seq)
 
 
 class Timeline:
@@ -40,12 +37,12 @@ class Timeline:
     def __init__(self, start: float = 0.0, *, late_ok: bool = False) -> None:
         self.now = float(start)
         self.late_ok = late_ok
-        self._heap: list[Event] = []
+        self._heap: list[tuple[float, int, Event]] = []  # (time, order of scheduling, event)
         self._seq = 0
         self.executed = 0
 
     def __len__(self) -> int:
-        return sum(1 for e in self._heap if not e.cancelled)
+        return sum(1 for _, _, e in self._heap if not e.cancelled)
 
     def call_at(self, t: float, fn: Callable[..., Any], *args: Any) -> Event:
         if not math.isfinite(t):
@@ -53,8 +50,8 @@ class Timeline:
         if t < self.now and not self.late_ok:
             t = self.now
         self._seq += 1
-        event = Event(float(t), self._seq, fn, args)
-        heapq.heappush(self._heap, event)
+        event = Event(float(t), fn, args)
+        heapq.heappush(self._heap, (event.t, self._seq, event))
         return event
 
     def call_later(self, dt: float, fn: Callable[..., Any], *args: Any) -> Event:
@@ -67,19 +64,19 @@ class Timeline:
     def next_time(self) -> float:
         """The time of the earliest pending event; +inf when there is none."""
         heap = self._heap
-        while heap and heap[0].cancelled:
+        while heap and heap[0][2].cancelled:
             heapq.heappop(heap)
-        return heap[0].t if heap else math.inf
+        return heap[0][0] if heap else math.inf
 
     def run_until(self, horizon: float) -> int:
         """Carry out every event due before ``horizon``; returns how many ran."""
         heap, pop, ran = self._heap, heapq.heappop, 0
-        while heap and heap[0].t < horizon:
-            event = pop(heap)
+        while heap and heap[0][0] < horizon:
+            t, _, event = pop(heap)
             if event.cancelled:
                 continue
-            if event.t > self.now:
-                self.now = event.t
+            if t > self.now:
+                self.now = t
             event.fn(*event.args)
             ran += 1
         if horizon > self.now and math.isfinite(horizon):

@@ -63,6 +63,7 @@ from __future__ import annotations
 import logging
 import math
 import struct
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
@@ -315,6 +316,8 @@ class OlsrState:
         self._selectors: dict[str, float] = {}  # MPR selector -> until
         self._topology: dict[str, _Topo] = {}  # origin -> latest advertised set
         self._dups: dict[tuple[str, int], _Dup] = {}
+        self._dup_order: deque[tuple[float, tuple[str, int]]] = deque()  # by expiry: ``now`` never goes back
+        self._next_expiry = math.inf  # no neighbour, 2-hop, selector or topology entry expires before this
         self._mprs: frozenset[str] = frozenset()
         self._graph_version = 0
         self._mpr_version = -1
@@ -322,6 +325,8 @@ class OlsrState:
         self._routes: dict[str, str] = {}
         self._hops_version = -1
         self._hops: dict[str, int] = {}
+        self._graph_cache: tuple[int, nx.Graph] = (-1, nx.Graph())
+        self._distances: tuple[int, dict[str, dict[str, int]]] = (-1, {})
         self._reported_routes: dict[str, str] = {}
         self._changes: list[Change] = []
         self._msg_seq = 0
@@ -370,6 +375,7 @@ class OlsrState:
         if src == self.me:
             return
         until = now + self.hold_hello
+        self._next_expiry = min(self._next_expiry, until)
         link = self._links.get(src)
         if link is None:
             link = self._links[src] = _Link(heard_until=until, sym_until=-math.inf, pos=hello.pos)
@@ -398,6 +404,7 @@ class OlsrState:
         dup = self._dups.get(key)
         if dup is None:
             dup = self._dups[key] = _Dup(until=now + self.hold_tc, retransmitted=False)
+            self._dup_order.append((dup.until, key))
             self._process_tc(tc, now)
         if dup.retransmitted or from_ not in self._selectors:
             return False
@@ -411,6 +418,7 @@ class OlsrState:
         if entry is None or entry.advertised != tc.advertised:
             self._graph_version += 1
         self._topology[tc.origin] = _Topo(tc.ansn, tc.advertised, now + self.hold_tc)
+        self._next_expiry = min(self._next_expiry, now + self.hold_tc)
 
     # -- queries -------------------------------------------------------------------------
     def neighbours(self, now: float) -> list[str]:
@@ -445,7 +453,19 @@ class OlsrState:
     def graph(self, now: float) -> nx.Graph:
         """This node's link-state graph (a fresh copy)."""
         now = self._advance(now)
-        return self._build_graph()
+        return self._graph().copy()
+
+    def distances_from(self, source: str, now: float) -> dict[str, int]:
+        """Hops from ``source`` to every node it reaches, in this node's link-state graph
+        (cached until the graph changes); empty if ``source`` is not in it."""
+        now = self._advance(now)
+        if self._distances[0] != self._graph_version:
+            self._distances = (self._graph_version, {})
+        cache = self._distances[1]
+        if source not in cache:
+            g = self._graph()
+            cache[source] = nx.single_source_shortest_path_length(g, source) if source in g else {}
+        return dict(cache[source])
 
     def routes(self, now: float) -> dict[str, str]:
         """Destination -> next hop, over this node's link-state table (a copy)."""
@@ -459,7 +479,7 @@ class OlsrState:
         """Destination -> number of hops of its route (same destinations as :meth:`routes`)."""
         now = self._advance(now)
         if self._hops_version != self._graph_version:
-            graph = self._build_graph()
+            graph = self._graph()
             self._hops = {n: d for n, d in nx.single_source_shortest_path_length(graph, self.me).items()
                           if n != self.me}
             self._hops_version = self._graph_version
@@ -477,9 +497,18 @@ class OlsrState:
 
     # -- internals -----------------------------------------------------------------------
     def _advance(self, now: float) -> float:
-        """Expire whatever is older than its hold time at ``now``; return the effective now."""
+        """Expire whatever is older than its hold time at ``now``; return the effective now.
+
+        Called on every message and query, so it does nothing until the earliest hold time
+        has passed (entries are refreshed long before theirs, as a rule); duplicate entries
+        expire in the order they were made."""
         now = max(now, self._now)  # a clock never goes back; tolerate rounding
         self._now = now
+        order, dups = self._dup_order, self._dups
+        while order and order[0][0] <= now:
+            dups.pop(order.popleft()[1], None)
+        if now < self._next_expiry:
+            return now
         for name in [n for n, link in self._links.items() if link.heard_until <= now and link.sym_until <= now]:
             del self._links[name]
         self._update_sym(now)
@@ -491,9 +520,11 @@ class OlsrState:
         for origin in [o for o, e in self._topology.items() if e.until <= now]:
             del self._topology[origin]
             self._graph_version += 1
-        if len(self._dups) > 64:
-            for key in [k for k, d in self._dups.items() if d.until <= now]:
-                del self._dups[key]
+        pending = [x for link in self._links.values() for x in (link.heard_until, link.sym_until) if x > now]
+        pending += [until for _, until in self._two_hop.values()]
+        pending += self._selectors.values()
+        pending += [e.until for e in self._topology.values()]
+        self._next_expiry = min(pending, default=math.inf)
         return now
 
     def _update_sym(self, now: float) -> None:
@@ -536,7 +567,13 @@ class OlsrState:
         return g
 
     def _compute_routes(self) -> dict[str, str]:
-        return next_hops(self._build_graph(), self.me)
+        return next_hops(self._graph(), self.me)
+
+    def _graph(self) -> nx.Graph:
+        """The link-state graph of the current version, built once per change (read-only)."""
+        if self._graph_cache[0] != self._graph_version:
+            self._graph_cache = (self._graph_version, self._build_graph())
+        return self._graph_cache[1]
 
 
 def next_hops(graph: nx.Graph, source: str) -> dict[str, str]:

@@ -138,6 +138,9 @@ class Harness:
         self._stack.close()
 
     def _choose_isolation(self) -> None:
+        if self.isolation == "process":
+            self.isolation_used, self.isolation_reason = "process", "requested"
+            return
         ok, reason = kernel.netns_available()
         if self.isolation == "netns" and not ok:
             raise InputError(f"--isolation netns: network namespaces are not available here ({reason})")

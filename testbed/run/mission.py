@@ -156,6 +156,8 @@ def _results(
         "steps_run": len(outcome.steps) if outcome else 0,
         "tracks": _tracks(outcome) if outcome else {},
         "crashed": outcome.crashed if outcome else [],
+        "briefed": outcome.briefed if outcome else {},
+        "no_plan_at_start": outcome.no_plan_at_start if outcome else [],
         "broker": outcome.broker_stats if outcome else {},
         "transfer": transfer,
         "solver": solver,

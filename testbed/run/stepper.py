@@ -54,7 +54,8 @@ class MissionOutcome:
     received: dict[str, dict[str, Any]] = field(default_factory=dict)  # home's report per target
     completed_step: int | None = None
     plan: dict[str, Any] | None = None
-    briefed: dict[str, bool] = field(default_factory=dict)  # UAV -> held the plan at step 0
+    briefed: dict[str, bool] = field(default_factory=dict)  # UAV -> briefed with the plan before launch
+    no_plan_at_start: list[str] = field(default_factory=list)  # UAVs that had no plan to fly at step 0
     reports: dict[str, dict[str, Any]] = field(default_factory=dict)
     broker_stats: dict[str, Any] = field(default_factory=dict)
     crashed: list[str] = field(default_factory=list)
@@ -309,6 +310,8 @@ def _decide(
                 raise RunError(f"{uav} did not choose an action within {deadline:.0f} s") from None
             continue
         moves[uav] = reply.move if reply is not None else None  # None: it died while reasoning
+        if step == 0 and reply is not None and reply.why == "no plan":
+            out.no_plan_at_start.append(uav)  # an error the run reports, never silence
     if realtime:
         t += min(step_s, (time.monotonic() - started) * scale)
     return moves, t

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any, Callable
 
 from agent.world import Observation
 from testbed.emu import protocol
-from testbed.emu.node.services import Service
+from testbed.emu.node.service import Service
 
 if TYPE_CHECKING:
     from testbed.emu.node.runtime import Node

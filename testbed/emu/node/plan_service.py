@@ -19,7 +19,7 @@ import zlib
 from typing import TYPE_CHECKING, Any, Callable
 
 from testbed.emu import protocol
-from testbed.emu.node.services import Service
+from testbed.emu.node.service import Service
 from testbed.net.packets import Packet, Proto, TrafficClass
 
 if TYPE_CHECKING:

@@ -69,7 +69,7 @@ class NodeConfig:
 
 class Node:
     def __init__(self, config: NodeConfig, control: AsyncControl, topo: topology.Topology | None = None) -> None:
-        from testbed.emu.node.services import Services
+        from testbed.emu.node.services import Services  # the services import this module
 
         self.config, self.control = config, control
         self.name = config.name

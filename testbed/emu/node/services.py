@@ -1,9 +1,9 @@
-"""The services a node runs, by role, and what a service is: the one place that wires them.
+"""The services a node runs, by role: the one place that wires them.
 
-A :class:`Service` reacts to the node's events: ``start`` (schedule its timers on the node's
-timeline), ``on_step`` (the harness applied a step), ``on_plan`` (a mission plan arrived)
-and ``report`` (its figures). Every node runs picture sharing, plan distribution and
-background traffic; a UAV also runs its agent.
+A :class:`~testbed.emu.node.service.Service` reacts to the node's events: ``start`` (schedule
+its timers on the node's timeline), ``on_step`` (the harness applied a step), ``on_plan`` (a
+mission plan arrived) and ``report`` (its figures). Every node runs picture sharing, plan
+distribution and background traffic; a UAV also runs its agent.
 """
 
 from __future__ import annotations
@@ -11,36 +11,20 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 from testbed.emu import protocol
+from testbed.emu.node.agent_service import AgentService
+from testbed.emu.node.plan_service import PlanService
+from testbed.emu.node.service import Service
+from testbed.emu.node.sharing_service import SharingService
+from testbed.emu.node.traffic_service import TrafficService
 
 if TYPE_CHECKING:
     from testbed.emu.node.runtime import Node
-
-
-class Service:
-    """A node service; every hook is optional (the defaults do nothing)."""
-
-    def start(self) -> None:
-        """Schedule the service's timers (the node's timeline starts at emulated time 0)."""
-
-    def on_step(self, step: int) -> None:
-        """The harness applied ``step`` (position, radio state) at the step's start."""
-
-    def on_plan(self, plan: dict[str, Any]) -> None:
-        """A mission plan arrived (briefed before launch, or over the air)."""
-
-    def report(self) -> dict[str, Any]:
-        return {}
 
 
 class Services:
     """The node's services, with the role-specific entry points the control channel needs."""
 
     def __init__(self, node: "Node") -> None:
-        from testbed.emu.node.agent_service import AgentService
-        from testbed.emu.node.plan_service import PlanService
-        from testbed.emu.node.sharing_service import SharingService
-        from testbed.emu.node.traffic_service import TrafficService
-
         self.sharing = SharingService(node)
         self.plans = PlanService(node, received_names=lambda: sorted(self.sharing.received), on_plan=self._on_plan)
         self.agent: AgentService | None = None

@@ -11,10 +11,8 @@ from __future__ import annotations
 import logging
 from typing import TYPE_CHECKING, Any
 
-import networkx as nx
-
 from testbed import files
-from testbed.emu.node.services import Service
+from testbed.emu.node.service import Service
 from testbed.model.camera import take_picture
 from testbed.net.packets import Packet, Proto, TrafficClass
 from testbed.net.sharing import PeerInfo, Sharing
@@ -103,11 +101,7 @@ class SharingService(Service):
         hops = node.hops()
         if not hops:
             return {}
-        if self.home in hops:
-            graph = node.routing.graph(now)
-            home_hops = nx.single_source_shortest_path_length(graph, self.home) if self.home in graph else {}
-        else:
-            home_hops = {}
+        home_hops = node.routing.distances_from(self.home, now) if self.home in hops else {}
         return {peer: PeerInfo(h, home_hops.get(peer)) for peer, h in hops.items()}
 
     def _send(self, messages: list[tuple[str, bytes]]) -> None:

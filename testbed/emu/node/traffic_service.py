@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-from testbed.emu.node.services import Service
+from testbed.emu.node.service import Service
 from testbed.emu.timeline import Event
 from testbed.net.packets import Packet, Proto, TrafficClass
 from testbed.net.traffic import CbrSink, CbrSource, PacketError
