@@ -132,7 +132,8 @@ class Broker:
         # Datagrams lost before the broker could read them: a run short of CPU shows here.
         stats["global"]["kernel_dropped"] = udp.kernel_drops(self.sock) if self.sock is not None else None
         if self.coordinator is not None:
-            stats["lockstep"] = {"windows": self.coordinator.windows_run, "resends": self.coordinator.resends}
+            c = self.coordinator
+            stats["lockstep"] = {"windows": c.windows_run, "grants": c.grants, "resends": c.resends}
         return protocol.Stats(stats)
 
     def stop(self, msg: protocol.Stop) -> None:

@@ -266,6 +266,7 @@ class Coordinator:
         self.members: dict[int, _Member] = {}
         self.window = 0  # the current (or last) window's number, over the whole run
         self.windows_run = 0
+        self.grants = 0  # node-windows: how many times some node was granted a window
         self.resends = 0
         self.phase_end: float | None = None
         self.start = self.horizon = 0.0  # the current window is [start, horizon)
@@ -380,6 +381,7 @@ class Coordinator:
             records = [encode_deliver(self.window, i, t, data) for i, (t, data) in enumerate(box)]
             m.outbox = bundle([*records, encode_grant(self.window, h, len(box))])
             self._waiting += 1
+            self.grants += 1
             if m.radio.addr is not None:
                 for datagram in m.outbox:
                     self._send(datagram, m.radio.addr)

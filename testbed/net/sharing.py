@@ -333,7 +333,7 @@ class Sharing:
 
     def _wanted(self, now: float) -> list[tuple[str, bytes]]:
         """The transfers to run now, best first (at most max_active)."""
-        if self.home:
+        if self.home or not self.store:
             return []
         pictures = sorted(self.store.values(), key=lambda p: (p.taken_step, p.target, p.sha256))
         wanted: list[tuple[str, bytes]] = []

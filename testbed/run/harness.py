@@ -120,11 +120,11 @@ class Harness:
             self._stack.callback(self.registry.close)
             self.ids = {name: i for i, name in enumerate(self.topo.radios)}
             self.keys = {name: secrets.token_bytes(32) for name in self.topo.radios}
+            self._start_zygote()  # it imports the node code while the network is built
             if self.isolation_used == "netns":
                 self.network = self._stack.enter_context(
                     kernel.RunNetwork(self.run_id, list(self.topo.radios), self.registry)
                 )
-            self._start_zygote()
             self._start_reasoning_zygote()
             self._stack.callback(self._stop_children)
             self._start_broker()

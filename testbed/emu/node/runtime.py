@@ -231,9 +231,12 @@ class Node:
 
     def _start_timers(self) -> None:
         r, tl = self.topo.routing, self.timeline
+        # Every periodic task of every node falls on the instants of the HELLO grid (TC on
+        # every other one): a lockstep window costs a wake-up of each node with something due
+        # in it, so timers that coincide cost one window where timers apart would cost several.
         tl.every(r.hello_interval, self._hello_tick, first=0.0)
         tl.every(r.tc_interval, self._tc_tick, first=r.tc_interval / 2)  # desynchronised from HELLO
-        tl.every(r.hello_interval / 2, self._watch_tick, first=r.hello_interval / 2)
+        tl.every(r.hello_interval, self._watch_tick, first=0.0)  # right after the HELLO
         self.services.start()
 
     # -- control channel -----------------------------------------------------------------

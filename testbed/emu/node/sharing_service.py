@@ -22,9 +22,10 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
-# Emulated seconds between polls of the sharing state machine when nothing arrives; an
-# arriving message (an ACK, above all) polls it at once, so transfers are ACK-clocked.
-POLL_INTERVAL_S = 0.1
+# Emulated seconds between polls of the sharing state machine when nothing arrives (on the
+# default HELLO grid, see the node's timers); an arriving message (an ACK, above all) polls
+# it at once, so transfers are ACK-clocked.
+POLL_INTERVAL_S = 0.2
 PEERS_TTL_S = 0.1  # the routing view handed to it is recomputed at most this often
 
 
