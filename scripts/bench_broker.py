@@ -16,13 +16,14 @@ Figures (issue 2, "Benchmarks"):
   ``finally``; goodput in the bytes tbf shapes (Ethernet frames: UDP payload + 42), in wall
   time, from the second to the last packet (so tbf's initial burst does not count).
 * ``nodes_100``: start-up time, routing convergence and memory per node (rss, uss, pss) for
-  100 radios in one connected mesh, with the real harness and node processes, see
-  :func:`measure_nodes_100` (``--nodes-only`` runs only this, ``--no-nodes`` skips it; it
-  takes a minute or two; ``--nodes-time-scale``, ``--nodes-hello``, ``--nodes-tc`` and
-  ``--nodes-isolation`` change its settings, which the result reports). Beside the per-node
-  mean, ``memory_converged_by_role`` gives relays (forked from the base zygote) apart from
-  home and the UAVs (forked from the reasoning zygote, with clingo and Pillow), and the two
-  zygotes' own figures.
+  100 radios in one connected mesh, with the real harness and node processes, in lockstep at
+  the default routing timers (``scripts/bench_clock.py``, which also measures 25 and 250;
+  ``--nodes-only`` runs only this, ``--no-nodes`` skips it, ``--nodes-isolation`` chooses the
+  isolation). ``memory_by_role`` gives relays (forked from the base zygote) apart from home
+  and the UAVs (forked from the reasoning zygote, with clingo and Pillow).
+
+The broker_vs_raw and bandwidth figures measure the realtime air (the wall-clock broker);
+the lockstep air's rates are exact by construction (tests/test_air.py).
 
 Traffic goes only to loopback and to the namespaces this script creates.
 """
@@ -34,7 +35,6 @@ import json
 import os
 import shutil
 import socket
-import statistics
 import subprocess
 import sys
 import threading
@@ -43,7 +43,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "scripts"))
 
+from testbed.emu import lockstep, protocol
 from testbed.emu.control import SyncControl
 from testbed.net.frames import MAX_PAYLOAD, Frame, Kind, encode
 
@@ -73,20 +75,15 @@ class Broker:
                 s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
                 s.bind(("127.0.0.1", 0))
                 self.socks[n] = s
-            reply = self.ctl.request(
-                {
-                    "op": "config", "bind": ["127.0.0.1", 0],
-                    "radios": {n: {"id": i, "key": self.keys[n].hex(), "addr": list(self.socks[n].getsockname())}
-                               for i, n in enumerate(("a", "b"))},
-                    "range": 10.0, "bandwidth_kbps": bandwidth_kbps, "delay_ms": delay_ms, "loss": 0.0,
-                    "loss_edge": 0.0, "queue_kb": queue_kb, "seed": 0, "time_scale": time_scale,
-                },
-                WAIT_S,
-            )  # fmt: skip
-            if reply.get("op") != "ready":
+            radios = {n: protocol.RadioEntry(i, self.keys[n].hex(), self.socks[n].getsockname()[:2])
+                      for i, n in enumerate(("a", "b"))}
+            reply = self.ctl.request(protocol.BrokerConfig(
+                radios=radios, range=10.0, bandwidth_kbps=bandwidth_kbps, delay_ms=delay_ms, queue_kb=queue_kb,
+                mode="realtime", time_scale=time_scale), WAIT_S)  # the wall-clock air: its forwarding speed
+            if not isinstance(reply, protocol.Ready):
                 raise RuntimeError(f"broker config failed: {reply}")
-            self.addr = tuple(reply["addr"])
-            self.ctl.send({"op": "state", "step": 0, "positions": {"a": [0, 0], "b": [1, 0]}, "up": {}})
+            self.addr = tuple(reply.addr)
+            self.ctl.send(protocol.AirState(0, {"a": (0, 0), "b": (1, 0)}, {}))
         except BaseException:
             self.close()
             raise
@@ -100,18 +97,18 @@ class Broker:
         return out
 
     def stats(self) -> dict:
-        return self.ctl.request({"op": "stats"}, WAIT_S)
+        return self.ctl.request(protocol.GetStats(), WAIT_S).stats
 
     def run(self, dt: float) -> float:
         t0, self.t = self.t, self.t + dt
-        self.ctl.send({"op": "run", "step": 0, "t0": t0, "t1": self.t})
+        self.ctl.send(protocol.Run(0, t0, self.t))
         return self.t
 
     def close(self) -> None:
         try:
             if self.proc.poll() is None:
                 try:
-                    self.ctl.send({"op": "stop"})
+                    self.ctl.send(protocol.Stop())
                     self.proc.wait(5)
                 except Exception:
                     self.proc.terminate()
@@ -259,7 +256,7 @@ def broker_goodput(kbps: float, window_s: float, time_scale: float = 10.0) -> di
                 continue
             except OSError:
                 return
-            arrivals.append((time.monotonic(), len(data)))
+            arrivals.append((time.monotonic(), len(data) - lockstep.DELIVER_HEADER))  # the frame itself
 
     th = threading.Thread(target=receive, daemon=True)
     th.start()
@@ -397,221 +394,15 @@ def measure_tc_tbf(rates=RATES_KBPS, seconds: float = 4.0) -> dict:
 
 
 # -- nodes_100 ----------------------------------------------------------------------------------
-NODES_TOPOLOGY = """\
-name: bench-nodes-100
-description: 99 fixed radios on a 10 x 10 grid (8-neighbour links) and one UAV in its corner.
-seed: 0
-map: {{width: 27, height: 27, spacing: 3}}
-radio: {{range: 4.5}}
-home: {{name: base, pos: [0, 0]}}
-relays:
-{relays}
-uavs:
-  - {{name: u1, start: [27, 27]}}
-targets:
-  - {{name: t1, pos: [27, 0]}}
-clock: {{time_scale: {time_scale}}}
-routing: {{hello_interval: {hello}, tc_interval: {tc}, hold_factor: 3}}
-"""
-
-
-def _memory(pids: list[int]) -> dict:
-    """rss, uss and pss per node in MiB (mean and max): forked children share the zygote's
-    pages copy-on-write, so rss counts those shared pages in every node; uss is what each
-    node alone holds; pss splits the shared pages among their sharers."""
-    import psutil
-
-    mem = [psutil.Process(pid).memory_full_info() for pid in pids]
-    out = {}
-    for key in ("rss", "uss", "pss"):
-        values = [getattr(m, key) / 2**20 for m in mem]
-        out[f"{key}_mb_mean"], out[f"{key}_mb_max"] = round(statistics.mean(values), 1), round(max(values), 1)
-    return out
-
-
-def _memory_by_role(h, topo) -> dict:
-    """The same per role (relays are forked from the base zygote, home and the UAVs from the
-    reasoning zygote, which adds clingo and Pillow), and each zygote's own figures: the
-    zygotes are processes of the run too, outside the per-node mean."""
-    import psutil
-
-    roles: dict[str, list[int]] = {}
-    for name, child in h.nodes.items():
-        role = "home" if name == topo.home.name else "uav" if name in topo.uav_names else "relay"
-        roles.setdefault(role, []).append(child.proc.pid)
-    out: dict = {role: {"nodes": len(pids), **_memory(pids)} for role, pids in roles.items()}
-    for label, z in (("zygote", h.zygote), ("zygote_reasoning", h.reasoning_zygote)):
-        m = psutil.Process(z.proc.pid).memory_full_info()
-        out[label] = {key: round(getattr(m, key) / 2**20, 1) for key in ("rss", "uss", "pss")}
-    return out
-
-
-def measure_nodes_100(
-    isolation: str = "process",
-    time_scale: float = 0.5,
-    hello_interval: float = 1.0,
-    tc_interval: float = 2.0,
-    budget_s: float = 120.0,
-    starts: int = 3,
-    keep: Path | None = None,
-) -> dict | None:
-    """Start-up time, time to routing convergence and memory per node for 100 radios.
-
-    The real harness and node processes: a 10 x 10 grid of radios 3 apart with range 4.5,
-    so every radio is linked to its 8 grid neighbours and the 100 form one connected mesh
-    (diameter 9 hops). ``start_s``: from entering the harness (zygote, broker, every node
-    forked and configured; in netns isolation also the 100 namespaces and veth pairs) to
-    every node having answered ``ready``; the median of ``starts`` start-ups (the last one
-    goes on to measure convergence). Convergence: the data phase runs in slices of one
-    emulated second, each closed by the lockstep barrier (``sync``), then every node
-    reports its routing table while the clocks are frozen; converged when every node has
-    routes to all 99 others. ``convergence_emulated_s`` is then refined from the logs: the
-    latest time at which a node's routing table last changed before that check.
-
-    What the CPU can carry: with the default OLSR timers (HELLO 0.2 s, TC 0.4 s) at
-    time_scale 10, 100 nodes offer tens of thousands of frame receptions per wall second,
-    far more than two cores of Python handle; node event loops then lag, HELLOs go out late,
-    neighbour entries expire and nothing converges (and the TC floods of 100 nodes then fill
-    a good part of each 512 kbit/s radio too). The defaults here use slower timers (HELLO
-    1 s, TC 2 s, hold factor 3; RFC 3626 suggests 2 s and 5 s) and a clock at half real time
-    (time_scale 0.5; at 1 it converges too, in 11 emulated seconds once the broker ran at a
-    higher priority than the nodes), and the result says which setting was used. Returns
-    None when psutil or the harness cannot be imported.
-    """
-    import shutil as _shutil
-    import tempfile
-
+def measure_nodes_100(isolation: str = "process") -> dict | None:
+    """Start-up, routing convergence and memory per node for 100 radios in lockstep, at the
+    scenario format's default routing timers (:func:`bench_clock.measure_radios`)."""
     try:
         import psutil  # noqa: F401
-
-        from testbed.model import topology as topology_mod
-        from testbed.run import harness as harness_mod
+        from bench_clock import measure_radios
     except ImportError:
         return None
-    n_side = 10
-    cells = [(3 * (i % n_side), 3 * (i // n_side)) for i in range(n_side * n_side)]
-    relays = "\n".join(f"  - {{name: r{i:02d}, pos: [{x}, {y}]}}" for i, (x, y) in enumerate(cells) if 0 < i < len(cells) - 1)
-    tmp = Path(tempfile.mkdtemp(prefix="tb-bench-nodes-")) if keep is None else keep
-    tmp.mkdir(parents=True, exist_ok=True)
-    load_before = os.getloadavg()
-    try:
-        topo_file = tmp / "nodes100.yaml"
-        topo_file.write_text(NODES_TOPOLOGY.format(relays=relays, time_scale=time_scale, hello=hello_interval,
-                                                   tc=tc_interval))  # fmt: skip
-        topo = topology_mod.load(topo_file)
-        radios = list(topo.radios)
-        positions = {**{k: list(v) for k, v in topo.fixed_positions.items()}, **{k: list(v) for k, v in topo.uav_starts.items()}}
-        start_times = []
-        for i in range(max(1, starts) - 1):  # start-ups only; the last one also converges
-            started = time.monotonic()
-            with harness_mod.Harness(topo, topo_file, tmp / f"start-{i}", isolation=isolation, agents=False):
-                start_times.append(time.monotonic() - started)
-        run_dir = tmp / "run"
-        started = time.monotonic()
-        with harness_mod.Harness(topo, topo_file, run_dir, isolation=isolation, agents=False) as h:
-            start_times.append(time.monotonic() - started)
-            pids = [c.proc.pid for c in h.nodes.values()]
-            mem_start = _memory(pids)
-            h.send("broker", {"op": "state", "step": 0, "positions": positions, "up": {n: True for n in radios}})
-            for name in radios:
-                msg = {"op": "state", "step": 0, "up": True}
-                if name in topo.uav_names:
-                    msg["pos"] = positions[name]
-                h.send(name, msg)
-            t, dt, converged, full = 0.0, 1.0, None, 0
-            wall0 = time.monotonic()
-            while time.monotonic() - wall0 < budget_s:
-                for name in ["broker", *radios]:
-                    h.send(name, {"op": "run", "step": 0, "t0": t, "t1": t + dt})
-                time.sleep(dt / time_scale)
-                for name in ["broker", *radios]:
-                    h.send(name, {"op": "sync"})
-                for name in ["broker", *radios]:
-                    h.expect(name, "synced", 120.0)
-                t += dt
-                reports = {name: h.request(name, {"op": "report"}, 60.0) for name in radios}
-                full = sum(len(r.get("routes", {})) == len(radios) - 1 for r in reports.values())
-                if full == len(radios):
-                    converged = (t, time.monotonic() - wall0)
-                    break
-            mem_end = _memory(pids)
-            mem_roles = _memory_by_role(h, topo)
-            stats = h.request("broker", {"op": "stats"}, 60.0)
-            isolation_used = h.isolation_used
-        out = {
-            "radios": len(radios),
-            "isolation": isolation_used,
-            "time_scale": time_scale,
-            "routing": {"hello_interval": hello_interval, "tc_interval": tc_interval, "hold_factor": 3},
-            "start_s": round(statistics.median(start_times), 2),
-            "start_s_runs": [round(x, 2) for x in start_times],
-            "memory_at_start": mem_start,
-            "memory_converged": mem_end,
-            "memory_converged_by_role": mem_roles,
-            "rss_mb_mean": mem_end["rss_mb_mean"],
-            "rss_mb_max": mem_end["rss_mb_max"],
-            "uss_mb_mean": mem_end["uss_mb_mean"],
-            "pss_mb_mean": mem_end["pss_mb_mean"],
-            "broker_frames_forwarded": sum(r.get("forwarded_frames", 0) for r in stats.get("radios", {}).values()),
-            "broker_dropped": _dropped(stats),
-            "broker_kernel_dropped": stats.get("global", {}).get("kernel_dropped"),  # unread, lost at its socket
-            "link_downs_logged": _count_events(run_dir, radios, "link_down"),
-            "load_before": [round(x, 2) for x in load_before],
-            "load_after": [round(x, 2) for x in os.getloadavg()],
-        }
-        if converged is not None:
-            last = _last_route_change(run_dir, radios, converged[0])
-            out["convergence_checked_emulated_s"] = converged[0]
-            out["convergence_emulated_s"] = round(last, 3) if last is not None else converged[0]
-            out["convergence_wall_s"] = round(converged[1], 2)
-        else:
-            out["convergence_emulated_s"] = None  # not within the budget: reported, not hidden
-            out["converged_nodes"] = full
-            out["budget_wall_s"] = budget_s
-        return out
-    finally:
-        if keep is None:
-            _shutil.rmtree(tmp, ignore_errors=True)
-
-
-def _dropped(stats: dict) -> dict:
-    """The broker's dropped frames by cause, summed over radios."""
-    total: dict = {}
-    for r in stats.get("radios", {}).values():
-        for cause, n in (r.get("dropped") or {}).items():
-            total[cause] = total.get(cause, 0) + n
-    return total
-
-
-def _count_events(run_dir: Path, radios: list[str], event: str) -> int:
-    needle, n = f'"{event}"', 0
-    for name in radios:
-        try:
-            with open(run_dir / "nodes" / f"{name}.jsonl") as fh:
-                n += sum(needle in line for line in fh)
-        except OSError:
-            pass
-    return n
-
-
-def _last_route_change(run_dir: Path, radios: list[str], until: float) -> float | None:
-    """The latest emulated time, over all nodes, of the last route change up to ``until``."""
-    latest = None
-    for name in radios:
-        last = None
-        try:
-            with open(run_dir / "nodes" / f"{name}.jsonl") as fh:
-                for line in fh:
-                    if '"route_change"' in line:
-                        e = json.loads(line)
-                        if e["t"] <= until:
-                            last = e["t"]
-        except OSError:
-            return None
-        if last is None:
-            return None
-        latest = last if latest is None else max(latest, last)
-    return latest
+    return measure_radios(100, isolation)
 
 
 # -- main -------------------------------------------------------------------------------------
@@ -623,15 +414,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-nodes", action="store_true", help="skip the 100-node measurement")
     p.add_argument("--nodes-only", action="store_true", help="only the 100-node measurement")
     p.add_argument("--nodes-isolation", choices=("process", "netns"), default="process")
-    p.add_argument("--nodes-time-scale", type=float, default=0.5, help="time_scale of the 100-node run (default 0.5)")
-    p.add_argument("--nodes-hello", type=float, default=1.0, help="HELLO interval, emulated s (default 1)")
-    p.add_argument("--nodes-tc", type=float, default=2.0, help="TC interval, emulated s (default 2)")
     p.add_argument("--nodes-starts", type=int, default=3, help="start-ups measured, median (default 3)")
     args = p.parse_args(argv)
 
     if args.nodes_only:
-        nodes = measure_nodes_100(args.nodes_isolation, args.nodes_time_scale, args.nodes_hello, args.nodes_tc,
-                                  starts=args.nodes_starts)  # fmt: skip
+        nodes = measure_nodes_100(args.nodes_isolation)  # fmt: skip
         if args.json:
             print(json.dumps({"nodes_100": nodes}))
         else:
@@ -653,8 +440,7 @@ def main(argv: list[str] | None = None) -> int:
             out["tc_tbf_error"] = f"{err.__class__.__name__}: {err}"
     if not args.no_nodes:
         try:
-            nodes = measure_nodes_100(args.nodes_isolation, args.nodes_time_scale, args.nodes_hello, args.nodes_tc,
-                                      starts=args.nodes_starts)  # fmt: skip
+            nodes = measure_nodes_100(args.nodes_isolation)  # fmt: skip
         except Exception as err:  # another part's failure must not hide the broker's figures
             nodes = None
             out["nodes_100_unavailable"] = f"{err.__class__.__name__}: {err}"
@@ -690,23 +476,15 @@ def _print_nodes(nd: dict | None) -> None:
     if nd is None:
         print(f"{'nodes_100':34} {'n/a':>12}")
         return
-    r = nd["routing"]
-    print(f"{'nodes_100 start_s (median)':34} {nd['start_s']:>12}  <= 5  ({nd['radios']} radios, {nd['isolation']}; "
-          f"runs {nd['start_s_runs']})")  # fmt: skip
-    print(f"{'nodes_100 convergence (emulated s)':34} {str(nd['convergence_emulated_s']):>12}   (time_scale "
-          f"{nd['time_scale']:g}, HELLO {r['hello_interval']:g} s, TC {r['tc_interval']:g} s; wall "
-          f"{nd.get('convergence_wall_s')} s)")  # fmt: skip
-    m = nd["memory_converged"]
+    print(f"{'nodes_100 start_s':34} {nd['start_s']:>12}  <= 5  ({nd['radios']} radios, {nd['isolation']})")
+    print(f"{'nodes_100 convergence (emulated s)':34} {str(nd['convergence_emulated_s']):>12}   (lockstep, default "
+          f"routing timers; {nd['wall_per_emulated_s']} wall s per emulated s)")  # fmt: skip
+    m = nd["memory"]
     print(f"{'nodes_100 RSS per node MB mean/max':34} {m['rss_mb_mean']:>6}/{m['rss_mb_max']:<5}  <= 40")
     print(f"{'nodes_100 USS per node MB mean/max':34} {m['uss_mb_mean']:>6}/{m['uss_mb_max']:<5}  (own pages only)")
     print(f"{'nodes_100 PSS per node MB mean/max':34} {m['pss_mb_mean']:>6}/{m['pss_mb_max']:<5}  (shared pages split)")
-    for role, rm in nd.get("memory_converged_by_role", {}).items():
-        if "nodes" in rm:
-            print(f"{'  ' + role + ' (' + str(rm['nodes']) + ') RSS/USS/PSS mean MB':34} {rm['rss_mb_mean']:>12}"
-                  f"  {rm['uss_mb_mean']}/{rm['pss_mb_mean']}")  # fmt: skip
-        else:
-            print(f"{'  ' + role + ' RSS/USS/PSS MB':34} {rm['rss']:>12}  {rm['uss']}/{rm['pss']}")
-    print(f"{'nodes_100 load average before/after':34} {nd['load_before'][0]:>6}/{nd['load_after'][0]:<5}")
+    for role, rm in nd["memory_by_role"].items():
+        print(f"{'  ' + role + ' (' + str(rm['nodes']) + ') RSS mean/max MB':34} {rm['rss_mb_mean']:>6}/{rm['rss_mb_max']}")
 
 
 if __name__ == "__main__":

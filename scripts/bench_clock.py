@@ -134,6 +134,7 @@ def _grid(n_radios: int) -> tuple[str, int, int]:
 
 
 def _memory(pids: list[int]) -> dict:
+    """Mean and max RSS, USS and PSS in MB over the processes ``pids``."""
     import psutil
 
     rss, uss, pss = [], [], []
@@ -145,8 +146,9 @@ def _memory(pids: list[int]) -> dict:
         rss.append(m.rss / 2**20)
         uss.append(m.uss / 2**20)
         pss.append(getattr(m, "pss", 0) / 2**20)
-    return {"rss_mb_mean": round(statistics.mean(rss), 1), "rss_mb_max": round(max(rss), 1),
-            "uss_mb_mean": round(statistics.mean(uss), 1), "pss_mb_mean": round(statistics.mean(pss), 1)}
+    return {"nodes": len(rss), "rss_mb_mean": round(statistics.mean(rss), 1), "rss_mb_max": round(max(rss), 1),
+            "uss_mb_mean": round(statistics.mean(uss), 1), "uss_mb_max": round(max(uss), 1),
+            "pss_mb_mean": round(statistics.mean(pss), 1), "pss_mb_max": round(max(pss), 1)}
 
 
 def measure_radios(n_radios: int, isolation: str = "process", max_emulated_s: float = 60.0,
@@ -187,6 +189,11 @@ def measure_radios(n_radios: int, isolation: str = "process", max_emulated_s: fl
                     converged = t
                     break
             memory = _memory([c.proc.pid for c in hs.nodes.values()])
+            reasoning = {topo.home.name, *topo.uav_names}  # forked from the zygote with clingo and Pillow
+            by_role = {
+                "relays": _memory([c.proc.pid for n, c in hs.nodes.items() if n not in reasoning]),
+                "home and UAVs": _memory([c.proc.pid for n, c in hs.nodes.items() if n in reasoning]),
+            }
             stats = hs.broker.ask(protocol.GetStats(), protocol.Stats, 120).stats
             isolation_used = hs.isolation_used
     return {
@@ -204,6 +211,7 @@ def measure_radios(n_radios: int, isolation: str = "process", max_emulated_s: fl
         "kernel_dropped": stats["global"]["kernel_dropped"],
         "frames": stats["global"]["frames"],
         "memory": memory,
+        "memory_by_role": by_role,
     }
 
 

@@ -76,7 +76,7 @@ def test_in_range_exchange_out_of_range_not():
     assert st["radios"]["b"]["delivered_frames"] == 5 and st["radios"]["c"]["delivered_frames"] == 0
     w.state({"a": (0, 0), "b": (3, 0), "c": (0, 4)}, step=1)  # c moves into range in the next step
     w.got.clear()
-    data = w.send("a", t=1.0)
+    data = w.send("a", t=1.0)  # (each step is a phase: what is sent in it ends in it)
     w.run(2.0)
     assert w.to("c") == [data] and w.to("b") == [data]
 
@@ -185,6 +185,7 @@ def test_delay_is_in_emulated_time_and_queued_frames_of_a_failed_radio_are_dropp
     assert st["radios"]["a"]["tx_frames"] == 1 and w.got == []
     st = w.run(0.6)
     assert w.to("b") == [data] and w.got[0][1] == pytest.approx(8 * len(data) / 512_000 + 0.5)
+    w.air.phase_end = 0.6  # the step ends: they end in the next, where a has failed
     for _ in range(3):  # queued while a was up; a fails before they are transmitted
         w.send("a", t=0.6)
     w.state(pos, up={"a": False}, step=1)
@@ -255,3 +256,14 @@ def test_no_copy_arrives_before_its_transmission_and_the_delay(sends, delay_ms):
             mine = [sent[d] for n, _, d in w.got if n == rcv and d in sent and d[3:5] == w.ids[src].to_bytes(2, "big")]
             assert mine == sorted(mine)
     assert all(len(d) >= MIN_FRAME for _, _, d in w.got)
+
+
+def test_a_transmission_that_ends_after_its_phase_meets_the_next_steps_links():
+    w = World({"a": (0, 0), "b": (1, 0), "c": (20, 0)}, bandwidth_kbps=8)  # 1 ms per byte
+    w.air.phase_end = 1.0
+    early = w.send("a", payload=b"e" * 100, t=0.0)  # ends at about 0.14: within the phase
+    late = w.send("a", payload=b"l" * 100, t=0.9)  # ends at about 1.04: after it
+    w.state({"a": (0, 0), "b": (20, 0), "c": (1, 0)}, step=1)  # b and c swap places
+    w.air.phase_end = 2.0
+    w.run(2.0)
+    assert w.to("b") == [early] and w.to("c") == [late]

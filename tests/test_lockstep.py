@@ -207,3 +207,16 @@ def test_wire_records_round_trip_and_reject_garbage():
         raise AssertionError(f"accepted {bad!r}")
     assert lockstep.bundle([b"a" * 10, b"b" * 10, b"c" * 10], max_bytes=20) == [b"a" * 10 + b"b" * 10, b"c" * 10]
     assert lockstep.decode_done(lockstep.encode_done(3, 2, 0.25)) == lockstep.Done(3, 2, 0.25)
+
+
+def test_a_node_silent_through_its_resends_is_reported_stuck():
+    net = Net(2)
+    net.coord.start_phase(0.0, 1.0, list(net.nodes), lambda w: None)
+    net.coord.mark_sent(1000.0)
+    net.flight = [f for f in net.flight if f[1] is not net.nodes["n1"]]  # n1 never hears its grant
+    while net.step():
+        pass
+    assert net.coord.resend_due(1000.5) == []
+    assert net.coord.resend_due(1002.0) == [] and net.coord.resends == 1  # sent again after a second
+    net.flight.clear()
+    assert net.coord.resend_due(1000.0 + lockstep.STALL_S) == ["n1"]

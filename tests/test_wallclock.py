@@ -1,4 +1,5 @@
-"""The emulated clock: runs only between run(t0, t1) and its automatic freeze."""
+"""The wall clock of realtime runs: it runs only between run(t0, t1) and its automatic freeze,
+and a timeline pumped by it carries out events as the clock reaches them, never while frozen."""
 
 from __future__ import annotations
 
@@ -7,6 +8,8 @@ import time
 
 import pytest
 
+from testbed.emu.node.radio import RealtimePump
+from testbed.emu.timeline import Timeline
 from testbed.emu.wallclock import WallClock
 
 
@@ -17,7 +20,6 @@ def arun(coro):
 def test_frozen_at_start_and_validation():
     c = WallClock(10.0)
     assert c.now() == 0.0 and not c.running
-    assert c.wall_seconds(5.0) == 0.5
     assert c.wall_deadline(1.0) is None
     assert c.wall_deadline(0.0) is not None
     with pytest.raises(ValueError):
@@ -37,62 +39,11 @@ def test_run_then_freezes_exactly_at_t1():
         c.add_listener(lambda: changes.append(c.running))
         c.run(0.0, 2.0)
         assert c.running
-        await c.sleep_until(1.0)
-        assert 1.0 <= c.now() <= 2.0
-        await c.sleep_until(2.0)
-        assert c.now() == 2.0
-        await asyncio.sleep(0.02)  # let the automatic freeze run
+        await asyncio.sleep(0.05)  # 10 emulated seconds of wall time: the run is over
         assert not c.running and c.now() == 2.0
         time.sleep(0.02)
         assert c.now() == 2.0  # frozen: wall time passes, emulated time does not
-        assert changes[0] is True and changes[-1] is False
-
-    arun(main())
-
-
-def test_sleepers_wait_through_frozen_periods_and_wake_on_start():
-    async def main():
-        c = WallClock(100.0)
-        c.run(0.0, 0.5)
-        order = []
-
-        async def sleeper(t):
-            await c.sleep_until(t)
-            order.append((t, c.now()))
-
-        tasks = [asyncio.create_task(sleeper(t)) for t in (0.2, 1.0, 3.0)]
-        await asyncio.sleep(0.05)  # 5 emulated seconds of wall time: the run is long over
-        assert [t for t, _ in order] == [0.2]
-        assert c.now() == 0.5
-        c.run(0.5, 2.0)
-        await asyncio.sleep(0.05)
-        assert [t for t, _ in order] == [0.2, 1.0]
-        assert not tasks[2].done()
-        c.run(2.0, 10.0)
-        await tasks[2]
-        for target, seen in order:
-            assert seen >= target
-        c.freeze()
-
-    arun(main())
-
-
-def test_freeze_stops_time_and_sleep_relative():
-    async def main():
-        c = WallClock(100.0)
-        c.run(0.0, 100.0)
-        await c.sleep(0.5)
-        c.freeze()
-        frozen = c.now()
-        assert 0.5 <= frozen < 100.0 and not c.running
-        await asyncio.sleep(0.02)
-        assert c.now() == frozen
-        waiter = asyncio.create_task(c.sleep(0.1))
-        await asyncio.sleep(0.02)
-        assert not waiter.done()
-        c.run(frozen, frozen + 1.0)
-        await waiter
-        assert c.now() >= frozen + 0.1
+        assert changes == [True, False]
 
     arun(main())
 
@@ -110,9 +61,30 @@ def test_wall_deadline_and_listeners():
         assert d is not None and before + 0.05 <= d <= after + 0.05
         assert c.wall_deadline(6.5) is None  # beyond the end of this run
         c.freeze()
-        assert len(calls) == 2
+        assert len(calls) == 2 and not c.running
         c.remove_listener(cb)
         c.run(c.now(), c.now())  # an empty run does not start the clock
         assert not c.running and len(calls) == 2
+
+    arun(main())
+
+
+def test_a_pumped_timeline_runs_events_as_the_clock_reaches_them_and_never_while_frozen():
+    async def main():
+        c = WallClock(100.0)
+        tl = Timeline()
+        seen: list[tuple[float, float]] = []
+        for t in (0.5, 1.0, 3.0):
+            tl.call_at(t, lambda t=t: seen.append((t, c.now())))
+        pump = RealtimePump(tl, c)
+        c.run(0.0, 2.0)
+        await asyncio.sleep(0.1)  # 10 emulated seconds: the run (to 2.0) is long over
+        assert [t for t, _ in seen] == [0.5, 1.0]
+        assert all(now >= t for t, now in seen)  # never early
+        c.run(2.0, 10.0)
+        await asyncio.sleep(0.1)
+        assert [t for t, _ in seen] == [0.5, 1.0, 3.0]
+        pump.close()
+        c.freeze()
 
     arun(main())

@@ -6,6 +6,11 @@ hold what is pending: transmissions that end (``finishes``) and copies that arri
 (``deliveries``); whoever drives the air (the lockstep coordinator, or the realtime pump)
 runs them.
 
+A transmission that ends within the current phase is resolved (receivers, losses) the moment
+it is put on the air: the step's links and radio states hold for the whole phase, and the
+loss of a copy does not depend on when it is drawn (below). One that ends after the phase
+waits in ``finishes`` for the next step's state.
+
 The path of a frame. :meth:`Air.accept` checks a datagram: it must parse, name a configured
 and registered source, carry that radio's MAC and a sequence number larger than any
 accepted before from it (else dropped and counted as ``malformed``, ``unknown_source``,
@@ -37,6 +42,7 @@ each rejection reason, whoever sent it.
 from __future__ import annotations
 
 import hmac
+import math
 import struct
 from collections import Counter, deque
 from dataclasses import dataclass
@@ -129,16 +135,14 @@ class AirRadio:
             self.backlog -= q.popleft()[1]
 
 
-@dataclass(frozen=True, slots=True)
 class Accepted:
-    """A datagram that passed :meth:`Air.accept`: who sent it, when, and where to."""
+    """A frame that passed :meth:`Air.accept`: who sent it, when, and where to (a plain
+    class: one is made per frame on the broker's hot path)."""
 
-    radio: AirRadio
-    kind: int
-    dst: int
-    seq: int
-    t: float
-    data: bytes
+    __slots__ = ("radio", "kind", "dst", "seq", "t", "data")
+
+    def __init__(self, radio: AirRadio, kind: int, dst: int, seq: int, t: float, data: bytes) -> None:
+        self.radio, self.kind, self.dst, self.seq, self.t, self.data = radio, kind, dst, seq, t, data
 
 
 Deliver = Callable[[AirRadio, float, bytes], None]
@@ -167,8 +171,13 @@ class Air:
         self.glob: Counter[str] = Counter()
         self.datagrams = 0  # read from the socket (the broker counts them)
         self.frames_seen = 0  # handed to accept(): a datagram may bundle several
-        self.finishes = Timeline(late_ok=True)  # transmissions that end
+        self.finishes = Timeline(late_ok=True)  # transmissions that end after the current phase
         self.deliveries = Timeline(late_ok=True)  # copies that arrive
+        # The step's state (links, radios up) holds until the harness changes it between
+        # phases, so a transmission that ends before the phase does is resolved when it is
+        # put on the air; one that ends later waits for the next step's state. The driver
+        # says where the phase ends (math.inf: until told otherwise).
+        self.phase_end = math.inf
         self._sec_per_byte = 8.0 / (1000.0 * params.bandwidth_kbps)
         self._queue_bytes = int(params.queue_kb * 1000)
         self._delay = params.delay_s
@@ -267,7 +276,10 @@ class Air:
         start = r.busy_until if r.busy_until > s else s
         r.busy_until = end = start + n * self._sec_per_byte
         r.queue.append((end, n))
-        self.finishes.call_at(end, self._ended, r, a.data, a.dst, a.seq, end)
+        if end < self.phase_end:  # ends with this step's links in force: its copies are known now
+            self._ended(r, a.data, a.dst, a.seq, end)
+        else:
+            self.finishes.post(end, self._ended, r, a.data, a.dst, a.seq, end)
 
     def _malformed(self, data: bytes, addr: Addr) -> None:
         self.glob["malformed"] += 1
@@ -313,7 +325,7 @@ class Air:
                 r.dropped["loss"] += 1
                 return
             receivers = [rcv]
-        self.deliveries.call_at(t + self._delay, self._arrive, r, data, receivers, t + self._delay)
+        self.deliveries.post(t + self._delay, self._arrive, r, data, receivers, t + self._delay)
 
     def _arrive(self, r: AirRadio, data: bytes, receivers: list[AirRadio], t: float) -> None:
         n = len(data)

@@ -46,6 +46,7 @@ class Broker:
         self._timer: asyncio.TimerHandle | None = None
         self._run_step = -1
         self._t = 0.0  # lockstep: where the last phase ended (or the current one will)
+        self._stuck_reported = False
         self.handlers: dict[type, Callable[[Any], Any]] = {
             protocol.BrokerConfig: self.configure,
             protocol.Register: self.register,
@@ -115,6 +116,7 @@ class Broker:
             self.coordinator.mark_sent(time.monotonic())
         else:
             assert self.clock is not None
+            air.phase_end = msg.t1
             self.clock.run(msg.t0, msg.t1)
 
     def _phase_ended(self, windows: int) -> None:
@@ -178,7 +180,13 @@ class Broker:
 
     def _resend_check(self) -> None:
         assert self.coordinator is not None
-        self.coordinator.resend_due(time.monotonic())
+        stuck = self.coordinator.resend_due(time.monotonic())
+        if stuck and not self._stuck_reported:
+            # Alive (the harness would have said otherwise) but silent: the run cannot go on.
+            self._stuck_reported = True
+            message = f"lockstep: {', '.join(sorted(stuck))} did not answer window {self.coordinator.window} " \
+                      f"within {lockstep.STALL_S:.0f} s"
+            asyncio.get_running_loop().create_task(self.control.send(protocol.Error(message)))
         self._timer = asyncio.get_running_loop().call_later(RESEND_CHECK_S, self._resend_check)
 
     # -- realtime --------------------------------------------------------------------------

@@ -60,6 +60,7 @@ DELIVER_HEADER = _DELIVER.size
 MAX_BUNDLE = 60_000  # bytes of one datagram (loopback and the run's veths carry 64 kB unfragmented)
 RESEND_AFTER_S = 1.0  # wall seconds without an answer before a window's datagrams go again
 RESEND_MAX_S = 8.0  # the back-off stops growing here
+STALL_S = 300.0  # wall seconds a granted node may stay silent, resends and all, before the run is stuck
 
 
 class ProtocolError(ValueError):
@@ -236,7 +237,7 @@ def _delivery_order(entry: tuple[float, bytes]) -> tuple[float, int, int]:
 class _Member:
     """What the coordinator knows of one node."""
 
-    __slots__ = ("radio", "next", "granted", "complete", "done", "frames", "outbox", "sent_at", "backoff")
+    __slots__ = ("radio", "next", "granted", "complete", "done", "frames", "outbox", "sent_at", "opened", "backoff")
 
     def __init__(self, radio: AirRadio, next_t: float) -> None:
         self.radio = radio
@@ -246,6 +247,7 @@ class _Member:
         self.frames: list[Accepted] = []
         self.outbox: list[bytes] = []  # this window's datagrams to the node, its grant last
         self.sent_at = 0.0  # wall time they last went out
+        self.opened = 0.0  # wall time they first went out
         self.backoff = RESEND_AFTER_S
 
 
@@ -292,6 +294,7 @@ class Coordinator:
             self.members[r.id] = _Member(r, t0)
         self.start = self.horizon = t0
         self.phase_end, self._on_end, self._phase_windows = t1, on_end, 0
+        self.air.phase_end = t1
         self._open()
         self.poll()
 
@@ -334,22 +337,28 @@ class Coordinator:
             self._close()
             self._open()
 
-    def resend_due(self, wall: float) -> None:
-        """Send a window's datagrams again to granted nodes that have been silent too long."""
+    def resend_due(self, wall: float) -> list[str]:
+        """Send a window's datagrams again to granted nodes that have been silent too long;
+        the names of those silent for :data:`STALL_S` since the window opened (stuck)."""
         if not self.running:
-            return
+            return []
+        stuck = []
         for m in self.members.values():
-            if m.granted and not m.complete and wall - m.sent_at >= m.backoff and m.radio.addr:
-                for datagram in m.outbox:
-                    self._send(datagram, m.radio.addr)
-                m.sent_at, m.backoff = wall, min(RESEND_MAX_S, 2 * m.backoff)
-                self.resends += 1
+            if m.granted and not m.complete and m.radio.addr:
+                if wall - m.sent_at >= m.backoff:
+                    for datagram in m.outbox:
+                        self._send(datagram, m.radio.addr)
+                    m.sent_at, m.backoff = wall, min(RESEND_MAX_S, 2 * m.backoff)
+                    self.resends += 1
+                if m.opened and wall - m.opened >= STALL_S:
+                    stuck.append(m.radio.name)
+        return stuck
 
     def mark_sent(self, wall: float) -> None:
         """The wall time at which the current window's datagrams went out."""
         for m in self.members.values():
             if m.granted and not m.sent_at:
-                m.sent_at = wall
+                m.sent_at = m.opened = wall
 
     # -- windows -------------------------------------------------------------------------
     def _check(self, m: _Member) -> None:
@@ -362,7 +371,6 @@ class Coordinator:
         air = self.air
         e = min([air.next_event(), *(m.next for m in self.members.values())])
         if e >= self.phase_end:
-            air.finishes.run_until(self.phase_end)  # what ended within this step, with its links
             self._end_phase()
             return
         h = min(e + self.window_s, self.phase_end)
@@ -377,7 +385,7 @@ class Coordinator:
             if m.next >= h and not box:
                 continue
             m.granted, m.complete, m.done, m.frames = True, False, None, []
-            m.sent_at, m.backoff = 0.0, RESEND_AFTER_S
+            m.sent_at, m.opened, m.backoff = 0.0, 0.0, RESEND_AFTER_S
             records = [encode_deliver(self.window, i, t, data) for i, (t, data) in enumerate(box)]
             m.outbox = bundle([*records, encode_grant(self.window, h, len(box))])
             self._waiting += 1

@@ -37,12 +37,13 @@ class Timeline:
     def __init__(self, start: float = 0.0, *, late_ok: bool = False) -> None:
         self.now = float(start)
         self.late_ok = late_ok
-        self._heap: list[tuple[float, int, Event]] = []  # (time, order of scheduling, event)
+        # (time, order of scheduling, function, arguments, its Event if it can be cancelled)
+        self._heap: list[tuple[float, int, Callable[..., Any], tuple[Any, ...], Event | None]] = []
         self._seq = 0
         self.executed = 0
 
     def __len__(self) -> int:
-        return sum(1 for _, _, e in self._heap if not e.cancelled)
+        return sum(1 for *_, e in self._heap if e is None or not e.cancelled)
 
     def call_at(self, t: float, fn: Callable[..., Any], *args: Any) -> Event:
         if not math.isfinite(t):
@@ -51,8 +52,16 @@ class Timeline:
             t = self.now
         self._seq += 1
         event = Event(float(t), fn, args)
-        heapq.heappush(self._heap, (event.t, self._seq, event))
+        heapq.heappush(self._heap, (event.t, self._seq, fn, args, event))
         return event
+
+    def post(self, t: float, fn: Callable[..., Any], *args: Any) -> None:
+        """As :meth:`call_at`, without a handle: for events nobody cancels (the broker's
+        air makes two per frame, so it saves what it can). ``t`` must be finite."""
+        if t < self.now and not self.late_ok:
+            t = self.now
+        self._seq += 1
+        heapq.heappush(self._heap, (t, self._seq, fn, args, None))
 
     def call_later(self, dt: float, fn: Callable[..., Any], *args: Any) -> Event:
         return self.call_at(self.now + dt, fn, *args)
@@ -64,7 +73,7 @@ class Timeline:
     def next_time(self) -> float:
         """The time of the earliest pending event; +inf when there is none."""
         heap = self._heap
-        while heap and heap[0][2].cancelled:
+        while heap and heap[0][4] is not None and heap[0][4].cancelled:
             heapq.heappop(heap)
         return heap[0][0] if heap else math.inf
 
@@ -72,12 +81,12 @@ class Timeline:
         """Carry out every event due before ``horizon``; returns how many ran."""
         heap, pop, ran = self._heap, heapq.heappop, 0
         while heap and heap[0][0] < horizon:
-            t, _, event = pop(heap)
-            if event.cancelled:
+            t, _, fn, args, event = pop(heap)
+            if event is not None and event.cancelled:
                 continue
             if t > self.now:
                 self.now = t
-            event.fn(*event.args)
+            fn(*args)
             ran += 1
         if horizon > self.now and math.isfinite(horizon):
             self.now = horizon

@@ -1,22 +1,14 @@
 """Emulated time paced by the wall clock, for ``realtime`` runs: ``time_scale`` times wall speed.
 
-Lockstep runs never read it: their time is virtual (:mod:`testbed.emu.lockstep`).
+Lockstep runs never read it: their time is virtual (:mod:`testbed.emu.lockstep`). ``run(t0,
+t1)`` sets the clock to ``t0`` and lets it run until ``t1``, where it freezes by itself,
+exactly at ``t1``; while frozen, ``now()`` does not move. Whoever drives a timeline by it
+(:class:`testbed.emu.node.radio.RealtimePump`, the broker's realtime pump) asks
+``wall_deadline(t)`` when to wake up for an event at ``t`` and is told through
+``add_listener(cb)`` whenever the clock starts or freezes.
 
-``run(t0, t1)`` sets the clock to ``t0`` and lets it run until ``t1``; there it freezes by
-itself, exactly at ``t1``. While frozen, ``now()`` does not move and sleepers keep waiting,
-so nothing in the broker or the nodes moves while it is frozen. Every rate and timer of
-the air and of the nodes is in emulated seconds.
-
-Two ways to wait:
-
-* ``await sleep_until(t)`` / ``await sleep(dt)``: for coroutines; they wait through frozen
-  periods and are woken whenever the clock starts or stops.
-* ``wall_deadline(t)`` and ``add_listener(cb)``: for high-rate callback code (the broker),
-  which schedules one ``loop.call_at`` for its earliest event and re-schedules when told
-  that the clock started or froze.
-
-Wall time is ``time.monotonic()``, which is what asyncio's default loop uses as ``loop.time()``.
-It must be used from the thread of its event loop.
+Wall time is ``time.monotonic()``, which is what asyncio's default loop uses as
+``loop.time()``. It must be used from the thread of its event loop.
 """
 
 from __future__ import annotations
@@ -36,10 +28,8 @@ class WallClock:
         self._wall0 = 0.0
         self._running = False
         self._freeze_handle: asyncio.TimerHandle | None = None
-        self._waiters: set[asyncio.Future[None]] = set()
         self._listeners: list[Callable[[], None]] = []
 
-    # -- reading ---------------------------------------------------------------------------
     def now(self) -> float:
         """Current emulated time in seconds."""
         if not self._running:
@@ -51,15 +41,6 @@ class WallClock:
     def running(self) -> bool:
         return self._running and self.now() < self._t1
 
-    @property
-    def end(self) -> float:
-        """The emulated time at which the current (or last) run freezes."""
-        return self._t1
-
-    def wall_seconds(self, dt_emu: float) -> float:
-        """Wall seconds that ``dt_emu`` emulated seconds take while the clock runs."""
-        return dt_emu / self.time_scale
-
     def wall_deadline(self, t: float) -> float | None:
         """The monotonic wall time at which emulated time reaches ``t`` in the current run;
         None if the clock is frozen before reaching it (then wait for a listener call)."""
@@ -69,7 +50,6 @@ class WallClock:
             return None
         return self._wall0 + (t - self._t) / self.time_scale
 
-    # -- control ---------------------------------------------------------------------------
     def run(self, t0: float, t1: float) -> None:
         """Run from ``t0`` until ``t1``, then freeze (needs a running event loop)."""
         if t1 < t0:
@@ -105,46 +85,12 @@ class WallClock:
             self._freeze_handle = None
 
     def _changed(self) -> None:
-        waiters, self._waiters = self._waiters, set()
-        for fut in waiters:
-            if not fut.done():
-                fut.set_result(None)
         for cb in list(self._listeners):
             cb()
 
-    # -- listeners -------------------------------------------------------------------------
     def add_listener(self, cb: Callable[[], None]) -> None:
         """Call ``cb()`` (synchronously) whenever the clock starts or freezes."""
         self._listeners.append(cb)
 
     def remove_listener(self, cb: Callable[[], None]) -> None:
         self._listeners.remove(cb)
-
-    # -- waiting ---------------------------------------------------------------------------
-    async def sleep_until(self, t: float) -> None:
-        """Return once emulated time has reached ``t``, waiting through frozen periods."""
-        loop = asyncio.get_running_loop()
-        while True:
-            now = self.now()
-            if now >= t:
-                return
-            fut: asyncio.Future[None] = loop.create_future()
-            self._waiters.add(fut)
-            handle = None
-            if self._running and t <= self._t1:
-                handle = loop.call_later((t - now) / self.time_scale, _wake, fut)
-            try:
-                await fut
-            finally:
-                if handle is not None:
-                    handle.cancel()
-                self._waiters.discard(fut)
-
-    async def sleep(self, dt: float) -> None:
-        """Sleep ``dt`` emulated seconds from now."""
-        await self.sleep_until(self.now() + dt)
-
-
-def _wake(fut: asyncio.Future[None]) -> None:
-    if not fut.done():
-        fut.set_result(None)

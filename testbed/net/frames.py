@@ -146,7 +146,10 @@ def split(data: bytes) -> list[bytes]:
     """The frames of a bundle: frames back to back in one datagram (each delimited by its own
     length field). Raises :class:`FrameError` (``short`` or ``length``) if ``data`` is not a
     whole number of frames."""
-    out, off, n = [], 0, len(data)
+    n = len(data)
+    if n >= MIN_FRAME and n == MIN_FRAME + int.from_bytes(data[HEADER_LEN - 2 : HEADER_LEN], "big"):
+        return [data]  # one frame: the common case
+    out, off = [], 0
     while off < n:
         if n - off < MIN_FRAME:
             raise FrameError("short", f"{n - off} bytes left at offset {off}")
