@@ -10,6 +10,7 @@ import importlib
 import logging
 import sys
 
+from agent.errors import AgentError
 from testbed.errors import InputError, TestbedError, TopologyError
 
 COMMANDS: dict[str, str] = {
@@ -18,6 +19,7 @@ COMMANDS: dict[str, str] = {
     "batch": "run headless experiments and write results.csv, results.json and plots",
     "logs": "print the per-node event logs of a run, merged by time",
     "validate": "check topology files and print a one-line summary of each",
+    "generate": "write random scenario files, reproducible from a seed",
     "clean": "remove what crashed runs of this program left behind",
     "render": "draw the scenario of a run at a step as a PNG",
 }
@@ -61,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
     except (TopologyError, InputError) as err:
         print(f"testbed {args.command}: {err}", file=sys.stderr)
         return 2
-    except TestbedError as err:
+    except (TestbedError, AgentError) as err:
         print(f"testbed {args.command}: {err}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

@@ -163,6 +163,7 @@ def _results(
         "solver": solver,
         "nodes": {k: _node_summary(v) for k, v in (outcome.reports.items() if outcome else [])},
         "wall_seconds": round(outcome.wall_seconds, 3) if outcome else round(time.time() - started, 3),
+        "wall": outcome.wall if outcome else {},
     }
 
 

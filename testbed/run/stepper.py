@@ -60,6 +60,7 @@ class MissionOutcome:
     broker_stats: dict[str, Any] = field(default_factory=dict)
     crashed: list[str] = field(default_factory=list)
     wall_seconds: float = 0.0
+    wall: dict[str, float] = field(default_factory=dict)  # where the wall time went: plan, phases, agents
 
 
 Progress = Callable[[StepRecord, MissionOutcome], None]
@@ -97,7 +98,9 @@ def run_mission(
     try:
         if h.agents:
             timeout = plan_timeout_s if plan_timeout_s is not None else topo.planner.time_limit_s + 60
+            w0 = time.monotonic()
             planned = home.ask(protocol.MakePlan(h.strategy), protocol.Planned, timeout)
+            _spent(out, "plan", w0)
             out.plan = {**planned.plan, **planned.timings}
             _brief(h, planned.plan, out)
         for step in range(topo.clock.max_steps + 1):
@@ -111,7 +114,9 @@ def run_mission(
                 _run_realtime(h, step, t, t_end, out)
                 time.sleep(step_s / scale)
             else:
+                w0 = time.monotonic()
                 _run_lockstep(h, step, t, t_end, out)
+                _spent(out, "phases", w0)
             t = t_end
             if not broker.alive():
                 raise BrokerDied(step)
@@ -121,7 +126,9 @@ def run_mission(
                 home_report = reply.report if reply is not None else {}
             for target, info in home_report.get("received", {}).items():
                 out.received.setdefault(target, info)
+            w0 = time.monotonic()
             moves, t = _decide(h, step, t, paths, up, realtime, out)
+            _spent(out, "agents", w0)
             record = StepRecord(
                 step=step,
                 positions=dict(positions),
@@ -153,6 +160,10 @@ def run_mission(
         out.wall_seconds = time.monotonic() - started
         log.close()
     return out
+
+
+def _spent(out: MissionOutcome, what: str, since: float) -> None:
+    out.wall[what] = round(out.wall.get(what, 0.0) + time.monotonic() - since, 3)
 
 
 class BrokerDied(RunError):

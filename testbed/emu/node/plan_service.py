@@ -4,7 +4,7 @@ Home runs the mission planner when the harness asks (:class:`~testbed.emu.protoc
 then sends the plan (zlib-compressed JSON, in fragments that fit a frame) to every other node
 until each acknowledges it: relays need it for the mission-aware middleware, and a UAV that
 missed its briefing (:class:`~testbed.emu.protocol.Brief`, before launch) gets it this way.
-Home also publishes, twice per emulated second, the list of pictures it has received to
+Home also publishes, every 0.4 emulated seconds, the list of pictures it has received to
 every UAV it reaches: that is how an agent learns what home has ("home_received" in its
 observations).
 """
@@ -29,8 +29,10 @@ logger = logging.getLogger(__name__)
 
 FRAGMENT = struct.Struct("!IHH")  # plan id, index, count
 FRAGMENT_BYTES = 1100
-RESEND_INTERVAL_S = 0.5  # emulated
-STATUS_INTERVAL_S = 0.5
+# Emulated seconds between home's rounds of plan fragments (to nodes that have not
+# acknowledged it) and status lists (to the UAVs it reaches); on the default HELLO grid, so
+# that they share the lockstep windows of the nodes' other timers.
+RESEND_INTERVAL_S = 0.4
 
 
 def fragments(plan_id: int, data: bytes) -> list[bytes]:
