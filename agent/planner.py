@@ -34,7 +34,7 @@ from agent import facts
 from agent.budget import Budget
 from agent.errors import NoPlanError
 from agent.solver import Outcome, Solver
-from testbed.model import geometry
+from testbed.model import geometry, world
 from testbed.model.topology import Pos, Topology
 
 logger = logging.getLogger(__name__)
@@ -407,14 +407,22 @@ def _plan(
         t: TargetPrediction(taken[t], received[t], sorted(takers[t])[0]) for t in topo.target_positions
     }
     paths = {u: [at[u][s] for s in range(length + 1)] for u in topo.uav_names}
+    staleness = sum(received[t] - taken[t] for t in targets)
+    # The ASP model and the world model (testbed/model/world.py) must agree on what the
+    # plan achieves; a disagreement is a bug in one of them, said loudly.
+    check = world.replay(topo, paths, world.STRATEGY_SHARING.get(strategy, "network"), events=False)
+    if (check.mission_length, check.total_staleness) != (length, staleness):
+        logger.error("%s: the plan claims %d/%d but the world model replays it as %s/%s", topo.name, length,
+                     staleness, check.mission_length, check.total_staleness)
     stats = {**stats, **out.stats, "cost": list(out.cost), "horizon": max(max(a) for a in at.values()),
-             "moves": sum(a != b for path in paths.values() for a, b in zip(path, path[1:]))}
+             "moves": sum(a != b for path in paths.values() for a, b in zip(path, path[1:])),
+             "world_replay": [check.mission_length, check.total_staleness]}
     return MissionPlan(
         scenario=topo.name,
         strategy=strategy,
         optimal=optimal,
         mission_length=length,
-        total_staleness=sum(received[t] - taken[t] for t in targets),
+        total_staleness=staleness,
         targets=targets,
         paths=paths,
         ground_seconds=ground_s,

@@ -1,22 +1,13 @@
-"""A pure, deterministic in-process world: the reference semantics of a mission run.
+"""The agents of a mission in the pure world model: the reference semantics of a run.
 
-No sockets, no processes, no clocks. It keeps positions, working radios and pictures,
-applies the topology's ``events:`` and builds every UAV's :class:`Observation` from that
-state, exactly as ``topology-format.md`` ("Semantics") describes:
-
-- a step's links join two working radios within ``radio.range``; contact is connectivity;
-- a UAV at a target's position takes its picture in that step;
-- pictures are shared instantly among radio nodes in contact (relays store and forward);
-- events are applied at the start of their step k, as the emulator's ``testbed.model.faults``
-  does: a radio that fails at k does not work at k (the reasoner writes that
-  ``hpd(break(r5), k-1)``); an aborted UAV is where it was at k and makes no more moves
-  (``hpd(aborted(u1), k)``); a diverted UAV's move from k to k+1 is the first of a shortest
-  path (``testbed.model.geometry.shortest_path``) to its point, where it then hovers. Aborted
-  and diverted UAVs no longer follow their agents, and a UAV whose radio is down is not
-  asked (it hovers), as in the emulator.
-
-``simulate`` runs the agents of a mission (the paper's control loop) in this world; the
-emulator uses it as the reference for what a run should produce.
+No sockets, no processes, no clocks: a :class:`Simulation` is the world of
+:mod:`testbed.model.world` (positions, faults, links, instant sharing, metrics, as
+``topology-format.md`` describes them) plus what each UAV observes of it. ``simulate`` runs
+every UAV's control loop in it; the emulator's runs are held against it. A radio that fails
+at step k does not work at k (the reasoner writes that ``hpd(break(r5), k-1)``); an aborted
+UAV is where it was at k and makes no more moves (``hpd(aborted(u1), k)``); aborted and
+diverted UAVs no longer follow their agents, and a UAV whose radio is down is not asked (it
+hovers), as in the emulator.
 """
 
 from __future__ import annotations
@@ -28,8 +19,8 @@ from typing import Any
 import msgspec
 
 from agent.world import Observation, Pos
-from testbed.model.geometry import neighbours, shortest_path, within_range
-from testbed.model.topology import AbortEvent, DivertEvent, FailEvent, RecoverEvent, Topology
+from testbed.model.topology import Topology
+from testbed.model.world import World
 
 
 @dataclass(frozen=True)
@@ -53,79 +44,12 @@ class SimResult:
     plan: Any = None  # the MissionPlan the agents started from
 
 
-class Simulation:
-    """The state of the world at step ``step``; ``advance`` moves it to the next step."""
+class Simulation(World):
+    """The world at step ``step`` (:class:`testbed.model.world.World`, the network model of
+    the aware strategy) and what each UAV observes of it."""
 
     def __init__(self, topo: Topology) -> None:
-        self.topo = topo
-        self.step = 0
-        self.pos: dict[str, Pos] = {u: tuple(p) for u, p in topo.uav_starts.items()}
-        self.pos.update({n: tuple(p) for n, p in topo.fixed_positions.items()})
-        self.up: dict[str, bool] = {r: True for r in topo.radios}
-        self.has: dict[str, set[str]] = {r: set() for r in topo.radios}
-        self.taken: dict[str, tuple[int, str]] = {}
-        self.received: dict[str, int] = {}
-        self.stopped: set[str] = set()  # aborted or diverted: their agents no longer fly them
-        self._divert: dict[str, Pos] = {}  # diverted UAVs: where they fly to
-        self.paths: dict[str, list[Pos]] = {u: [self.pos[u]] for u in topo.uav_names}
-        self._apply_events(0)
-        self._settle()
-
-    # -- the state of one step ---------------------------------------------------------
-    def linked(self, a: str, b: str) -> bool:
-        return (
-            a != b
-            and self.up[a]
-            and self.up[b]
-            and within_range(self.pos[a], self.pos[b], self.topo.radio.range)
-        )
-
-    def component(self, node: str) -> set[str]:
-        """The radios in contact with ``node`` (itself included when it works)."""
-        if not self.up[node]:
-            return set()
-        seen, todo = {node}, [node]
-        while todo:
-            a = todo.pop()
-            for b in self.topo.radios:
-                if b not in seen and self.linked(a, b):
-                    seen.add(b)
-                    todo.append(b)
-        return seen
-
-    def _settle(self) -> None:
-        """Pictures of this step: taken at targets, then shared within each component."""
-        for u in self.topo.uav_names:
-            for t, p in self.topo.target_positions.items():
-                if self.pos[u] == tuple(p):
-                    self.has[u].add(t)
-                    self.taken.setdefault(t, (self.step, u))
-        done: set[str] = set()
-        for r in self.topo.radios:
-            if r in done or not self.up[r]:
-                continue
-            comp = self.component(r)
-            union = set().union(*(self.has[n] for n in comp))
-            for n in comp:
-                self.has[n] |= union
-            done |= comp
-        for t in self.has[self.topo.home.name]:
-            self.received.setdefault(t, self.step)
-
-    def _apply_events(self, step: int) -> None:
-        for ev in self.topo.events:
-            if ev.step != step:
-                continue
-            if isinstance(ev, FailEvent):
-                self.up.update({r: False for r in ev.fail})
-            elif isinstance(ev, RecoverEvent):
-                self.up.update({r: True for r in ev.recover})
-            elif isinstance(ev, AbortEvent):
-                self.stopped.add(ev.abort)
-                self._divert.pop(ev.abort, None)
-            elif isinstance(ev, DivertEvent):
-                self.stopped.add(ev.divert)
-                self._divert[ev.divert] = (int(ev.to[0]), int(ev.to[1]))
+        super().__init__(topo, "network")
 
     def observe(self, uav: str) -> Observation:
         comp = self.component(uav)
@@ -139,35 +63,6 @@ class Simulation:
             own_pictures=frozenset(self.has[uav]),
             home_received=frozenset(self.has[home]) if home in comp else None,
         )
-
-    def controlled(self, uav: str) -> bool:
-        """True when the UAV's own agent decides its next move."""
-        return uav not in self.stopped and self.up[uav]
-
-    def advance(self, moves: Mapping[str, Pos | None]) -> None:
-        """Go to the next step: the UAVs' moves, then its events, then its pictures."""
-        nxt = self.step + 1
-        nbrs = neighbours(self.topo.map)
-        for u in self.topo.uav_names:
-            if u in self._divert:
-                path = shortest_path(self.topo.map, self.pos[u], self._divert[u])
-                target = path[1] if len(path) > 1 else None
-            elif self.controlled(u):
-                target = moves.get(u)
-            else:
-                target = None
-            if target is not None:
-                target = (int(target[0]), int(target[1]))
-                if target != self.pos[u] and target not in nbrs[self.pos[u]]:
-                    raise ValueError(f"step {nxt}: {u} cannot move from {self.pos[u]} to {target}")
-                self.pos[u] = target
-            self.paths[u].append(self.pos[u])
-        self.step = nxt
-        self._apply_events(nxt)
-        self._settle()
-
-    def complete(self) -> bool:
-        return len(self.received) == len(self.topo.targets)
 
 
 @dataclass

@@ -3,9 +3,8 @@
 import pytest
 from test_transfer_sim import InboxNode, Net
 
-from testbed.model import topology
 from testbed.model.camera import take_picture
-from testbed.net.middleware import Scheduler, TrafficClass, mission_transfer_steps
+from testbed.net.middleware import Scheduler, TrafficClass
 from testbed.net.traffic import CbrSink, CbrSource
 from testbed.net.transfer import Sender
 
@@ -237,39 +236,3 @@ def test_by_priority_in_mission_aware_mode():
     assert aware["seconds"] <= 0.6 * fifo["seconds"]
     # ... and background is delayed, not starved: it flows again when the window closes.
     assert aware["background_total"] >= 0.9 * aware["background_offered"] - 60_000
-
-
-# -- windows from the plan ------------------------------------------------------------------
-def _topo():
-    return topology.parse({
-        "name": "line",
-        "map": {"width": 24, "height": 6, "spacing": 2},
-        "radio": {"range": 7.0},
-        "home": {"name": "base", "pos": [0, 0]},
-        "relays": [{"name": "r1", "pos": [6, 0]}, {"name": "r2", "pos": [12, 0]}, {"name": "rx", "pos": [0, 6]}],
-        "uavs": [{"name": "u1"}],
-        "targets": [{"name": "t1", "pos": [18, 0]}],
-    })
-
-
-def test_mission_transfer_steps_marks_the_nodes_on_the_delivery_path():
-    topo = _topo()
-    path = [(0, 0), (6, 0), (12, 0), (18, 0), (18, 0)]  # picture taken at step 3 at t1
-    paths = {"u1": path}
-    # At step 3 u1 (18,0) - r2 (12,0) - r1 (6,0) - base: delivered at once across the chain.
-    for node in ("u1", "r2", "r1", "base"):
-        assert mission_transfer_steps(paths, topo, node) == {3}, node
-    assert mission_transfer_steps(paths, topo, "rx") == set()  # in contact, not on the path
-    assert mission_transfer_steps(paths, topo, "r1", linger=1) == {3, 4}
-
-
-def test_mission_transfer_steps_follows_a_data_mule():
-    topo = _topo()
-    # r2 is down from step 0: u1 takes the picture at step 3 out of contact, carries it back.
-    path = [(0, 0), (6, 0), (12, 0), (18, 0), (16, 0), (14, 0), (12, 0)]
-    down = {s: ["r2"] for s in range(10)}
-    steps = mission_transfer_steps({"u1": path}, topo, "r1", down=down)
-    # (12,0) is 6 from r1: in contact at step 6 (14,0 is 8 away, out of range)
-    assert steps == {6}
-    assert mission_transfer_steps({"u1": path}, topo, "r2", down=down) == set()
-    assert mission_transfer_steps({}, topo, "r1") == set()

@@ -327,6 +327,8 @@ def _parses_or_topology_error(data: object) -> None:
 @given(junk)
 @example({"events": [{1: 2, "a": 3}]})  # sorted() of mixed key types once raised TypeError
 @example({"name": "x", 3: 1})
+@example({"\n": None})  # an unknown key with a newline once broke the one-line message
+@example({"map": {"a.b": 1}})
 def test_fuzz_parse_arbitrary_data(data):
     _parses_or_topology_error(data)
 

@@ -315,7 +315,12 @@ def _topology_error(
     def error(extra: list[str | int], shown: object, expected: str) -> TopologyError:
         key = prefix
         for part in [*parts, *extra]:
-            key += f"[{part}]" if isinstance(part, int) else ("." if key else "") + part
+            if isinstance(part, int):
+                key += f"[{part}]"
+            elif part.isprintable() and part.strip() == part and part and "." not in part:
+                key += ("." if key else "") + part
+            else:  # a key the path could not show plainly (empty, dots, spaces, newlines)
+                key += f"[{part!r}]"
         return TopologyError(file, key, _bounded(shown), expected)
 
     if what == "key":

@@ -21,8 +21,8 @@ Two policies (``middleware.mission_aware`` in the topology):
   transfer across this node), background frames leave at no more than
   ``background_share`` of the rate (0 pauses them).
 
-:func:`mission_transfer_steps` computes, from the plan's UAV paths and the link model, the
-steps in which a node should open that window.
+:func:`testbed.model.world.transfer_steps` computes, from the plan's UAV paths and the link
+model, the steps in which a node should open that window.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ import enum
 import logging
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Hashable, Iterable, Mapping, Sequence
+from typing import Hashable
 
 logger = logging.getLogger(__name__)
 
@@ -233,75 +233,3 @@ class Scheduler:
             else:
                 c.dropped += 1
                 c.bytes_dropped += size
-
-
-# -- the plan's transfers ----------------------------------------------------------------
-Pos = tuple[int, int]
-
-
-def mission_transfer_steps(
-    plan_paths: Mapping[str, Sequence[Sequence[int]]],
-    topo: object,
-    node: str,
-    *,
-    linger: int = 0,
-    down: Mapping[int, Iterable[str]] | None = None,
-) -> set[int]:
-    """The steps in which the plan moves a picture towards home across ``node``.
-
-    ``plan_paths`` maps each UAV to its planned position at steps 0, 1, ... (the last one
-    holds afterwards); ``topo`` is a :class:`testbed.model.topology.Topology`. The model is the
-    planner's: pictures spread instantly among radios in contact. A picture is taken at the
-    first step its UAV is at the target; in the first step at which home is in contact with
-    one of its holders, every node on a shortest path (in the link graph of that step)
-    from the holders to home is on the transfer. Approximate by design: failures are ignored
-    unless given in ``down`` (step -> radios down), and only home-bound transfers count.
-    ``linger`` extends each window by that many following steps (execution lags the plan
-    when the network is slow).
-    """
-    import networkx as nx
-
-    from testbed.model.geometry import within_range
-
-    home = topo.home.name  # type: ignore[attr-defined]
-    fixed = dict(topo.fixed_positions)  # type: ignore[attr-defined]
-    rng = topo.radio.range  # type: ignore[attr-defined]
-    targets = dict(topo.target_positions)  # type: ignore[attr-defined]
-    paths = {u: [tuple(p) for p in path] for u, path in plan_paths.items() if len(path)}
-    if not paths:
-        return set()
-    horizon = max(len(p) for p in paths.values())
-    holders: dict[str, set[str]] = {}  # target -> radios holding its picture (plan model)
-    delivered: set[str] = set()
-    steps: set[int] = set()
-    for s in range(horizon):
-        pos: dict[str, Pos] = dict(fixed)
-        for u, path in paths.items():
-            pos[u] = path[min(s, len(path) - 1)]
-        dead = set(down.get(s, ())) if down else set()
-        g = nx.Graph()
-        alive = sorted(n for n in pos if n not in dead)
-        g.add_nodes_from(alive)
-        for i, a in enumerate(alive):
-            for b in alive[i + 1 :]:
-                if within_range(pos[a], pos[b], rng):
-                    g.add_edge(a, b)
-        for u in sorted(paths):
-            for t, tpos in sorted(targets.items()):
-                if t not in holders and pos[u] == tuple(tpos):
-                    holders[t] = {u}
-        for t in sorted(holders):
-            have = {h for h in holders[t] if h in g}
-            if not have:
-                continue
-            reach: set[str] = set()
-            for h in have:
-                reach |= nx.node_connected_component(g, h)
-            if t not in delivered and home in reach:
-                delivered.add(t)
-                lengths, routes = nx.single_source_dijkstra(g, home)
-                src = min(have, key=lambda h: (lengths.get(h, float("inf")), h))
-                if node in routes.get(src, ()):
-                    steps.update(range(s, s + linger + 1))
-            holders[t] |= reach
-    return steps

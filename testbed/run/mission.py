@@ -10,8 +10,7 @@ from typing import Any, Callable
 
 from testbed import constants, files
 from testbed.errors import InputError, RunError
-from testbed.model import geometry, topology
-from testbed.report.results import metrics, write
+from testbed.model import topology, world
 from testbed.run import rundir
 from testbed.run.harness import Harness
 from testbed.run.stepper import MissionOutcome, StepRecord, run_mission
@@ -66,13 +65,9 @@ def load_paths(path: str | Path, topo: topology.Topology) -> dict[str, list[tupl
 
 def _check_moves(path: str | Path, uav: str, points: list[tuple[int, int]], topo: topology.Topology) -> None:
     """Every point a waypoint of the map, every step a move to a neighbour (or a hover)."""
-    free = set(geometry.waypoints(topo.map))
-    nxt = geometry.neighbours(topo.map)
-    for i, p in enumerate(points):
-        if p not in free:
-            raise InputError(f"{path}: paths.{uav}[{i}]: {list(p)} is not a free waypoint of the map")
-        if i and p != points[i - 1] and p not in nxt.get(points[i - 1], ()):
-            raise InputError(f"{path}: paths.{uav}[{i}]: {list(points[i - 1])} -> {list(p)} is not one move")
+    problem = world.path_problem(topo, points)
+    if problem is not None:
+        raise InputError(f"{path}: paths.{uav}[{problem[0]}]: {problem[1]}")
 
 
 def run(
@@ -106,7 +101,7 @@ def run(
             error = str(err)
         finally:
             results = _results(h, topo, strategy, outcome, error, started)
-            write(out / "results.json", results)
+            files.write_json(out / "results.json", results)
             if outcome is not None and outcome.plan is not None:
                 files.write_json(out / "plan.json", outcome.plan)
     if error is not None:
@@ -135,7 +130,7 @@ def _results(
                 transfer[name] = report["transfer"]
             if report.get("solver_calls"):
                 solver[name] = report["solver_calls"]
-    m = metrics([t.name for t in topo.targets], taken, received)
+    m = world.metrics([t.name for t in topo.targets], taken, received)
     plan = outcome.plan if outcome else None
     return {
         "scenario": topo.name,

@@ -25,8 +25,8 @@ from testbed import constants
 from testbed.emu import protocol
 from testbed.emu.eventlog import EventLog
 from testbed.errors import RunError
-from testbed.model.faults import FaultState
 from testbed.model.topology import Pos
+from testbed.model.world import Faults
 from testbed.run.harness import Child, Harness
 
 logger = logging.getLogger(__name__)
@@ -85,7 +85,7 @@ def run_mission(
     out = outcome if outcome is not None else MissionOutcome()
     started = time.monotonic()
     log = EventLog(h.out / "nodes" / f"{constants.STEPPER}.jsonl", constants.STEPPER)
-    faults = FaultState(topo)
+    faults = Faults(topo)
     positions: dict[str, Pos] = dict(topo.uav_starts)
     step_s, scale = topo.clock.step_seconds, topo.clock.time_scale
     realtime = topo.clock.mode == "realtime"
@@ -343,7 +343,7 @@ def _action(child: Child, timeout: float) -> protocol.Action:
     return reply
 
 
-def _advance(faults: FaultState, positions: dict[str, Pos], moves: dict[str, Pos | None]) -> dict[str, Pos]:
+def _advance(faults: Faults, positions: dict[str, Pos], moves: dict[str, Pos | None]) -> dict[str, Pos]:
     nxt = {}
     for uav, pos in positions.items():
         try:

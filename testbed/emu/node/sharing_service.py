@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 from testbed import files
 from testbed.emu.node.service import Service
+from testbed.model import world
 from testbed.model.camera import take_picture
 from testbed.net.packets import Packet, Proto, TrafficClass
 from testbed.net.sharing import PeerInfo, Sharing
@@ -59,11 +60,9 @@ class SharingService(Service):
         self._drain_events()
 
     def on_plan(self, plan: dict[str, Any]) -> None:
-        from testbed.net.middleware import mission_transfer_steps
-
         paths = plan.get("paths") or {}
         try:
-            self.mission_steps = mission_transfer_steps(paths, self.node.topo, self.node.name, linger=1)
+            self.mission_steps = world.transfer_steps(self.node.topo, paths, self.node.name, linger=1)
         except (KeyError, TypeError, ValueError) as err:
             logger.warning("cannot derive mission transfer steps from the plan: %s", err)
             return

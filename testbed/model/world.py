@@ -1,0 +1,322 @@
+"""The world's rules, written once: moves, faults, links, pictures and the mission metrics.
+
+Pure (no I/O, no processes). Every part of the testbed that needs one of these rules calls
+this module: the simulator (``agent/simulator.py``) steps a :class:`World`, the step clock
+applies the scenario's events with :class:`Faults`, the middleware's plan window comes from
+:func:`transfer_steps`, ``--paths`` files are checked with :func:`path_problem`, results
+come from :func:`metrics`, and the planner checks its plans with :func:`replay`.
+
+The semantics are ``topology-format.md``'s. A step's links join two working radios within
+``radio.range`` (:func:`testbed.model.links.link_graph`); a UAV at a target's position
+takes its picture in that step; pictures are shared instantly among radio nodes in contact
+(relays store and forward). The baselines' models: ``sharing="home"`` (unaware: no link
+counts; a picture reaches home when a UAV holding it is at home's waypoint) and
+``sharing="everywhere"`` (optimistic: every working radio is in contact with every other).
+Events apply at the start of their step: ``fail``/``recover`` switch radios off and on,
+``abort`` makes a UAV hover from that step on, ``divert`` makes it fly a shortest lattice
+path to a point, and hover there.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import networkx as nx
+
+from testbed.model import geometry
+from testbed.model.links import LinkParams, link_graph
+from testbed.model.topology import AbortEvent, DivertEvent, FailEvent, Pos, RecoverEvent, Topology
+
+SHARING = ("network", "home", "everywhere")
+STRATEGY_SHARING = {"aware": "network", "unaware": "home", "optimistic": "everywhere"}
+
+
+# -- moves ---------------------------------------------------------------------------------
+def legal_move(topo: Topology, a: Pos, b: Pos) -> bool:
+    """A hover, or a move to a neighbouring free waypoint (the map's 4 or 8 neighbours)."""
+    a, b = (int(a[0]), int(a[1])), (int(b[0]), int(b[1]))
+    return a == b or b in geometry.neighbours(topo.map).get(a, ())
+
+
+def path_problem(topo: Topology, points: Sequence[Pos]) -> tuple[int, str] | None:
+    """The first point of ``points`` a UAV could not be at, and why; None for a flyable path."""
+    free = set(geometry.waypoints(topo.map))
+    for i, p in enumerate(points):
+        p = (int(p[0]), int(p[1]))
+        if p not in free:
+            return i, f"{list(p)} is not a free waypoint of the map"
+        if i and not legal_move(topo, points[i - 1], p):
+            return i, f"{list(points[i - 1])} -> {list(p)} is not one move"
+    return None
+
+
+# -- faults --------------------------------------------------------------------------------
+@dataclass
+class Faults:
+    """Radio states and UAV overrides, advanced one step at a time by :meth:`apply`."""
+
+    topo: Topology
+    up: dict[str, bool] = field(init=False)
+    aborted: set[str] = field(default_factory=set)
+    diverted: dict[str, Pos] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.up = {name: True for name in self.topo.radios}
+
+    def apply(self, step: int) -> list[dict[str, Any]]:
+        """Apply the events of ``step``; return them as log records (kind, node, ...)."""
+        applied: list[dict[str, Any]] = []
+        for ev in self.topo.events:
+            if ev.step != step:
+                continue
+            if isinstance(ev, FailEvent):
+                for name in ev.fail:
+                    self.up[name] = False
+                    applied.append({"kind": "fail", "node": name})
+            elif isinstance(ev, RecoverEvent):
+                for name in ev.recover:
+                    self.up[name] = True
+                    applied.append({"kind": "recover", "node": name})
+            elif isinstance(ev, AbortEvent):
+                self.aborted.add(ev.abort)
+                self.diverted.pop(ev.abort, None)
+                applied.append({"kind": "abort", "node": ev.abort})
+            elif isinstance(ev, DivertEvent):
+                self.diverted[ev.divert] = (int(ev.to[0]), int(ev.to[1]))
+                self.aborted.discard(ev.divert)
+                applied.append({"kind": "divert", "node": ev.divert, "to": list(ev.to)})
+        return applied
+
+    def overridden(self, uav: str) -> bool:
+        """True when the UAV no longer follows its own decisions."""
+        return uav in self.aborted or uav in self.diverted
+
+    def next_position(self, uav: str, pos: Pos, chosen: Pos | None) -> Pos:
+        """Where ``uav`` is at the next step, given where it is and the move it chose;
+        ValueError when ``chosen`` is not one move away."""
+        pos = (int(pos[0]), int(pos[1]))
+        if uav in self.aborted:
+            return pos
+        if uav in self.diverted:
+            path = geometry.shortest_path(self.topo.map, pos, self.diverted[uav])
+            return path[1] if len(path) > 1 else pos
+        if chosen is None:
+            return pos
+        chosen = (int(chosen[0]), int(chosen[1]))
+        if legal_move(self.topo, pos, chosen):
+            return chosen
+        raise ValueError(f"{uav} cannot move from {list(pos)} to {list(chosen)} in one step")
+
+
+# -- links ---------------------------------------------------------------------------------
+def links(topo: Topology, positions: Mapping[str, Pos], up: Mapping[str, bool]) -> nx.Graph:
+    """The links of one step between the radios at ``positions`` (edge attribute ``loss``)."""
+    return link_graph(positions, up, LinkParams.from_spec(topo.radio))
+
+
+# -- metrics -------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Metrics:
+    failed: bool
+    mission_length: int | None
+    total_staleness: int | None
+    targets: dict[str, dict[str, Any]]
+
+
+def metrics(target_names: Iterable[str], taken: Mapping[str, Mapping[str, Any]],
+            received: Mapping[str, Mapping[str, Any]]) -> Metrics:
+    """Per-target and total figures, from what home actually holds (never from a plan).
+
+    ``taken``: target -> {taken_step, taken_by}; ``received``: target -> home's record
+    ({received_step, taken_step, taken_by, and optionally sha256, file}). staleness =
+    received_step - taken_step; mission length = the largest received_step; a mission with a
+    picture missing failed and has neither number.
+    """
+    rows: dict[str, dict[str, Any]] = {}
+    for name in sorted(target_names):
+        got = received.get(name)
+        seen = taken.get(name, {})
+        rows[name] = {
+            "taken_step": got["taken_step"] if got else seen.get("taken_step"),
+            "taken_by": got["taken_by"] if got else seen.get("taken_by"),
+            "received_step": got["received_step"] if got else None,
+            "staleness": got["received_step"] - got["taken_step"] if got else None,
+            "sha256": got.get("sha256") if got else None,
+            "file": got.get("file") if got else None,
+        }
+    if any(r["received_step"] is None for r in rows.values()):
+        return Metrics(True, None, None, rows)
+    return Metrics(False, max(r["received_step"] for r in rows.values()), sum(r["staleness"] for r in rows.values()),
+                   rows)
+
+
+# -- the world, step by step ---------------------------------------------------------------
+class World:
+    """Positions, working radios and pictures at step ``step``; :meth:`advance` goes on."""
+
+    def __init__(self, topo: Topology, sharing: str = "network") -> None:
+        if sharing not in SHARING:
+            raise ValueError(f"sharing must be one of {SHARING}, got {sharing!r}")
+        self.topo, self.sharing = topo, sharing
+        self.step = 0
+        self.faults = Faults(topo)
+        self.pos: dict[str, Pos] = {n: (int(p[0]), int(p[1])) for n, p in topo.fixed_positions.items()}
+        self.pos.update({u: (int(p[0]), int(p[1])) for u, p in topo.uav_starts.items()})
+        self.has: dict[str, set[str]] = {r: set() for r in topo.radios}
+        self.taken: dict[str, tuple[int, str]] = {}  # target -> (step, by)
+        self.received: dict[str, int] = {}  # target -> step home first held it
+        self.paths: dict[str, list[Pos]] = {u: [self.pos[u]] for u in topo.uav_names}
+        self._graph: nx.Graph | None = None
+        self.faults.apply(0)
+        self._settle()
+
+    @property
+    def up(self) -> dict[str, bool]:
+        return self.faults.up
+
+    def graph(self) -> nx.Graph:
+        """This step's links (cached until the step changes)."""
+        if self._graph is None:
+            self._graph = links(self.topo, self.pos, self.up)
+        return self._graph
+
+    def linked(self, a: str, b: str) -> bool:
+        return a != b and self.graph().has_edge(a, b)
+
+    def component(self, node: str) -> set[str]:
+        """The radios in contact with ``node`` (itself included when it works)."""
+        if not self.up[node]:
+            return set()
+        if self.sharing == "everywhere":
+            return {r for r in self.topo.radios if self.up[r]}
+        if self.sharing == "home":
+            return {node}
+        return set(nx.node_connected_component(self.graph(), node))
+
+    def controlled(self, uav: str) -> bool:
+        """True when the UAV's own agent decides its next move (working radio, not overridden)."""
+        return not self.faults.overridden(uav) and self.up[uav]
+
+    def advance(self, moves: Mapping[str, Pos | None]) -> None:
+        """Go to the next step: the UAVs' moves (an uncontrolled UAV's choice is ignored),
+        then the step's events, then its pictures."""
+        for u in self.topo.uav_names:
+            chosen = moves.get(u) if self.controlled(u) else None
+            self.pos[u] = self.faults.next_position(u, self.pos[u], chosen)
+            self.paths[u].append(self.pos[u])
+        self.step += 1
+        self.faults.apply(self.step)
+        self._graph = None
+        self._settle()
+
+    def place(self, positions: Mapping[str, Pos]) -> None:
+        """Go to the next step with the UAVs where ``positions`` says (a replay of tracks)."""
+        for u in self.topo.uav_names:
+            self.pos[u] = (int(positions[u][0]), int(positions[u][1]))
+            self.paths[u].append(self.pos[u])
+        self.step += 1
+        self.faults.apply(self.step)
+        self._graph = None
+        self._settle()
+
+    def complete(self) -> bool:
+        return len(self.received) == len(self.topo.targets)
+
+    def metrics(self) -> Metrics:
+        taken = {t: {"taken_step": s, "taken_by": by} for t, (s, by) in self.taken.items()}
+        received = {t: {"received_step": r, "taken_step": self.taken[t][0], "taken_by": self.taken[t][1]}
+                    for t, r in self.received.items()}
+        return metrics(self.topo.target_positions, taken, received)
+
+    def _settle(self) -> None:
+        """Pictures of this step: taken at targets, then shared as the model says."""
+        for u in self.topo.uav_names:
+            for t, p in self.topo.target_positions.items():
+                if self.pos[u] == (int(p[0]), int(p[1])):
+                    self.has[u].add(t)
+                    self.taken.setdefault(t, (self.step, u))
+        home = self.topo.home.name
+        if self.sharing == "home":
+            if self.up[home]:
+                for u in self.topo.uav_names:
+                    if self.up[u] and self.pos[u] == self.pos[home]:
+                        self.has[home] |= self.has[u]
+        else:
+            done: set[str] = set()
+            for r in self.topo.radios:
+                if r in done or not self.up[r]:
+                    continue
+                comp = self.component(r)
+                union = set().union(*(self.has[n] for n in comp))
+                for n in comp:
+                    self.has[n] |= union
+                done |= comp
+        for t in self.has[home]:
+            self.received.setdefault(t, self.step)
+
+
+def replay(topo: Topology, tracks: Mapping[str, Sequence[Pos]], sharing: str = "network",
+           events: bool = True) -> Metrics:
+    """The metrics of UAVs flying ``tracks`` (each UAV's position at steps 0, 1, ...; the last
+    one holds afterwards), under the scenario's events unless ``events`` is False."""
+    import msgspec
+
+    world = World(topo if events else msgspec.structs.replace(topo, events=()), sharing)
+    for u, track in tracks.items():
+        if track and tuple(track[0]) != world.pos[u]:
+            raise ValueError(f"{u}'s track starts at {list(track[0])}, not at its start {list(world.pos[u])}")
+    steps = max((len(t) for t in tracks.values()), default=1) - 1
+    for s in range(1, steps + 1):
+        world.place({u: tuple(t[min(s, len(t) - 1)]) if t else world.pos[u] for u, t in
+                     {u: tracks.get(u, []) for u in topo.uav_names}.items()})
+    return world.metrics()
+
+
+def transfer_steps(topo: Topology, paths: Mapping[str, Sequence[Sequence[int]]], node: str, *, linger: int = 0,
+                   down: Mapping[int, Iterable[str]] | None = None) -> set[int]:
+    """The steps in which the plan moves a picture towards home across ``node``.
+
+    ``paths`` maps each UAV to its planned position at steps 0, 1, ... (the last one holds
+    afterwards). In the first step at which home is in contact with a holder of a picture
+    (the instant model), every node on a shortest path (in that step's link graph) from the
+    nearest holder to home is on the transfer. Approximate by design: failures are ignored
+    unless given in ``down`` (step -> radios down), and only home-bound transfers count.
+    ``linger`` extends each window by that many following steps (execution lags the plan
+    when the network is slow).
+    """
+    paths = {u: [(int(p[0]), int(p[1])) for p in path] for u, path in paths.items() if len(path)}
+    if not paths:
+        return set()
+    home = topo.home.name
+    horizon = max(len(p) for p in paths.values())
+    holders: dict[str, set[str]] = {}  # target -> radios holding its picture (plan model)
+    delivered: set[str] = set()
+    steps: set[int] = set()
+    pos: dict[str, Pos] = dict(topo.fixed_positions)
+    for s in range(horizon):
+        for u, path in paths.items():
+            pos[u] = path[min(s, len(path) - 1)]
+        dead = set(down.get(s, ())) if down else set()
+        g = links(topo, pos, {n: n not in dead for n in pos})
+        g.remove_nodes_from(dead)
+        for u in sorted(paths):
+            for t, tpos in sorted(topo.target_positions.items()):
+                if t not in holders and pos[u] == (int(tpos[0]), int(tpos[1])):
+                    holders[t] = {u}
+        for t in sorted(holders):
+            have = {h for h in holders[t] if h in g}
+            if not have:
+                continue
+            reach: set[str] = set()
+            for h in have:
+                reach |= nx.node_connected_component(g, h)
+            if t not in delivered and home in reach:
+                delivered.add(t)
+                lengths, routes = nx.single_source_dijkstra(g, home)
+                src = min(have, key=lambda h: (lengths.get(h, float("inf")), h))
+                if node in routes.get(src, ()):
+                    steps.update(range(s, s + linger + 1))
+            holders[t] |= reach
+    return steps
