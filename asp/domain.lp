@@ -1,7 +1,7 @@
 % ==========================================================================================
 % domain.lp -- the UAV domain: how the world evolves from step to step.
 %
-% Semantics: shared/topology-format.md ("Semantics that every part shares"). Step 0 is the
+% Semantics: docs/scenario-format.md ("What the keys mean together"). Step 0 is the
 % initial state; o(A,S) happens during step S and its effects hold at S+1. Pictures are
 % shared instantly, within a step, between radio nodes joined by links (relays store and
 % forward too), and persist.

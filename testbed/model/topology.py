@@ -3,7 +3,7 @@
 Pure: no sockets, no processes. ``load(path)`` is the only entry point most code needs;
 ``parse(data, file)`` validates an already-loaded mapping (tests use it). Every error is a
 :class:`~testbed.errors.TopologyError` naming the file, the key path, the bad value and what
-was expected. The format is specified in ``shared/topology-format.md``; defaults live here.
+was expected. The format is specified in ``docs/scenario-format.md``; defaults live here.
 """
 
 from __future__ import annotations

@@ -1,0 +1,171 @@
+#!/usr/bin/env python3
+"""Measure, and write what was measured to docs/results.md.
+
+    python scripts/results.py [--only SECTION ...] [--list] [--out FILE]
+
+Each section of docs/results.md is the verbatim output of one script under scripts/, run
+here, with the command that reproduces it, the date and the machine. ``--only`` re-measures
+some sections and keeps the others as they were. The file is written atomically, once all
+asked sections have run; a script that fails leaves its exit status and the tail of its
+error output in its section, never an old figure presented as new.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import re
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from testbed.files import write_bytes
+
+
+@dataclass(frozen=True)
+class Section:
+    title: str
+    argv: tuple[str, ...]
+    about: str
+    timeout_s: float = 1800.0
+
+
+SECTIONS: dict[str, Section] = {
+    "experiments": Section(
+        "The paper's four experiments",
+        ("scripts/experiments.py", "--workers", "1"),
+        "Four experiments x two strategies in the emulator, headless (`testbed batch` underneath). "
+        "Executed values are what home received; `planned` is the mission planner's prediction. "
+        "Lockstep runs are deterministic: these numbers depend on the scenarios and the code, not on the machine.",
+    ),
+    "virtual-time": Section(
+        "Virtual time: identical under load, batch time, scale, goodput",
+        ("scripts/bench_clock.py",),
+        "The same missions idle and beside CPU burners (events and results compared), the four "
+        "experiments' batch wall time, start-up, convergence, wall seconds per emulated second and "
+        "memory per node at 25/100/250 radios, and one picture's goodput against the simulated protocol.",
+        3600.0,
+    ),
+    "plans-hold": Section(
+        "Fault-free plans hold on generated scenarios",
+        ("scripts/plans_hold.py", "--per-class", "4", "--baselines"),
+        "Random fault-free scenarios from `testbed generate` (UAVs launched anywhere): executed against planned.",
+        3600.0,
+    ),
+    "planner": Section(
+        "The mission planner",
+        ("scripts/bench_planner.py", "--time-limit", "10", "--quick"),
+        "Seconds to a proven optimum on the paper's scenarios, beside a deliberately naive encoding, "
+        "and a scaling table (one thread, deterministic).",
+    ),
+    "agent": Section(
+        "The agent's control loop",
+        ("scripts/bench_agent.py",),
+        "Every reasoning call of a simulated mission with injected faults: wall and CPU milliseconds per call.",
+    ),
+    "transfer": Section(
+        "Picture transfer",
+        ("scripts/bench_transfer.py", "--emulator", "--emulator-repeat", "3"),
+        "Goodput of one picture over one hop, the protocol alone (simulated link) and through the emulator.",
+    ),
+    "broker": Section(
+        "The air",
+        ("scripts/bench_broker.py", "--no-nodes"),
+        "Frames per second through the realtime broker beside a bare UDP relay in the same run, "
+        "and the rate limiter's goodput error beside `tc tbf`.",
+    ),
+    "middleware": Section(
+        "The mission-aware middleware",
+        ("scripts/middleware_experiment.py", "--priority-only"),
+        "A mission picture across a saturated 5-hop relay chain: plan-unaware FIFO, class priority alone, "
+        "and the plan's window.",
+    ),
+}
+_BEGIN = "<!-- section: {} -->"
+_END = "<!-- end: {} -->"
+
+
+def _machine() -> str:
+    cpus = os.cpu_count()
+    mem_gb = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
+    root = "root" if os.geteuid() == 0 else "not root"
+    return f"{cpus} cores, {mem_gb:.0f} GB, Python {platform.python_version()}, {platform.system()} {platform.release()}, {root}"
+
+
+def measure(name: str, section: Section) -> str:
+    """Run one section's script and return its markdown."""
+    command = " ".join(("python", *section.argv))
+    print(f"results: {name}: {command}", file=sys.stderr, flush=True)
+    started = time.monotonic()
+    try:
+        done = subprocess.run([sys.executable, *section.argv], cwd=REPO, capture_output=True, text=True,
+                              timeout=section.timeout_s)
+        output, status, errors = done.stdout.rstrip(), done.returncode, done.stderr
+    except subprocess.TimeoutExpired as err:
+        output = (err.stdout or b"").decode(errors="replace") if isinstance(err.stdout, bytes) else (err.stdout or "")
+        status, errors = None, f"timed out after {section.timeout_s:.0f} s"
+    took = time.monotonic() - started
+    lines = [_BEGIN.format(name), f"## {section.title}", "", section.about, "",
+             f"`{command}` — measured {time.strftime('%Y-%m-%d')} on {_machine()}, took {took:.0f} s"
+             + ("" if status == 0 else f", **exit status {status}**"), ""]
+    if output:
+        lines += [output if _is_markdown(output) else f"```\n{output}\n```", ""]
+    if status not in (0, 1):  # 1: a script's own verdict (a goal not met, a mission failed), shown in its output
+        tail = "\n".join(errors.strip().splitlines()[-15:])
+        lines += ["Error output (last lines):", "", f"```\n{tail}\n```", ""]
+    lines.append(_END.format(name))
+    return "\n".join(lines)
+
+
+def _is_markdown(text: str) -> bool:
+    return text.lstrip().startswith("|")
+
+
+def _existing(path: Path) -> dict[str, str]:
+    if not path.is_file():
+        return {}
+    text = path.read_text()
+    pattern = re.compile(r"<!-- section: ([\w-]+) -->.*?<!-- end: \1 -->", re.S)
+    return {m[1]: m[0] for m in pattern.finditer(text)}
+
+
+def render(sections: dict[str, str]) -> str:
+    head = ["# Measured results", "",
+            "Written by `python scripts/results.py` (sections re-measured with `--only NAME`); every figure",
+            "below is the output of the command above it. Timings depend on the machine and its load; ratios",
+            "in one section were measured side by side in one run. Lockstep mission results do not.", ""]
+    body = [sections[name] for name in SECTIONS if name in sections]
+    return "\n".join(head) + "\n" + "\n\n".join(body) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--only", nargs="+", metavar="SECTION", help="sections to re-measure (default: all)")
+    ap.add_argument("--list", action="store_true", help="list the sections and their commands")
+    ap.add_argument("--out", type=Path, default=REPO / "docs" / "results.md")
+    args = ap.parse_args(argv)
+    if args.list:
+        for name, s in SECTIONS.items():
+            print(f"{name:14} python {' '.join(s.argv)}")
+        return 0
+    wanted = args.only or list(SECTIONS)
+    unknown = [n for n in wanted if n not in SECTIONS]
+    if unknown:
+        print(f"results: unknown section {unknown[0]!r} (known: {', '.join(SECTIONS)})", file=sys.stderr)
+        return 2
+    sections = _existing(args.out)
+    for name in wanted:
+        sections[name] = measure(name, SECTIONS[name])
+    write_bytes(args.out, render(sections).encode())
+    print(f"results: wrote {args.out}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
