@@ -54,8 +54,9 @@ SECTIONS: dict[str, Section] = {
     ),
     "plans-hold": Section(
         "Fault-free plans hold on generated scenarios",
-        ("scripts/plans_hold.py", "--per-class", "4", "--baselines"),
-        "Random fault-free scenarios from `testbed generate` (UAVs launched anywhere): executed against planned.",
+        ("scripts/plans_hold.py", "--per-class", "20"),
+        "100 random fault-free scenarios from `testbed generate` in five size classes (UAVs launched anywhere, "
+        "4 and 8 moves, blocked cells, unusual names), aware, with agents: executed against planned.",
         3600.0,
     ),
     "planner": Section(

@@ -106,3 +106,18 @@ def test_a_mission_with_a_scheduled_fault_is_the_same_idle_and_under_load(tmp_pa
     assert not idle["failed"]
     diagnoses = [e for es in logs(tmp_path / "idle").values() for e in es if e["event"] == "diagnosis"]
     assert any("hpd(break(r1)," in a for e in diagnoses for a in (e["explanation"] or [])), diagnoses
+
+
+def test_a_batch_with_two_workers_gives_each_run_the_same_events_as_a_run_alone(tmp_path):
+    # Two repeats of the same mission run at the same time in two worker processes, each the
+    # other's load; both must equal the mission run alone.
+    from testbed.run import batch
+
+    topo_file = TOPOLOGIES / "exp1-static-mule.yaml"
+    alone = mission.run(topo_file, "aware", "process", tmp_path / "alone")
+    result = batch.run_batch([str(topo_file)], "aware", 2, workers=2, out=tmp_path / "batch", isolation="process")
+    assert len(result.rows) == 2 and not result.failed
+    for row in result.rows:
+        run_dir = Path(row["run_dir"])
+        assert outcome(json.loads((run_dir / "results.json").read_text())) == outcome(alone)
+        assert logs(run_dir) == logs(tmp_path / "alone"), run_dir
