@@ -69,7 +69,6 @@ def test_subnet_follows_the_architecture() -> None:
 
 def test_run_network_creates_and_removes_namespaces_and_veths(run) -> None:
     run_id, registry = run
-    before = set(kernel.list_namespaces())
     with kernel.RunNetwork(run_id, ["base", "r1", "u1"], registry) as net:
         names = {f"tb-{run_id}-{n}" for n in ("air", "base", "r1", "u1")}
         assert names <= set(kernel.list_namespaces())
@@ -82,7 +81,8 @@ def test_run_network_creates_and_removes_namespaces_and_veths(run) -> None:
         recorded = json.loads(registry.path.read_text())
         assert {n["name"] for n in recorded["namespaces"]} == names
         assert {v["name"] for v in recorded["veths"]} == {f"tb{run_id}a{i}" for i in range(3)}
-    assert set(kernel.list_namespaces()) == before
+    # only this run's: other runs on the machine may create and remove theirs meanwhile
+    assert not [n for n in kernel.list_namespaces() if n.startswith(f"tb-{run_id}-")]
     recorded = json.loads(registry.path.read_text())
     assert all(e["removed"] for key in ("namespaces", "veths", "pids") for e in recorded[key])
 

@@ -1,13 +1,17 @@
-"""The layout shows the architecture: a layer imports only the layers before it."""
+"""The layout shows the architecture: a layer imports only the layers before it (so the
+agent depends on the scenario model alone), and no modules import each other in a circle,
+lazily or not."""
 
 from __future__ import annotations
 
 import ast
 from pathlib import Path
 
+import networkx as nx
+
 REPO = Path(__file__).resolve().parent.parent
 # docs/architecture.md, in this order; constants, errors and files are shared by all.
-LAYERS = ["testbed.model", "testbed.net", "agent", "testbed.emu", "testbed.report", "testbed.run", "testbed.commands"]
+LAYERS = ["testbed.model", "agent", "testbed.net", "testbed.emu", "testbed.report", "testbed.run", "testbed.commands"]
 PURE = {"testbed.model", "testbed.net", "agent"}
 IMPURE_MODULES = {"socket", "subprocess", "multiprocessing", "asyncio", "pyroute2"}
 
@@ -19,9 +23,16 @@ def _layer(module: str) -> int | None:
     return None
 
 
-def _imports(path: Path) -> list[str]:
+def _imports(path: Path, typing_only: bool = True) -> list[str]:
+    """Every module ``path`` imports, function-level ones included; ``typing_only=False``
+    leaves out those under ``if TYPE_CHECKING:``, which never run."""
+    tree = ast.parse(path.read_text())
+    if not typing_only:
+        for node in ast.walk(tree):
+            if isinstance(node, ast.If) and isinstance(node.test, ast.Name) and node.test.id == "TYPE_CHECKING":
+                node.body = []
     found = []
-    for node in ast.walk(ast.parse(path.read_text())):
+    for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             found += [alias.name for alias in node.names]
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
@@ -52,6 +63,27 @@ def _sources() -> dict[str, Path]:
 
 def test_every_layer_imports_only_the_layers_before_it():
     assert _violations(_sources()) == []
+
+
+def _cycles(modules: dict[str, Path]) -> list[list[str]]:
+    graph = nx.DiGraph()
+    for module, path in modules.items():
+        graph.add_node(module)
+        for imported in _imports(path, typing_only=False):  # lazy ones included
+            if imported in modules and imported != module:
+                graph.add_edge(module, imported)
+    return [sorted(c) for c in nx.strongly_connected_components(graph) if len(c) > 1]
+
+
+def test_no_modules_import_each_other_in_a_circle():
+    assert _cycles(_sources()) == []
+
+
+def test_the_cycle_check_notices_a_lazy_circle(tmp_path):
+    a, b = tmp_path / "a.py", tmp_path / "b.py"
+    a.write_text("import testbed.x.b\n")
+    b.write_text("def f():\n    from testbed.x import a\n")
+    assert _cycles({"testbed.x.a": a, "testbed.x.b": b}) == [["testbed.x.a", "testbed.x.b"]]
 
 
 def test_the_check_notices_an_upward_import_and_an_impure_one(tmp_path):

@@ -76,7 +76,7 @@ class Broker:
             self.coordinator = lockstep.Coordinator(self.air, send, window)
             self._timer = asyncio.get_running_loop().call_later(RESEND_CHECK_S, self._resend_check)
         else:
-            from testbed.emu.zygote import realtime_priority
+            from testbed.emu.procutil import realtime_priority
 
             realtime_priority(broker=True)
             self.clock = WallClock(msg.time_scale)

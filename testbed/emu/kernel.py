@@ -65,7 +65,6 @@ class RegistryLike(Protocol):
     def add_namespace(self, name: str) -> None: ...
     def remove_namespace(self, name: str) -> None: ...
     def add_veth(self, name: str, namespace: str | None = None) -> None: ...
-    def remove_veth(self, name: str) -> None: ...
     def add_pid(self, pid: int, label: str = "", create_time: float | None = None) -> None: ...
     def remove_pid(self, pid: int) -> None: ...
     def add_planned(self, namespaces: Sequence[str] = (), veths: Sequence[tuple[str, str | None]] = ()) -> None: ...
@@ -202,11 +201,6 @@ def delete_namespace(name: str) -> bool:
     return True
 
 
-def namespace_pids(name: str) -> list[int]:
-    """Pids of the processes whose network namespace is the named one (by device and inode)."""
-    return pids_in_namespaces([name]).get(name, [])
-
-
 def pids_in_namespaces(names: Sequence[str]) -> dict[str, list[int]]:
     """For each named namespace that exists, the pids of the processes inside it (one /proc scan)."""
     wanted: dict[tuple[int, int], str] = {}
@@ -280,17 +274,6 @@ def delete_links(names: Sequence[str], namespace: str | None = None) -> list[str
     except Exception as err:
         raise KernelError(f"open netlink in {namespace}", _reason(err)) from None
     return deleted
-
-
-def create_veth(name: str, namespace: str, peer: str, peer_namespace: str) -> None:
-    """A veth pair ``name`` (in ``namespace``) <-> ``peer`` (in ``peer_namespace``), both down."""
-    try:
-        with _ipr(namespace) as ipr:
-            _add_veth(ipr, name, peer, peer_namespace)
-    except KernelError:
-        raise
-    except Exception as err:
-        raise KernelError(f"open netlink in {namespace}", _reason(err)) from None
 
 
 def configure(namespace: str, ifname: str, address: str, prefixlen: int) -> None:

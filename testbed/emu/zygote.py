@@ -25,7 +25,7 @@ validated (pickled on its stdin), and every node gets that frozen model: no node
 needs the YAML parser.
 
 Priorities (realtime runs only; a lockstep run's results do not depend on them): nodes run
-at niceness +``NODE_NICE``, the broker at ``BROKER_NICE`` where the process may lower it
+at niceness +``procutil.NODE_NICE``, the broker at ``procutil.BROKER_NICE`` where the process may lower it
 (root), so that when a run has more work than CPU the air keeps up and frames wait in the
 nodes' own paced, counted queues rather than overflow the broker's socket unseen.
 
@@ -124,8 +124,6 @@ class Zygote:
 # -- zygote side -------------------------------------------------------------------------
 BASE = "base"
 REASONING = "reasoning"
-NODE_NICE = 10  # added to a node's niceness (realtime)
-BROKER_NICE = -10  # added to the broker's, where the process may (root; realtime)
 _TOPOLOGY: "tuple[str, Any] | None" = None  # (absolute path, the loaded Topology)
 
 
@@ -243,14 +241,6 @@ def _child(control: socket.socket, fd: int, module: str, netns: str | None, stde
     from testbed.emu.node.__main__ import run_node
 
     return run_node(fd, preloaded=_TOPOLOGY)
-
-
-def realtime_priority(broker: bool) -> None:
-    """Realtime runs: the air before the nodes (see the module docstring)."""
-    try:
-        os.nice(BROKER_NICE if broker else NODE_NICE)
-    except PermissionError:  # not root: the nodes' own niceness still favours the air
-        pass
 
 
 def serve(fd: int) -> int:

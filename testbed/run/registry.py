@@ -292,12 +292,6 @@ class Registry:
             self.record.veths.append(VethEntry(name, namespace))
             self._save()
 
-    def remove_veth(self, name: str) -> None:
-        with self._lock:
-            self.record.veths = [VethEntry(v.name, v.namespace, True) if v.name == name else v
-                                 for v in self.record.veths]
-            self._save()
-
     def add_pid(self, pid: int, label: str = "", create_time: float | None = None) -> None:
         """Record a started process; its create time is looked up now unless given."""
         if create_time is None:
@@ -373,10 +367,6 @@ class CleanReport:
     veths: list[str] = field(default_factory=list)
     namespaces: list[str] = field(default_factory=list)
     errors: list[str] = field(default_factory=list)
-
-    @property
-    def removed_anything(self) -> bool:
-        return bool(self.killed or self.killed_in_namespace or self.veths or self.namespaces)
 
     def lines(self) -> list[str]:
         verb = "would " if self.dry_run else ""

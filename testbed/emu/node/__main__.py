@@ -27,7 +27,7 @@ async def _main(fd: int, preloaded: tuple[str, Any] | None = None) -> int:
         await control.send(protocol.Error(f"expected the node's configuration: {err}"))
         return 1
     if msg.mode == "realtime":
-        from testbed.emu.zygote import realtime_priority
+        from testbed.emu.procutil import realtime_priority
 
         realtime_priority(broker=False)
     try:
