@@ -314,7 +314,7 @@ def _decide(
         remaining = max(0.05, deadline - (time.monotonic() - started))
         child = h.nodes[uav]
         try:
-            reply = _tolerant(h, uav, out, lambda c=child: _action(c, remaining))
+            reply = _tolerant(h, uav, out, lambda c=child: _action(c, step, remaining))
         except TimeoutError:
             moves[uav] = None  # late: it hovers (realtime) ...
             if not realtime:
@@ -328,19 +328,31 @@ def _decide(
     return moves, t
 
 
-def _action(child: Child, timeout: float) -> protocol.Action:
-    """An agent's answer; TimeoutError when it has not answered in time."""
-    try:
-        reply = child.control.recv(timeout)
-    except TimeoutError:
-        raise
-    except Exception as err:  # noqa: BLE001 - a closed channel or a malformed answer
-        raise RunError(f"{child.name}: {err}{child.stderr_tail()}") from None
-    if isinstance(reply, protocol.Error):
-        raise RunError(f"{child.name}: {reply.message}")
-    if not isinstance(reply, protocol.Action):
-        raise RunError(f"{child.name}: expected Action, got {type(reply).__name__}")
-    return reply
+def _action(child: Child, step: int, timeout: float) -> protocol.Action:
+    """An agent's answer for ``step``; TimeoutError when it has not answered in time.
+
+    In realtime an agent that missed a step's deadline answers that step later: its move
+    is stale (the UAV hovered instead) and is dropped, never applied to a later step."""
+    deadline = time.monotonic() + timeout
+    while True:
+        left = deadline - time.monotonic()
+        if left <= 0:  # (a zero timeout would make the socket non-blocking, not time out)
+            raise TimeoutError(f"{child.name} did not answer step {step} in time")
+        try:
+            reply = child.control.recv(left)
+        except TimeoutError:
+            raise
+        except Exception as err:  # noqa: BLE001 - a closed channel or a malformed answer
+            raise RunError(f"{child.name}: {err}{child.stderr_tail()}") from None
+        if isinstance(reply, protocol.Error):
+            raise RunError(f"{child.name}: {reply.message}")
+        if not isinstance(reply, protocol.Action):
+            raise RunError(f"{child.name}: expected Action, got {type(reply).__name__}")
+        if reply.step == step:
+            return reply
+        if reply.step > step:
+            raise RunError(f"{child.name}: answered step {reply.step} when asked for step {step}")
+        logger.info("%s: its move for step %d came too late; dropped", child.name, reply.step)
 
 
 def _advance(faults: Faults, positions: dict[str, Pos], moves: dict[str, Pos | None]) -> dict[str, Pos]:
