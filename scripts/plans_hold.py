@@ -23,6 +23,7 @@ import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from testbed.errors import TestbedError
 from testbed.model import generate
 from testbed.report.compare import deviations
 from testbed.run import mission
@@ -57,12 +58,19 @@ def main(argv: list[str] | None = None) -> int:
                 path = Path(tmp) / f"{data['name']}.yaml"
                 path.write_text(yaml.safe_dump(data, sort_keys=False))
                 run = Path(tmp) / f"run-{data['name']}"
-                mission.run(path, "aware", "auto", run)
-                row = {"scenario": data["name"], "deviations": deviations(run)}
+                try:
+                    mission.run(path, "aware", "auto", run)
+                    row = {"scenario": data["name"], "deviations": deviations(run)}
+                except TestbedError as err:  # a run that could not go on is a deviation, said as such
+                    row = {"scenario": data["name"], "deviations": [f"run error: {err}"]}
+                print(f"plans_hold: {data['name']}: {'; '.join(row['deviations']) or 'held'}", file=sys.stderr, flush=True)
                 if args.baselines:
                     for strategy in ("unaware", "optimistic"):
-                        r = mission.run(path, strategy, "auto", Path(tmp) / f"run-{data['name']}-{strategy}")
-                        row[strategy] = "completed" if not r["failed"] else f"failed: {r['error']}"
+                        try:
+                            r = mission.run(path, strategy, "auto", Path(tmp) / f"run-{data['name']}-{strategy}")
+                            row[strategy] = "completed" if not r["failed"] else f"failed: {r['error']}"
+                        except TestbedError as err:
+                            row[strategy] = f"run error: {err}"
                 rows.append(row)
             held = sum(not r["deviations"] for r in rows)
             out["classes"][label] = {"runs": len(rows), "held": held,

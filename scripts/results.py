@@ -117,7 +117,7 @@ def measure(name: str, section: Section) -> str:
              + ("" if status == 0 else f", **exit status {status}**"), ""]
     if output:
         lines += [output if _is_markdown(output) else f"```\n{output}\n```", ""]
-    if status not in (0, 1):  # 1: a script's own verdict (a goal not met, a mission failed), shown in its output
+    if status != 0 and (status != 1 or not output or "Traceback" in errors):  # 1 with output: the script's verdict
         tail = "\n".join(errors.strip().splitlines()[-15:])
         lines += ["Error output (last lines):", "", f"```\n{tail}\n```", ""]
     lines.append(_END.format(name))
