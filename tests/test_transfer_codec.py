@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from testbed.model.camera import make_picture
+from testbed.net import packets
 from testbed.net import transfer as T
 
 SHA = "ab" * 32
@@ -34,7 +35,8 @@ def test_round_trip(msg):
 
 
 def test_a_full_chunk_fills_but_never_exceeds_the_message_budget():
-    assert len(T.encode(T.Chunk(PID, 2**32 - 1, b"x" * T.CHUNK_SIZE))) == T.MAX_MESSAGE == 1300
+    assert len(T.encode(T.Chunk(PID, 2**32 - 1, b"x" * T.CHUNK_SIZE))) == T.MAX_MESSAGE == 1280
+    assert T.MAX_MESSAGE == packets.MAX_BODY  # a message fills one sealed packet of one frame
     with pytest.raises(ValueError):
         T.encode(T.Chunk(PID, 0, b"x" * (T.CHUNK_SIZE + 1)))
 

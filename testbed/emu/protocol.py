@@ -93,6 +93,9 @@ class Stop(Message, tag="stop"):
 
 # -- harness to node ---------------------------------------------------------------------------
 class NodeConfig(Message, tag="node_config"):
+    """A node's configuration. Its secrets (``key``, its frames' MAC key; ``seal_seed``, its
+    Ed25519 seed) travel only here, to it alone; ``public_keys`` are every node's."""
+
     name: str
     ids: dict[str, int]
     key: str
@@ -103,6 +106,10 @@ class NodeConfig(Message, tag="node_config"):
     mode: Mode = "lockstep"
     strategy: str = "aware"
     agents: bool = True
+    seal_seed: str = ""  # hex; empty: this node seals with a key of its own, nobody can verify it
+    public_keys: dict[str, str] = {}  # node name -> hex Ed25519 public key
+    uid: int | None = None  # the unprivileged user the node becomes once its sockets are open
+    attack: dict[str, Any] | None = None  # scripts/attack.py only: this node is compromised
 
 
 class Brief(Message, tag="brief"):
@@ -135,6 +142,7 @@ class GetReport(Message, tag="get_report"):
 # -- answers ------------------------------------------------------------------------------------
 class Ready(Message, tag="ready"):
     addr: Addr
+    isolation: dict[str, Any] = {}  # a node: the confinement it actually got (testbed.emu.confine)
 
 
 class Registered(Message, tag="registered"):

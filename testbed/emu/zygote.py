@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import argparse
 import array
+import contextlib
 import ctypes
 import gc
 import json
@@ -52,6 +53,7 @@ import subprocess
 import sys
 from typing import Any
 
+from testbed.emu import confine
 from testbed.emu.procutil import die_with_parent
 
 
@@ -210,8 +212,10 @@ def _reap(*_: Any) -> None:
             return
 
 
-def _child(control: socket.socket, fd: int, module: str, netns: str | None, stderr: str) -> int:
-    """Runs in the forked child: become the broker or a node."""
+def _child(control: socket.socket, fd: int, module: str, netns: str | None, stderr: str,
+           pid_namespace: bool = False) -> int:
+    """Runs in the forked child: become the broker or a node (a node confined: see
+    :mod:`testbed.emu.confine`; it drops its privileges once its sockets are open)."""
     control.close()
     signal.signal(signal.SIGCHLD, signal.SIG_DFL)
     die_with_parent()
@@ -226,6 +230,10 @@ def _child(control: socket.socket, fd: int, module: str, netns: str | None, stde
         from testbed.emu import kernel  # pyroute2 stays unimported: kernel imports it lazily
 
         kernel.enter_namespace(netns)
+    mount_namespace = False
+    if module == "node":
+        mount_namespace = confine.private_mounts()
+        confine.close_other_fds([fd])  # a zygote may hold another child's channel
     if module == "zygote":
         _preload(REASONING)
         return serve(fd)
@@ -242,7 +250,8 @@ def _child(control: socket.socket, fd: int, module: str, netns: str | None, stde
         return 0
     from testbed.emu.node.__main__ import run_node
 
-    return run_node(fd, preloaded=_TOPOLOGY)
+    return run_node(fd, preloaded=_TOPOLOGY,
+                    confinement={"pid_namespace": pid_namespace, "mount_namespace": mount_namespace})
 
 
 def realtime_priority(broker: bool) -> None:
@@ -276,15 +285,19 @@ def serve(fd: int) -> int:
             if child_fd < 0:
                 control.sendall(json.dumps({"op": "error", "message": "no socket passed"}).encode() + b"\n")
                 continue
-            pid = os.fork()
-            if pid == 0:
-                status = 1
-                try:
-                    status = _child(control, child_fd, msg["module"], msg.get("netns"), msg["stderr"])
-                except BaseException as err:  # noqa: BLE001 - the child must never return into the zygote loop
-                    print(f"{msg.get('name')}: {type(err).__name__}: {err}", file=sys.stderr)
-                finally:
-                    os._exit(status)
+            # A node is born pid 1 of a PID namespace of its own: it sees no other process.
+            isolate = confine.new_pid_namespace() if msg["module"] == "node" else contextlib.nullcontext(False)
+            with isolate as pid_namespace:
+                pid = os.fork()
+                if pid == 0:  # never leaves this block: only the zygote steps back out of the namespace
+                    status = 1
+                    try:
+                        status = _child(control, child_fd, msg["module"], msg.get("netns"), msg["stderr"],
+                                        pid_namespace)
+                    except BaseException as err:  # noqa: BLE001 - the child must never return into the zygote loop
+                        print(f"{msg.get('name')}: {type(err).__name__}: {err}", file=sys.stderr)
+                    finally:
+                        os._exit(status)
             os.close(child_fd)
             control.sendall(json.dumps({"op": "spawned", "pid": pid}).encode() + b"\n")
 

@@ -1,8 +1,12 @@
 """The routed network layer carried inside DATA frames (pure).
 
 A DATA frame's payload is a packet: origin id u16, final destination id u16, ttl u8, traffic
-class u8, protocol u8, then the body. Each hop looks up the next hop for the destination in
-its own routing table and forwards; the broker never routes.
+class u8, protocol u8, then the body, sealed by its origin (:mod:`testbed.net.origin`: body,
+counter, emulated time, Ed25519 signature). Each hop looks up the next hop for the destination
+in its own routing table and forwards the packet unchanged but for its TTL; the broker never
+routes. The seal covers :func:`context` (origin, destination, class, protocol: everything in
+the header but the TTL, which every hop changes), so only the destination, which checks it,
+needs the origin's public key, and no relay can alter, forge or replay a packet unseen.
 """
 
 from __future__ import annotations
@@ -11,10 +15,14 @@ import struct
 from dataclasses import dataclass
 from enum import IntEnum
 
+from testbed.net import frames, origin
 from testbed.net.middleware import TrafficClass
 
 HEADER = struct.Struct("!HHBBB")
+_CONTEXT = struct.Struct("!cHHBB")
 DEFAULT_TTL = 32
+OVERHEAD = HEADER.size + origin.OVERHEAD  # 83 bytes: header and seal
+MAX_BODY = frames.MAX_PAYLOAD - OVERHEAD  # 1280: what a protocol may put in one packet
 
 
 class Proto(IntEnum):
@@ -23,6 +31,11 @@ class Proto(IntEnum):
     PLAN_ACK = 3
     HOME_STATUS = 4  # home's list of received pictures
     TRAFFIC = 5  # background constant-bit-rate flows
+
+
+def context(origin_id: int, dst: int, tclass: int, proto: int) -> bytes:
+    """What a packet's seal binds besides its body: every header field but the TTL."""
+    return _CONTEXT.pack(b"P", origin_id, dst, int(tclass), int(proto))
 
 
 class PacketError(ValueError):
@@ -36,7 +49,7 @@ class Packet:
     ttl: int
     tclass: TrafficClass
     proto: Proto
-    body: bytes
+    body: bytes  # on the wire: the sealed body; handed to a protocol: the body alone
 
     def encode(self) -> bytes:
         return HEADER.pack(self.origin, self.dst, self.ttl, self.tclass, self.proto) + self.body

@@ -73,7 +73,10 @@ from testbed.net import frames
 
 logger = logging.getLogger(__name__)
 
-MAX_PAYLOAD = frames.MAX_PAYLOAD  # a HELLO or TC fills at most one frame
+# A HELLO or TC fills at most one frame, with room for a TC originator's seal
+# (testbed.net.origin.OVERHEAD, 76 bytes: this module stays free of the crypto library).
+SEAL_ROOM = 76
+MAX_PAYLOAD = frames.MAX_PAYLOAD - SEAL_ROOM
 
 KIND_HELLO = 1
 KIND_TC = 2
@@ -216,6 +219,16 @@ class Codec:
         except ValueError:
             raise
         except (struct.error, IndexError, TypeError, UnicodeDecodeError, OverflowError) as err:
+            raise ValueError(f"malformed TC: {err}") from None
+
+    def tc_origin(self, data: bytes) -> str:
+        """The originator a TC payload names (checked no further): whose seal it must carry."""
+        try:
+            self._header(bytes(data[:2]), KIND_TC, FLAG_IDS)
+            return self._read_ref(bytes(data), 2)[0]
+        except ValueError:
+            raise
+        except (struct.error, IndexError, UnicodeDecodeError) as err:
             raise ValueError(f"malformed TC: {err}") from None
 
     def _header(self, data: bytes, kind: int, allowed: int) -> int:

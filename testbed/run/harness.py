@@ -10,6 +10,7 @@ channel. It records every resource in the run's registry *before* creating it, s
 from __future__ import annotations
 
 import logging
+import os
 import pickle
 import secrets
 import shutil
@@ -24,11 +25,12 @@ from pathlib import Path
 from typing import Any
 
 from testbed import constants
-from testbed.emu import kernel, protocol
+from testbed.emu import confine, kernel, protocol
 from testbed.emu.control import ControlClosed, SyncControl
 from testbed.emu.zygote import ForkedProcess, Zygote
 from testbed.errors import InputError, RunError
 from testbed.model.topology import Topology
+from testbed.net import origin
 from testbed.run import registry, rundir
 
 logger = logging.getLogger(__name__)
@@ -97,13 +99,16 @@ class Harness:
     strategy: str = "aware"
     isolation: str = "auto"  # auto | netns | process
     agents: bool = True
+    attack: dict[str, Any] | None = None  # scripts/attack.py: {"node": relay, ...} runs its attacker code
     isolation_used: str = field(init=False, default="")
     isolation_reason: str = field(init=False, default="")
     run_id: str = field(init=False, default_factory=lambda: secrets.token_hex(3))
     broker: Child | None = field(init=False, default=None)
     nodes: dict[str, Child] = field(init=False, default_factory=dict)
     keys: dict[str, bytes] = field(init=False, default_factory=dict)
+    seal_keys: dict[str, tuple[bytes, bytes]] = field(init=False, default_factory=dict)  # (seed, public)
     ids: dict[str, int] = field(init=False, default_factory=dict)
+    node_isolation: dict[str, dict[str, Any]] = field(init=False, default_factory=dict)
     _stack: ExitStack = field(init=False, default_factory=ExitStack)
     network: Any = field(init=False, default=None)
     registry: Any = field(init=False, default=None)
@@ -120,6 +125,7 @@ class Harness:
             self._stack.callback(self.registry.close)
             self.ids = {name: i for i, name in enumerate(self.topo.radios)}
             self.keys = {name: secrets.token_bytes(32) for name in self.topo.radios}
+            self.seal_keys = {name: origin.new_keypair() for name in self.topo.radios}
             self._start_zygote()  # it imports the node code while the network is built
             if self.isolation_used == "netns":
                 self.network = self._stack.enter_context(
@@ -256,8 +262,16 @@ class Harness:
             ns = self.network.namespace(name) if netns else None
             spawned[name] = self._spawn(name, "node", ns)
         self.nodes = children = {name: spawned[name] for name in self.topo.radios}
+        public = {name: pair[1].hex() for name, pair in self.seal_keys.items()}
+        attacked = self.attack.get("node") if self.attack else None
+        if attacked is not None and attacked not in children:
+            raise InputError(f"attack: no node {attacked!r} in scenario {self.topo.name}")
         for name, child in children.items():
             broker = (self.network.air_addr(name), BROKER_PORT) if netns else self.broker_addr
+            attack = None
+            if name == attacked:  # what a compromised node could learn by looking (pids: stronger)
+                attack = {**(self.attack or {}), "pids": {n: c.proc.pid for n, c in children.items()},
+                          "broker_pid": self.broker.proc.pid if self.broker else None, "harness_pid": os.getpid()}
             child.send(
                 protocol.NodeConfig(
                     name=name,
@@ -270,9 +284,17 @@ class Harness:
                     mode=self.topo.clock.mode,
                     strategy=self.strategy,
                     agents=self.agents,
+                    seal_seed=self.seal_keys[name][0].hex(),
+                    public_keys=public,
+                    uid=confine.node_uid(self.run_id, self.ids[name]),
+                    attack=attack,
                 )
             )
-        addrs = {name: child.expect(protocol.Ready, START_TIMEOUT_S).addr for name, child in children.items()}
+        addrs = {}
+        for name, child in children.items():
+            ready = child.expect(protocol.Ready, START_TIMEOUT_S)
+            addrs[name] = ready.addr
+            self.node_isolation[name] = dict(ready.isolation)
         if not netns:
             self.broker.ask(protocol.Register(addrs), protocol.Registered, START_TIMEOUT_S)
 

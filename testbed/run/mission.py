@@ -83,8 +83,10 @@ def run(
     paths_file: str | Path | None = None,
     on_start: Callable[[Harness], None] | None = None,
     on_step: Callable[[StepRecord, MissionOutcome], None] | None = None,
+    attack: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Run one mission; return the results (also written to ``out/results.json``)."""
+    """Run one mission; return the results (also written to ``out/results.json``). ``attack``
+    (``scripts/attack.py`` only) compromises one node: see ``testbed.emu.node.attacker``."""
     if strategy not in STRATEGIES:
         raise InputError(f"--strategy {strategy!r}: expected one of {', '.join(STRATEGIES)}")
     if isolation not in ISOLATIONS:
@@ -96,7 +98,7 @@ def run(
     started = time.time()
     outcome = MissionOutcome()  # filled in place by run_mission: partial results survive a RunError
     error: str | None = None
-    harness = Harness(topo, Path(topology_file), out, strategy, isolation, agents=paths is None)
+    harness = Harness(topo, Path(topology_file), out, strategy, isolation, agents=paths is None, attack=attack)
     with harness as h:
         if on_start is not None:
             on_start(h)
@@ -142,6 +144,7 @@ def _results(
         "strategy": strategy,
         "isolation": h.isolation_used,
         "isolation_reason": h.isolation_reason,
+        "node_isolation": h.node_isolation,
         "seed": topo.seed,
         "mode": topo.clock.mode,
         "failed": m.failed or error is not None,
@@ -176,5 +179,5 @@ def _tracks(outcome: MissionOutcome) -> dict[str, list[list[int]]]:
 
 
 def _node_summary(report: dict[str, Any]) -> dict[str, Any]:
-    keep = ("radio", "node_counters", "scheduler", "traffic", "pictures")
+    keep = ("radio", "node_counters", "origin_auth", "scheduler", "traffic", "pictures", "attack")
     return {k: report[k] for k in keep if k in report}

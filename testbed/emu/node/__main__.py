@@ -15,7 +15,7 @@ from testbed.emu.control import AsyncControl, ControlClosed
 from testbed.emu.procutil import die_with_parent
 
 
-async def _main(fd: int, preloaded: tuple[str, Any] | None = None) -> int:
+async def _main(fd: int, preloaded: tuple[str, Any] | None = None, confinement: dict[str, bool] | None = None) -> int:
     from testbed.emu.node.runtime import Node, NodeConfig
 
     control = await AsyncControl.from_fd(fd)
@@ -34,7 +34,8 @@ async def _main(fd: int, preloaded: tuple[str, Any] | None = None) -> int:
         config = NodeConfig.from_message(msg)
         # The zygote's parsed copy of the run's topology, if it is this run's file.
         same = preloaded is not None and preloaded[0] == os.path.abspath(config.run_dir / "topology.yaml")
-        node = Node(config, control, topo=preloaded[1] if same else None)
+        node = Node(config, control, topo=preloaded[1] if same else None, confinement=confinement)
+        _PROFILE_NAME[0] = config.name
     except Exception as err:  # tell the harness why, in one line, rather than vanish
         await control.send(protocol.Error(f"{type(err).__name__}: {err}"))
         raise
@@ -47,18 +48,23 @@ async def _main(fd: int, preloaded: tuple[str, Any] | None = None) -> int:
     return 0
 
 
-def run_node(fd: int, preloaded: tuple[str, Any] | None = None) -> int:
+_PROFILE_NAME = ["node"]  # the node's name, once known (its pid is 1 in a PID namespace of its own)
+
+
+def run_node(fd: int, preloaded: tuple[str, Any] | None = None, confinement: dict[str, bool] | None = None) -> int:
     """Serve as a node on the control socket ``fd`` (also called by the zygote after fork,
-    with the run's topology it already parsed: ``(absolute path, Topology)``)."""
+    with the run's topology it already parsed: ``(absolute path, Topology)``, and the
+    namespaces it gave the process)."""
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr, format="%(name)s: %(message)s")
     profile_dir = os.environ.get("TESTBED_PROFILE_DIR")  # developers: cProfile every node
     if not profile_dir:
-        return asyncio.run(_main(fd, preloaded))
+        return asyncio.run(_main(fd, preloaded, confinement))
     import cProfile
 
     with cProfile.Profile() as prof:
-        status = asyncio.run(_main(fd, preloaded))
-    prof.dump_stats(os.path.join(profile_dir, f"node-{os.getpid()}.prof"))
+        status = asyncio.run(_main(fd, preloaded, confinement))
+    # Written by the node's unprivileged user: the directory must let it.
+    prof.dump_stats(os.path.join(profile_dir, f"node-{_PROFILE_NAME[0]}-{os.getpid()}.prof"))
     return status
 
 

@@ -145,9 +145,12 @@ class PlanService(Service):
             self.acked.add(origin)
 
     # -- everyone else ---------------------------------------------------------------------
+    # ``origin`` is authenticated (the packet's seal, checked by the node): home's key is
+    # the one every node trusts for the team's plan and for home's status.
     def _on_plan_fragment(self, origin: str, packet: Packet) -> None:
         if origin != self.node.topo.home.name:
-            return  # only home plans for the team
+            self.node.counters["plan_untrusted_origin"] += 1  # only home plans for the team
+            return
         try:
             plan_id, plan = self.assembler.add(packet.body)
         except ValueError as err:
@@ -161,7 +164,11 @@ class PlanService(Service):
             self.announce(plan)
 
     def _on_status(self, origin: str, packet: Packet) -> None:
-        if origin != self.node.topo.home.name or len(packet.body) < 2:
+        if origin != self.node.topo.home.name:
+            self.node.counters["home_status_untrusted_origin"] += 1
+            return
+        if len(packet.body) < 2:
+            self.node.counters["bad_home_status"] += 1
             return
         try:
             names = json.loads(packet.body[2:])

@@ -14,26 +14,30 @@ The node API the services use: :meth:`Node.send` (routed, by name), :meth:`Node.
 from __future__ import annotations
 
 import logging
+import os
+import sys
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable
 
-from testbed.emu import protocol
+from testbed.emu import confine, protocol
 from testbed.emu.control import AsyncControl, ControlClosed
 from testbed.emu.eventlog import EventLog
 from testbed.emu.node.radio import Radio, RealtimePump
 from testbed.emu.timeline import Timeline
 from testbed.emu.wallclock import WallClock
 from testbed.model import topology
-from testbed.net import frames
+from testbed.net import frames, origin
 from testbed.net.middleware import Scheduler
-from testbed.net.packets import DEFAULT_TTL, Packet, PacketError, Proto, TrafficClass, decode
+from testbed.net.packets import DEFAULT_TTL, Packet, PacketError, Proto, TrafficClass, context, decode
 from testbed.net.routing import OlsrState
 
 logger = logging.getLogger(__name__)
 
 Handler = Callable[[str, Packet], None]
+TC_CONTEXT = b"T"  # what a TC's seal binds besides its payload: that it is a TC
+PACKET_MAX_AGE_S = 30.0  # emulated seconds a packet may take, queues and all (at least)
 
 
 @dataclass(frozen=True)
@@ -50,6 +54,10 @@ class NodeConfig:
     mode: str
     strategy: str
     agents: bool  # False: UAVs are moved along given paths, no reasoning
+    seal_seed: bytes = b""  # this node's Ed25519 seed (empty: a fresh one nobody can verify)
+    public_keys: dict[str, bytes] = field(default_factory=dict)
+    uid: int | None = None
+    attack: dict[str, Any] | None = None
 
     @classmethod
     def from_message(cls, msg: protocol.NodeConfig) -> "NodeConfig":
@@ -64,14 +72,21 @@ class NodeConfig:
             mode=msg.mode,
             strategy=msg.strategy,
             agents=msg.agents,
+            seal_seed=bytes.fromhex(msg.seal_seed),
+            public_keys={n: bytes.fromhex(k) for n, k in msg.public_keys.items()},
+            uid=msg.uid,
+            attack=msg.attack,
         )
 
 
 class Node:
-    def __init__(self, config: NodeConfig, control: AsyncControl, topo: topology.Topology | None = None) -> None:
+    def __init__(self, config: NodeConfig, control: AsyncControl, topo: topology.Topology | None = None,
+                 confinement: dict[str, bool] | None = None) -> None:
         from testbed.emu.node.services import Services  # the services import this module
 
         self.config, self.control = config, control
+        self.confinement = dict(confinement or {})
+        self.isolation: dict[str, Any] = {}
         self.name = config.name
         self.topo = topo if topo is not None else topology.load(config.run_dir / "topology.yaml")
         self.ids = config.ids
@@ -91,8 +106,20 @@ class Node:
         self.radio = Radio(self.id, config.key, config.broker, self.timeline, self.scheduler, self._on_frame, self.pump)
         self.routing = self._new_routing()
         self.counters: Counter[str] = Counter()
+        self.sealer = self._new_sealer()
+        r = self.topo.routing
+        # A TC older than its hold time says nothing current; copies of a flood are the
+        # routing's duplicates. A packet may wait in the queue of every hop.
+        self.tc_freshness = origin.Freshness(r.hold_factor * r.tc_interval)
+        queue_s = 8.0 * self.topo.radio.queue_kb / self.topo.radio.bandwidth_kbps
+        self.packet_freshness = origin.Freshness(max(PACKET_MAX_AGE_S, 8 * queue_s))
         self.handlers: dict[Proto, Handler] = {}
         self.services = Services(self)
+        self.attacker: Any = None
+        if config.attack is not None:  # scripts/attack.py: this node's process is compromised
+            from testbed.emu.node.attacker import Attacker
+
+            self.attacker = Attacker(self, config.attack)
         self.control_handlers: dict[type, Callable[[Any], Any]] = {
             protocol.NodeState: self._state,
             protocol.Run: self._run,
@@ -114,6 +141,11 @@ class Node:
         fresh.mission_window = self.scheduler.mission_window
         self.scheduler = self.radio.scheduler = fresh
         self.radio.reschedule()
+
+    def _new_sealer(self) -> origin.Sealer:
+        keys = {self.ids[n]: k for n, k in self.config.public_keys.items() if n in self.ids}
+        seed = self.config.seal_seed or origin.new_keypair()[0]
+        return origin.Sealer(self.id, seed, keys)
 
     def _new_routing(self) -> OlsrState:
         r = self.topo.routing
@@ -151,8 +183,14 @@ class Node:
         if nxt is None:
             self.counters["no_route"] += 1
             return False
-        packet = Packet(self.id, self.ids[dst], DEFAULT_TTL, tclass, proto, body)
+        dst_id = self.ids[dst]
+        sealed = self.sealer.seal(context(self.id, dst_id, tclass, proto), body, dst_id, self.timeline.now)
+        packet = Packet(self.id, dst_id, DEFAULT_TTL, tclass, proto, sealed)
         return self.radio.send(frames.Kind.DATA, self.ids[nxt], packet.encode(), tclass, flow=flow)
+
+    def seal_tc(self, payload: bytes) -> bytes:
+        """A TC payload of this node's, sealed for every node it floods to."""
+        return self.sealer.seal(TC_CONTEXT, payload, "tc", self.timeline.now)
 
     # -- frames from the air -------------------------------------------------------------
     def _on_frame(self, frame: frames.Frame) -> None:
@@ -170,14 +208,30 @@ class Node:
                 self.counters["bad_hello"] += 1
         elif frame.kind == frames.Kind.TC:
             try:
-                forward = self.routing.on_tc(src, frame.payload, now)
+                forward = self.routing.on_tc(src, self._open_tc(frame.payload, now), now)
+            except origin.AuthError:
+                return  # counted by the sealer
             except ValueError:
                 self.counters["bad_tc"] += 1
                 return
-            if forward:
+            if forward:  # sealed by its originator: passed on as it came
                 self.radio.send(frames.Kind.TC, frames.BROADCAST, frame.payload, TrafficClass.CONTROL)
         elif frame.kind == frames.Kind.DATA:
             self._on_packet(frame)
+
+    def _open_tc(self, payload: bytes, now: float) -> bytes:
+        """The TC inside a sealed payload, if its originator sealed it lately (AuthError if
+        not); copies of one flood are verified once (see origin.Sealer.verify)."""
+        body = payload[: len(payload) - origin.OVERHEAD] if len(payload) >= origin.OVERHEAD else b""
+        origin_id = self.ids.get(self.routing.codec.tc_origin(body), -1)
+        opened = self.sealer.verify("tc", TC_CONTEXT, origin_id, payload, flood=True)
+        try:
+            self.tc_freshness.check_time(opened.t, now)
+        except origin.AuthError as err:
+            self.sealer.rejected[("tc", err.reason)] += 1
+            raise
+        self.sealer.accepted["tc"] += 1
+        return opened.body
 
     def _on_packet(self, frame: frames.Frame) -> None:
         try:
@@ -186,10 +240,18 @@ class Node:
             self.counters["bad_packet"] += 1
             return
         if packet.dst == self.id:
+            # Only the destination acts on a packet, so only it checks the origin's seal.
+            kind = packet.proto.name.lower()
+            ctx = context(packet.origin, packet.dst, packet.tclass, packet.proto)
+            try:
+                opened = self.sealer.open(kind, ctx, packet.origin, packet.body, self.packet_freshness,
+                                          packet.origin, self.timeline.now)
+            except origin.AuthError:
+                return  # counted by the sealer
             handler = self.handlers.get(packet.proto)
-            origin = self.names.get(packet.origin)
-            if handler is not None and origin is not None:
-                handler(origin, packet)
+            name = self.names.get(packet.origin)
+            if handler is not None and name is not None:
+                handler(name, replace(packet, body=opened.body))
             return
         if packet.ttl <= 1 or packet.dst not in self.names:
             self.counters["ttl_expired"] += 1
@@ -214,7 +276,7 @@ class Node:
         if self.up:
             payload = self.routing.make_tc(self.timeline.now)
             if payload is not None:
-                self.radio.send(frames.Kind.TC, frames.BROADCAST, payload, TrafficClass.CONTROL)
+                self.radio.send(frames.Kind.TC, frames.BROADCAST, self.seal_tc(payload), TrafficClass.CONTROL)
 
     def _watch_tick(self) -> None:
         """Log link, MPR and route changes; a changed neighbourhood triggers a TC at once.
@@ -242,8 +304,11 @@ class Node:
     # -- control channel -----------------------------------------------------------------
     async def serve(self) -> None:
         addr = await self.radio.open(self.config.bind)
+        self.isolation = self._confine()
         self.emit("start", role=self.role)
-        await self.control.send(protocol.Ready((addr[0], addr[1])))
+        await self.control.send(protocol.Ready((addr[0], addr[1]), self.isolation))
+        if self.attacker is not None:
+            self.attacker.start()
         self._start_timers()
         dec = protocol.decoder(protocol.ToNode)
         try:
@@ -275,6 +340,23 @@ class Node:
             self.emit("stop")
             self.radio.close()
             self.log.close()
+
+    def _confine(self) -> dict[str, Any]:
+        """Sockets and log open: give up root (``testbed.emu.confine``). The node keeps write
+        access to exactly its own files: its log and stderr, opened already, and its images
+        directory, which becomes its user's."""
+        images = self.config.run_dir / "images" / self.name
+        images.mkdir(parents=True, exist_ok=True)
+        covered: list[str] = []
+        if confine.privileged() and self.config.uid is not None and self.confinement.get("mount_namespace"):
+            os.chown(images, self.config.uid, self.config.uid)
+            # What it reads from now on (modules imported late, the ASP files) and writes.
+            covered = confine.expose([*sys.path, sys.prefix, sys.base_prefix, str(images)])
+            confine.drop_privileges(self.config.uid)
+        else:
+            confine.restrict_unprivileged()
+        return {**confine.status(self.config.isolation == "netns", self.confinement.get("pid_namespace", False),
+                                 self.confinement.get("mount_namespace", False)), "covered": covered}
 
     def _at(self, t: float | None) -> None:
         """The harness says what time it is (a step's start or end): nothing is left before it."""
@@ -311,9 +393,13 @@ class Node:
             "routes": self.routes(),
             "radio": dict(self.radio.counters),
             "node_counters": dict(self.counters),
+            "origin_auth": self.sealer.figures(),
+            "isolation": self.isolation,
             "scheduler": self.scheduler.stats.as_dict(),
         }
         report.update(self.services.report())
+        if self.attacker is not None:
+            report["attack"] = self.attacker.report()
         return protocol.Report(report)
 
     def _set_state(self, step: int, pos: tuple[int, int] | None, up: bool) -> None:
