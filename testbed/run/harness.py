@@ -271,7 +271,8 @@ class Harness:
             attack = None
             if name == attacked:  # what a compromised node could learn by looking (pids: stronger)
                 attack = {**(self.attack or {}), "pids": {n: c.proc.pid for n, c in children.items()},
-                          "broker_pid": self.broker.proc.pid if self.broker else None, "harness_pid": os.getpid()}
+                          "broker_pid": self.broker.proc.pid if self.broker else None, "harness_pid": os.getpid(),
+                          "zygote_pid": self.zygote.proc.pid}
             child.send(
                 protocol.NodeConfig(
                     name=name,

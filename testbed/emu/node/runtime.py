@@ -119,7 +119,7 @@ class Node:
         if config.attack is not None:  # scripts/attack.py: this node's process is compromised
             from testbed.emu.node.attacker import Attacker
 
-            self.attacker = Attacker(self, config.attack)
+            self.attacker = Attacker(self, config.attack)  # one more service: it starts with the others
         self.control_handlers: dict[type, Callable[[Any], Any]] = {
             protocol.NodeState: self._state,
             protocol.Run: self._run,
@@ -217,6 +217,9 @@ class Node:
             if forward:  # sealed by its originator: passed on as it came
                 self.radio.send(frames.Kind.TC, frames.BROADCAST, frame.payload, TrafficClass.CONTROL)
         elif frame.kind == frames.Kind.DATA:
+            if frame.dst != self.id:  # every hop addresses its next one: a broadcast packet would multiply
+                self.counters["data_not_addressed"] += 1
+                return
             self._on_packet(frame)
 
     def _open_tc(self, payload: bytes, now: float) -> bytes:
@@ -307,8 +310,6 @@ class Node:
         self.isolation = self._confine()
         self.emit("start", role=self.role)
         await self.control.send(protocol.Ready((addr[0], addr[1]), self.isolation))
-        if self.attacker is not None:
-            self.attacker.start()
         self._start_timers()
         dec = protocol.decoder(protocol.ToNode)
         try:
@@ -398,8 +399,6 @@ class Node:
             "scheduler": self.scheduler.stats.as_dict(),
         }
         report.update(self.services.report())
-        if self.attacker is not None:
-            report["attack"] = self.attacker.report()
         return protocol.Report(report)
 
     def _set_state(self, step: int, pos: tuple[int, int] | None, up: bool) -> None:
