@@ -129,3 +129,36 @@ def test_the_window_agrees_with_a_plain_model(counters: list[int], size: int) ->
         if expect is None:
             seen.add(c)
             top = max(top, c)
+
+
+def test_flood_copies_within_the_hold_time_are_copies_and_later_ones_replays() -> None:
+    """A TC heard again from another neighbour is a copy for the routing's duplicate check,
+    however it came first (a neighbour routing does not listen to leaves it unprocessed);
+    the same bytes past the hold time of the receiver's first sight are a replay."""
+    a, _ = sealers()
+    for fresh in (Freshness(None, window=64), Freshness(6.0, window=64)):
+        m = [origin.split(a.seal(b"T", bytes([i]), stream="tc", t=float(i)))[1:3] for i in range(3)]
+        assert fresh.admit_copy(1, *m[1], now=1.0, hold_s=6.0) is False  # new
+        assert fresh.admit_copy(1, *m[1], now=3.0, hold_s=6.0) is True  # a copy
+        assert fresh.admit_copy(1, *m[0], now=3.0, hold_s=6.0) is False  # overtaken: new
+        assert fresh.admit_copy(1, *m[2], now=7.5, hold_s=6.0) is False  # prunes counter 1
+        with pytest.raises(AuthError) as err:
+            fresh.admit_copy(1, *m[1], now=7.5, hold_s=6.0)
+        assert err.value.reason == ("replay" if fresh.max_age_s is None else "stale")
+        assert fresh.admit_copy(2, *m[2], now=7.5, hold_s=6.0) is False  # another origin's stream
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(st.integers(1, 20), st.floats(0, 3)), max_size=60))
+def test_a_counter_is_new_once_then_copies_until_the_hold_time_then_refused(events) -> None:
+    fresh, now, first = Freshness(None, window=64), 0.0, {}
+    for counter, dt in events:
+        now += dt
+        if counter not in first:
+            assert fresh.admit_copy("o", counter, 0.0, now, hold_s=6.0) is False
+            first[counter] = now
+        elif now - first[counter] <= 6.0:
+            assert fresh.admit_copy("o", counter, 0.0, now, hold_s=6.0) is True
+        else:
+            with pytest.raises(AuthError):
+                fresh.admit_copy("o", counter, 0.0, now, hold_s=6.0)

@@ -100,11 +100,12 @@ def test_a_cut_transfer_resumes_from_another_peer(pics):
     net.cut("u1", "r1")
     net.connect("r1", "base")
     held = home.inbox.held_chunks(big.sha256)
-    assert 40 <= held < 79
+    n = -(-big.size // T.CHUNK_SIZE)
+    assert 40 <= held < n
     net.run(net.now + 20, stop=lambda: big.sha256 in home.received)
     assert home.received[big.sha256].picture == big and home.received[big.sha256].peer == "r1"
     # r1 sent only what home was missing (plus the optimistic first few).
-    assert nodes["r1"].sharing.stats.chunks_sent <= 79 - held + 4
+    assert nodes["r1"].sharing.stats.chunks_sent <= n - held + 4
 
 
 def test_a_paused_transfer_resumes_when_contact_returns(pics):
@@ -215,3 +216,15 @@ def test_next_wakeup_covers_inventories_and_transfers(pics):
     a.poll(0.02, {"base": PeerInfo(1, 0)})  # a transfer starts
     wake = a.next_wakeup()
     assert wake is not None and 0.02 < wake <= 0.25
+
+
+def test_only_home_may_say_it_is_home() -> None:
+    """A peer's inventory flagged "home" would make everyone stop offering what it lists."""
+    from testbed.net.transfer import Inventory, encode
+
+    s = Sharing("u1", home_name="base")
+    pid = b"\x01" * 8
+    s.on_message("r1", encode(Inventory((pid,), home=True)), 0.0)
+    assert pid not in s._delivered and s.figures()["home_claims_refused"] == 1
+    s.on_message("base", encode(Inventory((pid,), home=True)), 0.0)
+    assert pid in s._delivered

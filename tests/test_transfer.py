@@ -36,7 +36,7 @@ def test_one_hop_without_loss_sends_every_chunk_once(pic48):
     net.run(10, stop=lambda: s.done)
     st = s.senders[0].stats
     assert s.done and _stored_intact(r, pic48)
-    assert st.chunks_sent == s.senders[0].n_chunks == 38 and st.chunks_retransmitted == 0
+    assert st.chunks_sent == s.senders[0].n_chunks == -(-pic48.size // T.CHUNK_SIZE) and st.chunks_retransmitted == 0
     assert st.seconds is not None and st.seconds < 0.9  # 48 kB at 512 kbit/s is 0.75 s of air
     assert r.inbox.stats.pictures_stored == 1
 

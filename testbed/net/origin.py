@@ -13,11 +13,13 @@ change: for a packet its origin, destination, class and protocol, not its TTL). 
 counts the origin's messages of one *stream* (a packet's (origin, destination) pair, an
 origin's TCs) from 1; ``t`` is the origin's emulated time when it sealed it.
 
-Freshness (:class:`Freshness`): a receiver refuses a message older than the stream's
-``max_age_s`` or more than ``future_s`` ahead of its own clock (``stale``, ``future``),
-and, per stream, a counter it has seen (``replay``) or that is ``window`` or more below the
-highest one seen (``stale``), as IPsec's anti-replay window does (RFC 4303, 3.4.3): messages
-of one stream may overtake one another (traffic classes, other paths) without being lost.
+Freshness (:class:`Freshness`): per stream, a receiver refuses a counter it has seen
+(``replay``) or that is ``window`` or more below the highest one seen (``stale``), as
+IPsec's anti-replay window does (RFC 4303, 3.4.3): messages of one stream may overtake one
+another (traffic classes, other paths) without being lost. Where the clocks agree (lockstep:
+every process reads the same virtual time) it also refuses a message older than
+``max_age_s`` or more than ``future_s`` ahead of its own clock (``stale``, ``future``), which
+bounds how long a relay can hold one back.
 
 Nothing here decides anything from a signature's bytes (they differ with each run's random
 keys); a lockstep run stays a function of its scenario, strategy and seed.
@@ -119,14 +121,21 @@ class Window:
 class Freshness:
     """Per-stream windows and an age limit in emulated seconds (see the module docstring)."""
 
-    def __init__(self, max_age_s: float, future_s: float = 1.0, window: int = WINDOW) -> None:
-        if not (max_age_s > 0 and future_s >= 0 and window > 0):
-            raise ValueError("max_age_s must be > 0, future_s >= 0, window > 0")
+    def __init__(self, max_age_s: float | None, future_s: float = 1.0, window: int = WINDOW) -> None:
+        if not ((max_age_s is None or max_age_s > 0) and future_s >= 0 and window > 0):
+            raise ValueError("max_age_s must be > 0 (or None), future_s >= 0, window > 0")
         self.max_age_s, self.future_s, self.window = max_age_s, future_s, window
         self.streams: dict[Hashable, Window] = {}
+        self._first: dict[Hashable, dict[int, float]] = {}  # admit_copy: counter -> when first admitted
 
     def check_time(self, t: float, now: float) -> None:
-        if not math.isfinite(t) or t < now - self.max_age_s:
+        """``max_age_s`` None: the clocks of origin and receiver do not agree closely enough
+        to judge by them (realtime runs); counters alone decide."""
+        if not math.isfinite(t):
+            raise AuthError("stale", f"sealed at {t}")
+        if self.max_age_s is None:
+            return
+        if t < now - self.max_age_s:
             raise AuthError("stale", f"sealed at {t}, now {now}, max age {self.max_age_s} s")
         if t > now + self.future_s:
             raise AuthError("future", f"sealed at {t}, now {now}")
@@ -140,6 +149,22 @@ class Freshness:
         reason = w.admit(counter, self.window)
         if reason is not None:
             raise AuthError(reason, f"counter {counter} of stream {stream!r} (highest {w.top})")
+
+    def admit_copy(self, stream: Hashable, counter: int, t: float, now: float, hold_s: float) -> bool:
+        """:meth:`admit` for a message that arrives in several copies (a flood): a counter
+        first admitted within ``hold_s`` of ``now`` (the receiver's own clock) is a copy
+        (True), which the caller's duplicate check takes; one admitted longer ago is a
+        ``replay``. A new counter is admitted and recorded (False)."""
+        self.check_time(t, now)
+        first = self._first.setdefault(stream, {})
+        seen = first.get(counter)
+        if seen is not None and now - seen <= hold_s:
+            return True
+        for c in [c for c, at in first.items() if now - at > hold_s]:
+            del first[c]  # the window alone refuses those from now on
+        self.admit(stream, counter, t, now)
+        first[counter] = now
+        return False
 
 
 class Sealer:

@@ -90,6 +90,7 @@ class SharingStats:
     restarts: int = 0
     malformed: int = 0
     unexpected: int = 0  # well-formed messages nothing was waiting for
+    home_claims_refused: int = 0  # inventories flagged "home" from a peer that is not home
     seconds_per_picture: list[float] = field(default_factory=list)  # sender side, confirmed transfers
 
 
@@ -109,8 +110,12 @@ class Sharing:
         skip_delivered: bool = True,
         log_chunks: bool = True,
         sender_options: Mapping[str, Any] | None = None,
+        home_name: str | None = None,
     ) -> None:
         self.node, self.home = node, home
+        # Who may speak as home (the peer names passed in are authenticated origins): None,
+        # any peer whose inventory says so (the pure tests' networks, which have no seals).
+        self.home_name = home_name
         self.inventory_interval, self.inventory_gap = inventory_interval, inventory_gap
         self.inventory_wait, self.inventory_retry = inventory_wait, inventory_retry
         self.inventory_hold = 3 * inventory_interval + 1.0
@@ -271,6 +276,7 @@ class Sharing:
             "pictures_stored": ib.pictures_stored,
             "pictures_rejected": ib.pictures_rejected,
             "malformed": st.malformed,
+            "home_claims_refused": st.home_claims_refused,
         }
 
     # -- internals -------------------------------------------------------------------
@@ -299,7 +305,9 @@ class Sharing:
         for pid in inv.pids:
             has[pid] = now
         self._peer_known[peer] = now
-        if inv.home:
+        if inv.home and self.home_name is not None and peer != self.home_name:
+            self.stats.home_claims_refused += 1  # what a peer claiming to be home holds is not delivered
+        elif inv.home:
             self._homes.add(peer)
             self._delivered.update(inv.pids)
         sent = self._inv_sent.get(peer)

@@ -38,6 +38,7 @@ logger = logging.getLogger(__name__)
 Handler = Callable[[str, Packet], None]
 TC_CONTEXT = b"T"  # what a TC's seal binds besides its payload: that it is a TC
 PACKET_MAX_AGE_S = 30.0  # emulated seconds a packet may take, queues and all (at least)
+TC_WINDOW = 64  # an origin's TCs that may overtake one another on the way (other paths)
 
 
 @dataclass(frozen=True)
@@ -108,11 +109,15 @@ class Node:
         self.counters: Counter[str] = Counter()
         self.sealer = self._new_sealer()
         r = self.topo.routing
-        # A TC older than its hold time says nothing current; copies of a flood are the
-        # routing's duplicates. A packet may wait in the queue of every hop.
-        self.tc_freshness = origin.Freshness(r.hold_factor * r.tc_interval)
+        # Counters per stream always; emulated times too where every clock reads the same
+        # (lockstep), not in realtime, where each node's is set at its step's start and
+        # freezes at its end. A TC older than its hold time says nothing current; a packet
+        # may wait in the queue of every hop.
+        lockstep = config.mode == "lockstep"
         queue_s = 8.0 * self.topo.radio.queue_kb / self.topo.radio.bandwidth_kbps
-        self.packet_freshness = origin.Freshness(max(PACKET_MAX_AGE_S, 8 * queue_s))
+        self.tc_hold_s = r.hold_factor * r.tc_interval
+        self.tc_freshness = origin.Freshness(self.tc_hold_s if lockstep else None, window=TC_WINDOW)
+        self.packet_freshness = origin.Freshness(max(PACKET_MAX_AGE_S, 8 * queue_s) if lockstep else None)
         self.handlers: dict[Proto, Handler] = {}
         self.services = Services(self)
         self.attacker: Any = None
@@ -223,13 +228,17 @@ class Node:
             self._on_packet(frame)
 
     def _open_tc(self, payload: bytes, now: float) -> bytes:
-        """The TC inside a sealed payload, if its originator sealed it lately (AuthError if
-        not); copies of one flood are verified once (see origin.Sealer.verify)."""
+        """The TC inside a sealed payload, if its originator sealed it (AuthError if not).
+
+        Copies of one flood are verified once (see origin.Sealer.verify); a copy heard within
+        the TC hold time of the first is the routing's duplicate to suppress (or to take, if
+        the first came from a neighbour it does not listen to). Any other TC must be fresh: a
+        counter of its originator's not seen before, and (lockstep) younger than the hold time."""
         body = payload[: len(payload) - origin.OVERHEAD] if len(payload) >= origin.OVERHEAD else b""
-        origin_id = self.ids.get(self.routing.codec.tc_origin(body), -1)
+        origin_id = self.ids.get(self.routing.codec.tc_origin(body), -1)  # ValueError: malformed
         opened = self.sealer.verify("tc", TC_CONTEXT, origin_id, payload, flood=True)
         try:
-            self.tc_freshness.check_time(opened.t, now)
+            self.tc_freshness.admit_copy(origin_id, opened.counter, opened.t, now, self.tc_hold_s)
         except origin.AuthError as err:
             self.sealer.rejected[("tc", err.reason)] += 1
             raise

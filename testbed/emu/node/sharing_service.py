@@ -33,7 +33,7 @@ class SharingService(Service):
     def __init__(self, node: "Node") -> None:
         self.node = node
         self.home = node.topo.home.name
-        self.sharing = Sharing(node.name, home=node.role == "home", log_chunks=False)
+        self.sharing = Sharing(node.name, home=node.role == "home", log_chunks=False, home_name=self.home)
         self.received: dict[str, dict[str, Any]] = {}  # home: target -> record
         self.taken: dict[str, dict[str, Any]] = {}  # UAV: target -> {taken_step, taken_by}
         self.images = node.config.run_dir / "images" / node.name
