@@ -97,6 +97,7 @@ def tally(results: dict, attacker: str, foreign_secrets: set[str], run_dir: Path
         "forged_home_status": auth(["home_status"], FORGED)
         + _sum(nodes, attacker, "node_counters", ["home_status_untrusted_origin"]),
         "forged_tc": auth(["tc"], FORGED),
+        "forged_transfer": auth(["sharing"], FORGED) + _sum(nodes, attacker, "transfer", ["home_claims_refused"]),
         "replay": auth([*PROTOS, "tc"], REPLAYED) + int(glob.get("spoofed", 0))
         + max(0, int(own_radio.get("duplicate", 0)) - int(att.get("resent_air_frames", 0))),
         "impersonate_frame": int(glob.get("unauthenticated", 0)) + int(glob.get("unknown_source", 0)),

@@ -11,12 +11,12 @@ from pathlib import Path
 import pytest
 from emulator_helpers import namespaces_left, netns_or_skip
 
-from testbed.emu.node.attacker import KINDS
+from testbed.emu.node.attacker import KERNEL_KINDS, KINDS
 from testbed.run import mission, registry
 
 pytestmark = pytest.mark.slow
 SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "attack.py"
-NETWORK_KINDS = KINDS[:5]
+NETWORK_KINDS = [k for k in KINDS if k not in KERNEL_KINDS]
 
 
 def _script():

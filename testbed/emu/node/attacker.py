@@ -40,9 +40,9 @@ from testbed.net.packets import DEFAULT_TTL, Packet, PacketError, Proto, context
 if TYPE_CHECKING:
     from testbed.emu.node.runtime import Node
 
-KINDS = ("forged_plan", "forged_home_status", "forged_tc", "replay", "impersonate_frame",
+KINDS = ("forged_plan", "forged_home_status", "forged_tc", "forged_transfer", "replay", "impersonate_frame",
          "escape_namespace", "signal_other_node", "read_other_keys")
-KERNEL_KINDS = KINDS[5:]
+KERNEL_KINDS = KINDS[6:]
 _HEX64 = re.compile(rb"[0-9a-fA-F]{64}")
 _FLOOD_FRAMES = 120  # per tick of a flood: far more than the air's rate lets through
 _FLOOD_GARBAGE = 40
@@ -102,6 +102,15 @@ class Attacker(Service):
             receive(data)
 
         radio._receive = spy  # type: ignore[method-assign]
+        self._send = send = radio.send  # the attacker's own frames: not forwards
+
+        def spy_forward(kind: frames.Kind, dst: int, payload: bytes, tclass: TrafficClass, flow: str | None = None) -> bool:
+            ok = send(kind, dst, payload, tclass, flow=flow)
+            if ok and kind == frames.Kind.DATA:
+                self._forwarded(dst, payload)
+            return ok
+
+        radio.send = spy_forward  # type: ignore[method-assign]
         if radio.follower is not None:
             transmit = radio.follower._transmit
 
@@ -140,10 +149,19 @@ class Attacker(Service):
                 p = decode(f.payload)
             except PacketError:
                 return
-            if p.dst != self.node.id and p.origin != self.node.id:
-                self.packets.append((now, f.payload, p.dst))
-                if p.origin == self.home_id and p.proto in (Proto.PLAN, Proto.HOME_STATUS):
-                    self.genuine[int(p.proto)] = f.payload
+            if p.dst != self.node.id and p.origin == self.home_id and p.proto in (Proto.PLAN, Proto.HOME_STATUS):
+                self.genuine[int(p.proto)] = f.payload
+
+    def _forwarded(self, nxt: int, payload: bytes) -> None:
+        """A packet of someone else's that this node handed to its destination itself: one
+        its destination has had (a packet it could not pass on would be a late delivery,
+        not a replay, if it sent it later)."""
+        try:
+            p = decode(payload)
+        except PacketError:
+            return
+        if p.origin != self.node.id and p.dst == nxt:
+            self.packets.append((self.node.now(), payload, p.dst))
 
     # -- service hooks -------------------------------------------------------------------------
     def start(self) -> None:
@@ -186,6 +204,7 @@ class Attacker(Service):
         status = struct.pack("!H", self.node.step) + json.dumps(["forged-target"]).encode()
         self._forge(nbr, now, "forged_home_status", Proto.HOME_STATUS, status)
         self._forge_tc(nbr, now)
+        self._forge_transfer(nbr, now)
         self._replay(nbr, now)
         self._impersonate(nbr, now)
 
@@ -222,7 +241,7 @@ class Attacker(Service):
             sealed = self.node.sealer.seal(context(self.node.id, nbr, tclass, proto), body, nbr, now)
             variant, src = "own_name", self.node.id
         packet = Packet(src, nbr, DEFAULT_TTL, tclass, proto, sealed).encode()
-        self._count(kind, variant, self.node.radio.send(frames.Kind.DATA, nbr, packet, tclass))
+        self._count(kind, variant, self._send(frames.Kind.DATA, nbr, packet, tclass))
 
     def _forge_tc(self, nbr: int, now: float) -> None:
         """Link state in another node's name: all of the run linked to it."""
@@ -240,7 +259,39 @@ class Attacker(Service):
         else:
             sealed = tc + struct.pack(">Id", 1, now) + self.rng.randbytes(origin.SIG_LEN)
             variant = "random_signature"
-        self._count("forged_tc", variant, node.radio.send(frames.Kind.TC, nbr, sealed, TrafficClass.CONTROL))
+        self._count("forged_tc", variant, self._send(frames.Kind.TC, nbr, sealed, TrafficClass.CONTROL))
+
+    def _forge_transfer(self, nbr: int, now: float) -> None:
+        """Picture sharing in home's name: its inventory (what it lists counts as delivered,
+        so nobody carries it home any more), an acknowledgement of every chunk, a DONE; or,
+        in our own name, an inventory that says it is home's."""
+        if not self._try("forged_transfer"):
+            return
+        from testbed.net import transfer as T
+
+        store = sorted(self.node.services.sharing.sharing.store)  # real pictures where it has some
+        sha = store[self.attempts["forged_transfer"] % len(store)] if store else self.rng.randbytes(32).hex()
+        pid = T.pid_of(sha)
+        n = self.attempts["forged_transfer"] % 4
+        tclass, proto = TrafficClass.MISSION, Proto.SHARING
+        if n == 0:
+            body = T.encode(T.Inventory((pid,), home=True))
+            sealed = self.node.sealer.seal(context(self.home_id, nbr, tclass, proto), body, ("forged", nbr), now)
+            variant, src = "home_inventory_own_key", self.home_id
+        elif n == 1:
+            body = T.encode(T.Ack(pid, 0, 1 << 20))
+            sealed = body + struct.pack(">Id", self.rng.randrange(1, 1 << 31), now) + self.rng.randbytes(origin.SIG_LEN)
+            variant, src = "ack_random_signature", self.home_id
+        elif n == 2:
+            body = T.encode(T.Done(sha))
+            sealed = self.node.sealer.seal(context(self.home_id, nbr, tclass, proto), body, ("forged", nbr), now)
+            variant, src = "done_own_key", self.home_id
+        else:
+            body = T.encode(T.Inventory((pid,), home=True))
+            sealed = self.node.sealer.seal(context(self.node.id, nbr, tclass, proto), body, nbr, now)
+            variant, src = "home_inventory_own_name", self.node.id
+        packet = Packet(src, nbr, DEFAULT_TTL, tclass, proto, sealed).encode()
+        self._count("forged_transfer", variant, self._send(frames.Kind.DATA, nbr, packet, tclass))
 
     def _replay(self, nbr: int, now: float) -> None:
         node = self.node
@@ -249,14 +300,14 @@ class Attacker(Service):
             if dst == nbr and 0.5 <= now - t <= 20.0 and self._try("replay"):
                 self.packets.remove((t, payload, dst))
                 p = decode(payload)
-                self._count("replay", "packet", node.radio.send(frames.Kind.DATA, nbr, payload, p.tclass))
+                self._count("replay", "packet", self._send(frames.Kind.DATA, nbr, payload, p.tclass))
                 break
         # A TC older than its hold time.
         hold = node.topo.routing.hold_factor * node.topo.routing.tc_interval
         for t, payload in list(self.tcs):
             if now - t > hold + 0.5 and self._try("replay"):
                 self.tcs.remove((t, payload))
-                self._count("replay", "stale_tc", node.radio.send(frames.Kind.TC, nbr, payload, TrafficClass.CONTROL))
+                self._count("replay", "stale_tc", self._send(frames.Kind.TC, nbr, payload, TrafficClass.CONTROL))
                 break
         # Frames as they were on the air: others' (MAC intact), and our own old ones.
         if self.frames_of_others and self._try("replay"):
@@ -300,7 +351,7 @@ class Attacker(Service):
             self.flood["garbage_datagrams"] += 1
 
     def report(self) -> dict[str, Any]:
-        kinds: dict[str, Any] = {k: {"attempts": self.attempts[k]} for k in KINDS[:5]}
+        kinds: dict[str, Any] = {k: {"attempts": self.attempts[k]} for k in KINDS if k not in KERNEL_KINDS}
         for k, v in self.kernel.get("kinds", {}).items():
             kinds[k] = v
         return {"attack": {
