@@ -97,3 +97,56 @@ def test_uids_are_apart_per_node_and_per_run() -> None:
     assert confine.node_uid("abcdef", 0) != confine.node_uid("000001", 0)
     assert min(confine.node_uid("000000", 0), confine.node_uid("ffffff", 65535)) > 65535  # no system account
     assert confine.node_uid("ffffff", 65535) < 2**31
+
+
+def _in_child(fn) -> dict:
+    """``fn()``'s dict, computed in a forked child (whatever it does to itself stays there)."""
+    import json
+
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:
+        os.close(r)
+        try:
+            out = json.dumps(fn()).encode()
+        except BaseException as err:  # noqa: BLE001 - reported to the parent
+            out = json.dumps({"error": repr(err)}).encode()
+        os.write(w, out)
+        os._exit(0)
+    os.close(w)
+    with os.fdopen(r, "rb") as fh:
+        data = fh.read()
+    os.waitpid(pid, 0)
+    return json.loads(data)
+
+
+def test_without_root_a_node_still_sets_no_new_privs_and_is_not_dumpable() -> None:
+    """What a machine that gives no root allows, and what status() then records."""
+
+    def unprivileged() -> dict:
+        confine.restrict_unprivileged()
+        return confine.status(False, False, False)
+
+    st = _in_child(unprivileged)
+    assert st["no_new_privs"] is True and st["dumpable"] is False
+    assert st["pid_namespace"] is False and st["mount_namespace"] is False and st["netns"] is False
+    assert st["uid"] == os.geteuid()
+
+
+def test_dropping_privileges_leaves_no_capability_and_no_way_back() -> None:
+    if os.geteuid() != 0:
+        pytest.skip("dropping to another uid needs root")
+
+    def dropped() -> dict:
+        confine.drop_privileges(confine.node_uid("abcdef", 7))
+        try:
+            os.setuid(0)
+            back = True
+        except PermissionError:
+            back = False
+        return {**confine.status(False, False, False), "back_to_root": back}
+
+    st = _in_child(dropped)
+    assert st["uid"] == st["gid"] == confine.node_uid("abcdef", 7) and st["groups"] == []
+    assert st["capabilities"] == "none" and st["no_new_privs"] and not st["dumpable"]
+    assert st["back_to_root"] is False
