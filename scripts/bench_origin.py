@@ -17,9 +17,11 @@ Figures (issue 14):
   per thousand frames, when routing converged, and the nodes' memory (RSS, USS, PSS; goal
   RSS <= 40 MB each).
 
-    python scripts/bench_origin.py [--old DIR] [--repeat N] [--radios N] [--json]
+    python scripts/bench_origin.py (--old DIR | --old-rev REV) [--repeat N] [--radios N] [--json]
 
-Traffic goes only to loopback. ``--old`` must be a source tree with ``testbed/`` in it.
+Traffic goes only to loopback. ``--old`` is a source tree with ``testbed/`` in it;
+``--old-rev`` a git revision of this repository, exported to a temporary tree
+(``09ad54c``: main before origin authentication).
 """
 
 from __future__ import annotations
@@ -168,15 +170,30 @@ def scale(old: Path, n_radios: int, emulated_s: float, repeat: int) -> dict:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--old", type=Path, help="source tree of the code before (e.g. git archive main | tar -x -C DIR)")
+    p.add_argument("--old-rev", help="a git revision of this repository to export as the old tree")
     p.add_argument("--radios", type=int, default=100)
     p.add_argument("--emulated-s", type=float, default=20.0, help="emulated seconds per run (default %(default)s)")
     p.add_argument("--repeat", type=int, default=2)
     p.add_argument("--only", choices=("crypto", "scale"))
     p.add_argument("--json", action="store_true", help="print one JSON object")
     args = p.parse_args(argv)
-    if args.only != "crypto" and (args.old is None or not (args.old / "testbed" / "emu").is_dir()):
-        print(f"bench_origin: --old {args.old}: not a source tree with testbed/ in it", file=sys.stderr)
-        return 2
+    with tempfile.TemporaryDirectory(prefix="tb-bench-origin-old-") as tmp:
+        if args.old_rev is not None and args.only != "crypto":
+            args.old = Path(tmp)
+            try:
+                archive = subprocess.run(["git", "-C", str(ROOT), "archive", args.old_rev], capture_output=True,
+                                         check=True).stdout
+            except (OSError, subprocess.CalledProcessError):
+                print(f"bench_origin: --old-rev {args.old_rev}: not a revision of {ROOT}", file=sys.stderr)
+                return 2
+            subprocess.run(["tar", "-x", "-C", tmp], input=archive, check=True)
+        if args.only != "crypto" and (args.old is None or not (args.old / "testbed" / "emu").is_dir()):
+            print(f"bench_origin: --old {args.old}: not a source tree with testbed/ in it", file=sys.stderr)
+            return 2
+        return _measure(args)
+
+
+def _measure(args: argparse.Namespace) -> int:
     out: dict = {"machine": {"cpus": os.cpu_count(), "load": os.getloadavg()[0]}, "date": time.strftime("%Y-%m-%d %H:%M")}
     if args.only in (None, "crypto"):
         out["crypto"] = crypto()
