@@ -87,6 +87,20 @@ SECTIONS: dict[str, Section] = {
         "A mission picture across a saturated 5-hop relay chain: plan-unaware FIFO, class priority alone, "
         "and the plan's window.",
     ),
+    "attack": Section(
+        "A hostile node",
+        ("scripts/attack.py",),
+        "A real mission in which one relay's process runs attacker code with its own keys, uid and namespaces: "
+        "forged plans, home status, TCs and transfers, replays, impersonated frames, namespace escapes, signals, "
+        "key reads and a flood. Accepted: an attempt no receiver's or broker's counter refused.",
+    ),
+    "origin": Section(
+        "What origin authentication costs",
+        ("scripts/bench_origin.py", "--old-rev", "09ad54c", "--repeat", "1", "--emulated-s", "10"),
+        "Bytes per sealed message, a seal's and a verification's time, and at 100 radios the frames, bytes per "
+        "frame, CPU per frame and memory per node, beside the code before the seals (main at 09ad54c) in one run.",
+        3600.0,
+    ),
 }
 _BEGIN = "<!-- section: {} -->"
 _END = "<!-- end: {} -->"
