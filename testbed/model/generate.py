@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 import random
+import re
 from collections import deque
 from dataclasses import dataclass
 from typing import Any
@@ -64,8 +65,41 @@ class Params:
             raise ValueError("starts is home or random; name_style plain or unusual")
 
     def tag(self) -> str:
-        """A short, name-safe label of the size class: ``u2t4r3-20x20``."""
-        return f"u{self.uavs}t{self.targets}r{self.relays}-{self.width}x{self.height}"
+        """A short, name-safe label of the size class: ``u2t4r3-20x20``, ``-f1`` with faults."""
+        faults = f"-f{self.faults}" if self.faults else ""
+        return f"u{self.uavs}t{self.targets}r{self.relays}-{self.width}x{self.height}{faults}"
+
+    def label(self) -> str:
+        """The whole class in one token: the tag and every parameter that differs from the
+        default (``u2t3r2-10x10-f1-rg4``). Summaries group generated scenarios by it."""
+        d = Params()
+        extra = [
+            f"s{self.spacing}" if self.spacing != d.spacing else "",
+            f"m{self.moves}" if self.moves != d.moves else "",
+            f"b{self.blocked:g}" if self.blocked != d.blocked else "",
+            f"k{self.traffic}" if self.traffic != d.traffic else "",
+            f"rg{self.range:g}" if self.range != d.range else "",
+            "anywhere" if self.starts != d.starts else "",
+            f"reach{self.reach:g}" if self.reach != d.reach else "",
+        ]
+        return "-".join([self.tag(), *(e for e in extra if e)])
+
+    def describe(self) -> str:
+        """Every parameter, as the description of a generated file records them."""
+        return (f"uavs {self.uavs}, targets {self.targets}, relays {self.relays}, map {self.width}x{self.height}, "
+                f"spacing {self.spacing}, moves {self.moves}, blocked {self.blocked:g}, faults {self.faults}, "
+                f"traffic {self.traffic}, range {self.range:g}, starts {self.starts}, names {self.name_style}, "
+                f"reach {self.reach:g}")
+
+
+DESCRIPTION_PREFIX = "generated: class "  # a generated file's description starts so: see class_of
+_CLASS = re.compile(r"^generated: class (\S+) ")
+
+
+def class_of(description: str | None) -> str | None:
+    """The size class a generated file's description names (:meth:`Params.label`), else None."""
+    m = _CLASS.match(description or "")
+    return m.group(1) if m else None
 
 
 class Unsuitable(Exception):
@@ -197,8 +231,7 @@ def scenario(p: Params, seed: int, name: str) -> dict[str, Any]:
     traffic = _traffic(rng, p, [home_name, *relay_names, *uav_names])
     data: dict[str, Any] = {
         "name": name,
-        "description": f"generated: {p.tag()}, spacing {p.spacing}, {p.moves} moves, {len(blocked)} blocked, "
-                       f"{p.faults} faults, {p.traffic} flows, seed {seed}",
+        "description": f"{DESCRIPTION_PREFIX}{p.label()} ({p.describe()}); seed {seed}, {len(blocked)} blocked cells",
         "seed": seed,
         "map": {"width": p.width, "height": p.height, "spacing": p.spacing, "moves": p.moves,
                 "blocked": [list(q) for q in sorted(blocked)]},

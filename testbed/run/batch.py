@@ -19,6 +19,7 @@ started, asks every worker to tear its run down (SIGTERM, which a worker turns i
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import logging
@@ -33,7 +34,7 @@ from typing import Any, Callable, Sequence
 
 from testbed import constants, files
 from testbed.errors import InputError, RunError, TestbedError
-from testbed.model import topology
+from testbed.model import generate, topology
 
 logger = logging.getLogger(__name__)
 
@@ -54,6 +55,9 @@ COLUMNS = (
     "run_dir",
     "wall_seconds",
     "error",
+    "group",
+    "isolation",
+    "plan_optimal",
 )
 
 TEARDOWN_GRACE_S = 4.0  # after SIGTERM, how long a worker may take to tear its run down
@@ -82,6 +86,7 @@ class RunSpec:
     seed: int
     run_dir: str
     isolation: str = "auto"
+    group: str = ""  # what summaries group by: the generator's size class, else the scenario
 
 
 @dataclass
@@ -151,6 +156,7 @@ def plan_runs(
                         seed=topo.seed,
                         run_dir=str(out / f"{topo.name}-{strategy}-r{k}"),
                         isolation=isolation,
+                        group=generate.class_of(topo.description) or topo.name,
                     )
                 )
     return runs
@@ -238,6 +244,9 @@ def make_row(spec: RunSpec, results: dict[str, Any], error: str | None, wall: fl
         "run_dir": spec.run_dir,
         "wall_seconds": round(float(results.get("wall_seconds") or wall), 3),
         "error": error or results.get("error"),
+        "group": spec.group or spec.scenario,
+        "isolation": results.get("isolation"),  # what the run used: netns, or process where netns was not allowed
+        "plan_optimal": results.get("plan_optimal"),
     }
 
 
@@ -258,6 +267,8 @@ def run_batch(
     runner: Runner | None = None,
     on_result: Callable[[dict[str, Any], int, int], None] | None = None,
     plots: bool = True,
+    cluster: str | None = None,
+    on_state: Callable[[int, int, int], None] | None = None,
 ) -> BatchResult:
     """Plan, run and record a batch; return its rows (in plan order).
 
@@ -265,16 +276,30 @@ def run_batch(
     the parent's threads or sockets leaks into a run); ``workers=0`` runs them one after the
     other in this process (tests, debugging). ``on_result(row, done, total)`` is called in
     this process as each run finishes. KeyboardInterrupt propagates after the workers are
-    stopped and the finished runs recorded.
+    stopped and the finished runs recorded. ``cluster`` (a Dask scheduler's address) runs
+    every mission on that cluster's workers instead (:mod:`testbed.run.cluster`), with
+    ``on_state(done, running, failed)`` as the runs start and finish.
     """
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 0:
         raise InputError(f"--workers {workers!r}: expected a whole number >= 1")
     specs = plan_runs(topologies, strategies, repeat, out, isolation)
     out = check_out(out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise InputError(f"--out {out}: cannot create it ({err.strerror})") from None
+    with contextlib.ExitStack() as stack:
+        remote = None
+        if cluster is not None:  # connected before --out is created: a scheduler that is not there writes nothing
+            from testbed.run.cluster import Cluster
+
+            remote = stack.enter_context(Cluster(cluster))
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise InputError(f"--out {out}: cannot create it ({err.strerror})") from None
+        return _run_all(specs, out, runner, workers, remote, on_result, on_state, plots)
+
+
+def _run_all(specs: list[RunSpec], out: Path, runner: Runner | None, workers: int, remote: Any,
+             on_result: Callable[[dict[str, Any], int, int], None] | None,
+             on_state: Callable[[int, int, int], None] | None, plots: bool) -> BatchResult:
     runner = runner if runner is not None else DEFAULT_RUNNER
     rows: dict[int, dict[str, Any]] = {}
 
@@ -284,7 +309,10 @@ def run_batch(
             on_result(row, len(rows), len(specs))
 
     try:
-        if workers == 0:
+        if remote is not None:
+            with _sigterm_interrupts():
+                remote.run(specs, runner, out, done, on_state)
+        elif workers == 0:
             for i, spec in enumerate(specs):
                 done(i, execute(spec, runner))
         else:
@@ -295,13 +323,31 @@ def run_batch(
         raise
     result = BatchResult(out, [rows[i] for i in range(len(specs))])
     write_results(result)
+    from testbed.report import statistics
+
+    statistics.write(result.rows, out)
     if plots:
+        from testbed.report import gainplots
         from testbed.report import plots as plotting
 
         plotting.performance(result.rows, out / "performance.png")
         for metric in plotting.METRICS:
             plotting.performance(result.rows, out / f"{metric}.png", metrics=(metric,))
+        gainplots.write(result.rows, out)
     return result
+
+
+@contextlib.contextmanager
+def _sigterm_interrupts() -> Any:
+    """SIGTERM unwinds the batch as Ctrl-C does (in the main thread, where handlers live)."""
+    if not _main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _parent_sigterm)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _run_pool(specs: list[RunSpec], runner: Runner, workers: int, done: Callable[[int, dict], None]) -> None:
