@@ -1,7 +1,10 @@
 """``testbed batch TOPOLOGY...``: headless experiments, a progress bar, results and plots.
 
 Writes DIR/<scenario>-<strategy>-r<k>/ (one run directory per run), DIR/results.csv,
-DIR/results.json, DIR/performance.png (and one PNG per metric). Exit 0 when every run
+DIR/results.json, DIR/summary.csv and DIR/summary.json (statistics per group and strategy,
+paired gains of aware), DIR/performance.png (and one PNG per metric), DIR/gains-*.png and
+DIR/staleness-aware-*.png. With --cluster ADDRESS every mission runs on a Dask worker and
+its run directory comes back here (DIR/cluster.json says where each ran). Exit 0 when every run
 completed its mission, 1 when any failed, 2 for bad input (nothing is run then).
 """
 
@@ -30,6 +33,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, metavar="DIR", help="batch directory: must not exist or be empty")
     p.add_argument("--isolation", default="auto", choices=batch.ISOLATIONS,
                    help="netns, process or auto, as for `testbed up` (default auto)")
+    p.add_argument("--cluster", default=None, metavar="ADDRESS",
+                   help="run every mission on the workers of this Dask scheduler (tcp://host:8786; "
+                        "pip install '.[cluster]'); --workers is then ignored")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -39,20 +45,29 @@ def run(args: argparse.Namespace) -> int:
     specs = batch.plan_runs(args.topologies, args.strategies, args.repeat, args.out, args.isolation)
     batch.check_out(args.out)
     progress = Progress(
-        TextColumn("[bold]batch"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[last]}"),
+        TextColumn("[bold]batch"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[state]}"),
+        TextColumn("{task.fields[last]}"),
         TimeElapsedColumn(), console=err, transient=False,
     )
-    task = progress.add_task("runs", total=len(specs), last="")
+    task = progress.add_task("runs", total=len(specs), last="", state="")
+    failed = [0]
 
     def on_result(row: dict[str, Any], done: int, total: int) -> None:
+        failed[0] += bool(row["failed"])
         state = "FAILED" if row["failed"] else f"length {row['mission_length']}, staleness {row['total_staleness']}"
         progress.update(task, completed=done, last=f"{row['scenario']}/{row['strategy']}/r{row['repeat']}: {state}")
+        if args.cluster is None:
+            progress.update(task, state=f"failed {failed[0]}")
+
+    def on_state(done: int, running: int, failed: int) -> None:  # the cluster's view: who is running now
+        progress.update(task, completed=done, state=f"running {running}, failed {failed}")
 
     with progress:
         result = batch.run_batch(args.topologies, args.strategies, args.repeat, args.workers, args.out,
-                                 args.isolation, on_result=on_result)
+                                 args.isolation, on_result=on_result, cluster=args.cluster, on_state=on_state)
     console.print(summary_table(result.rows))
-    console.print(f"results: {result.out / 'results.csv'}, {result.out / 'results.json'}, {result.out / 'performance.png'}")
+    console.print(f"results: {result.out / 'results.csv'}, {result.out / 'results.json'}, {result.out / 'performance.png'}, "
+                  f"{result.out / 'summary.csv'}, {result.out / 'summary.json'}")
     if result.failed:
         first = next(r for r in result.rows if r["failed"])
         err.print(f"{result.failed} of {len(result.rows)} runs failed; first: {first['run_dir']}: {first['error'] or 'mission incomplete'}")

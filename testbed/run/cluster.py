@@ -41,7 +41,6 @@ CONNECT_TIMEOUT_S = 10.0
 WORKER_WAIT_S = 60.0  # a batch on a scheduler without a worker would wait for ever
 MAX_ATTEMPTS = 3  # an archive that arrives damaged is asked for again, this often in all
 POLL_S = 0.5
-STOP_GRACE_S = 15.0  # after an interrupt, how long running tasks get to tear their runs down
 
 Done = Callable[[int, dict[str, Any]], None]
 OnState = Callable[[int, int, int], None]  # (done, running, failed)
@@ -97,7 +96,7 @@ class Cluster:
     def run(self, specs: list[Any], runner: Any, out: Path, done: Done, on_state: OnState | None = None) -> None:
         """Run every spec on the cluster; ``done(i, row)`` as each run's directory is here.
         KeyboardInterrupt: the running tasks are told to tear down, the others cancelled."""
-        from distributed import Event, Queue, wait
+        from distributed import Event, Queue
 
         texts = {s.topology_file: _read(s.topology_file) for s in specs}
         runs = [_Run(i, s) for i, s in enumerate(specs)]
@@ -119,10 +118,9 @@ class Cluster:
             for run in runs:
                 submit(run)
             while futures:
-                try:
-                    ready = wait(list(futures), timeout=POLL_S, return_when="FIRST_COMPLETED").done
-                except TimeoutError:
-                    ready = set()
+                ready = [f for f in futures if f.done()]  # a local look at each future's status
+                if not ready:
+                    time.sleep(POLL_S)
                 for note in _drain(started_q):
                     run = by_dir.get(note.get("key"))
                     if run is not None:
@@ -144,7 +142,6 @@ class Cluster:
         except BaseException:
             stop.set()  # the running tasks tear their runs down; the queued ones are cancelled
             self.client.cancel(list(futures), force=True)
-            _wait_quietly(wait, list(futures), STOP_GRACE_S)
             raise
         finally:
             self._record(out, runs)
@@ -220,11 +217,3 @@ def _drain(queue: Any) -> list[dict[str, Any]]:
     except Exception as err:  # progress only: never lose a batch over it
         logger.debug("started queue: %s", err)
         return []
-
-
-def _wait_quietly(wait: Any, futures: list[Any], timeout: float) -> None:
-    deadline = time.monotonic() + timeout
-    try:
-        wait(futures, timeout=max(0.1, deadline - time.monotonic()))
-    except Exception:
-        pass

@@ -1,0 +1,168 @@
+#!/usr/bin/env python3
+"""The paper's claim on generated scenarios: is network-aware always superior?
+
+    python scripts/sweep.py [--per-class N] [--seed S] [--workers 2] [--cluster ADDRESS] [--out DIR] [--json]
+
+Generates N scenarios of each size class in :data:`CLASSES` (2-4 UAVs, 3-8 targets, with
+and without faults; small maps, so that 200 scenarios x 2 strategies fit in 30 minutes on
+a 2-core machine), runs them under aware and unaware as ``testbed batch`` does (locally with
+--workers, or on a Dask cluster with --cluster), which writes results, summary.json/csv and
+the plots into DIR/batch, and prints a markdown table per size class: the paired gains of
+aware over unaware with their 95 % bootstrap CIs, the fraction of scenarios where aware is
+better, equal, worse, and where the claim holds (aware no worse in mission length and in
+staleness). Failed runs are listed with their reasons. --json prints the figures as JSON.
+Exit 0 when every run completed its mission, 1 if any failed, 2 for bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+import yaml
+
+from testbed import files
+from testbed.errors import TestbedError
+from testbed.model import generate, topology
+from testbed.run import batch
+
+# Small maps and short ranges keep every plan and replan within seconds (measured: see the
+# README's sweep); each class differs from the others in team, targets or faults.
+CLASSES = (
+    generate.Params(uavs=2, targets=3, relays=2, width=10, height=10, range=4.0),
+    generate.Params(uavs=2, targets=3, relays=2, width=10, height=10, range=4.0, faults=1),
+    generate.Params(uavs=3, targets=5, relays=1, width=8, height=8, range=3.0, faults=1),
+    generate.Params(uavs=4, targets=6, relays=1, width=8, height=8, range=3.0),
+    generate.Params(uavs=2, targets=8, relays=1, width=8, height=8, range=3.0, faults=1),
+)
+CLAIM = "paper: network-aware always superior (mission length -30 %, staleness -50 to -100 %)"
+
+
+def write_scenarios(out: Path, per_class: int, seed: int) -> tuple[list[str], dict[str, int]]:
+    """``per_class`` files of every class under out/<class>/, each class from its own seed."""
+    paths, replaced = [], {}
+    for k, params in enumerate(CLASSES):
+        scenarios, n = generate.generate(params, per_class, seed * 100 + k)
+        replaced[params.label()] = n
+        for data in scenarios:
+            path = out / params.label() / f"{data['name']}.yaml"
+            topology.parse(data, str(path))  # every file written is valid
+            files.write_bytes(path, yaml.safe_dump(data, sort_keys=False, default_flow_style=None).encode())
+            paths.append(str(path))
+    return paths, replaced
+
+
+def _ci(stat: dict[str, Any] | None, pct: bool = False) -> str:
+    if stat is None:
+        return "-"
+    f = (lambda v: f"{100 * v:.0f} %") if pct else (lambda v: f"{v:.2f}")
+    return f"{f(stat['mean'])} [{f(stat['ci95'][0])}, {f(stat['ci95'][1])}]"
+
+
+def _frac(block: dict[str, Any]) -> str:
+    return "/".join(f"{block[k]['count']}" for k in ("better", "equal", "worse"))
+
+
+def _pct(share: dict[str, Any]) -> str:
+    return "-" if share["fraction"] is None else f"{100 * share['fraction']:.1f} %"
+
+
+def markdown(summary: dict[str, Any], baseline: str = "unaware") -> str:
+    lines = [
+        f"aware against {baseline}: gain = {baseline} - aware per scenario (steps; > 0: aware better), "
+        "mean [95 % bootstrap CI]; better/equal/worse: scenarios; claim: aware no worse on both metrics "
+        "(strictly: and better on one)",
+        "",
+        "| size class | scenarios | paired | not proven optimal | length gain | length rel. | length b/e/w "
+        "| staleness gain | staleness rel. | staleness b/e/w | claim holds | strictly |",
+        "|---|---:|---:|---:|---|---|---|---|---|---|---:|---:|",
+    ]
+    for g in summary["gains"]:
+        if g["baseline"] != baseline:
+            continue
+        ml, ts = g["mission_length"], g["total_staleness"]
+        lines.append(
+            f"| {g['group']} | {g['scenarios'] + g['not_proven_optimal']['scenarios']} | {g['paired']} "
+            f"| {g['not_proven_optimal']['scenarios']} | {_ci(ml['gain'])} | {_ci(ml['relative_gain'], True)} | {_frac(ml)} "
+            f"| {_ci(ts['gain'])} | {_ci(ts['relative_gain'], True)} | {_frac(ts)} "
+            f"| {_pct(g['claim']['holds'])} | {_pct(g['claim']['strictly'])} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--per-class", type=int, default=40, help="scenarios per size class (default 40: 200 in all)")
+    p.add_argument("--seed", type=int, default=16)
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--cluster", default=None, metavar="ADDRESS", help="a Dask scheduler to run the missions on")
+    p.add_argument("--isolation", default="auto", choices=batch.ISOLATIONS)
+    p.add_argument("--out", default=None, help="directory (default runs/sweep-<time>); must not exist or be empty")
+    p.add_argument("--json", action="store_true", help="print the figures as one JSON object")
+    args = p.parse_args(argv)
+    if args.per_class < 1 or args.workers < 1:
+        print("sweep: --per-class and --workers are whole numbers >= 1", file=sys.stderr)
+        return 2
+    out = Path(args.out) if args.out else REPO / "runs" / f"sweep-{time.strftime('%Y%m%d-%H%M%S')}"
+    try:
+        batch.check_out(out)
+    except TestbedError as err:
+        print(f"sweep: {err}", file=sys.stderr)
+        return 2
+    started = time.monotonic()
+    paths, replaced = write_scenarios(out / "scenarios", args.per_class, args.seed)
+    generated = time.monotonic() - started
+
+    def progress(row: dict[str, Any], done: int, total: int) -> None:
+        state = "FAILED: " + (row["error"] or "mission incomplete") if row["failed"] else \
+            f"length {row['mission_length']}, staleness {row['total_staleness']}"
+        print(f"[{done}/{total} {time.monotonic() - started:6.0f} s] {Path(row['run_dir']).name}: {state}",
+              file=sys.stderr, flush=True)
+
+    try:
+        result = batch.run_batch(paths, "aware,unaware", 1, args.workers, out / "batch", args.isolation,
+                                 on_result=progress, cluster=args.cluster)
+    except TestbedError as err:
+        print(f"sweep: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("sweep: interrupted", file=sys.stderr)
+        return 130
+    took = time.monotonic() - started
+    summary = json.loads((out / "batch" / "summary.json").read_text())
+    walls = [r["wall_seconds"] for r in result.rows if r["wall_seconds"] is not None]
+    figures = {
+        "scenarios": len(paths), "runs": len(result.rows), "failed_runs": result.failed,
+        "classes": [c.label() for c in CLASSES], "replaced_draws": replaced,
+        "seconds": round(took, 1), "generate_seconds": round(generated, 2),
+        "mission_wall_seconds_mean": round(sum(walls) / len(walls), 2) if walls else None,
+        "isolation": sorted({str(r["isolation"]) for r in result.rows}),
+        "workers": None if args.cluster else args.workers, "cluster": args.cluster, "out": str(out),
+    }
+    if args.json:
+        print(json.dumps({"figures": figures, "summary": summary}, indent=2))
+    else:
+        print(CLAIM)
+        print(f"{len(paths)} scenarios in {len(CLASSES)} size classes, {len(result.rows)} runs, "
+              f"{took / 60:.1f} min ({'cluster ' + args.cluster if args.cluster else f'--workers {args.workers}'}), "
+              f"isolation {', '.join(figures['isolation'])}")
+        print()
+        print(markdown(summary))
+        if summary["failed_runs"]:
+            print()
+            print(f"failed runs ({len(summary['failed_runs'])}):")
+            for f in summary["failed_runs"]:
+                print(f"- {Path(f['run_dir']).name}: {f['reason']}")
+        print()
+        print(f"files: {out / 'batch'} (summary.csv, summary.json, gains-unaware.png, staleness-aware-unaware.png)")
+    return 1 if result.failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,269 @@
+"""testbed batch --cluster: a real Dask scheduler and two workers, started here on loopback.
+
+The cluster batch must give the local batch's rows and the same node event logs (lockstep
+runs are a function of scenario, strategy and seed), a worker killed mid-batch must lose no
+run, and a damaged archive is fetched again. Every process started here is stopped, also
+on failure (:func:`dask_cluster`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Iterator
+
+import pytest
+import yaml
+
+pytest.importorskip("distributed", reason="the cluster tests need Dask's distributed (pip install '.[test]')")
+
+import cluster_runners  # noqa: E402
+from emulator_helpers import netns_or_skip  # noqa: E402
+
+from testbed.emu.eventlog import comparable, read  # noqa: E402
+from testbed.errors import InputError  # noqa: E402
+from testbed.model import generate  # noqa: E402
+from testbed.run import batch, cluster, remote  # noqa: E402
+
+TESTS = Path(__file__).resolve().parent
+REPO = TESTS.parent
+START_TIMEOUT_S = 90.0
+STOP_GRACE_S = 10.0
+
+
+class DaskCluster:
+    def __init__(self, root: Path) -> None:
+        self.root = root
+        self.procs: list[subprocess.Popen] = []
+        self.workers: list[subprocess.Popen] = []
+        self.address = ""
+        self.env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), str(TESTS), os.environ.get("PYTHONPATH", "")]),
+                    "TESTBED_STATE_DIR": str(root / "state"), "PIDS_DIR": str(root / "pids"),
+                    "DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "5"}
+        (root / "pids").mkdir(parents=True)
+
+    def _start(self, name: str, argv: list[str]) -> subprocess.Popen:
+        log = open(self.root / f"{name}.log", "wb")
+        proc = subprocess.Popen(argv, env=self.env, stdout=log, stderr=log, stdin=subprocess.DEVNULL,
+                                start_new_session=True, cwd=self.root)  # its own group: killed whole
+        log.close()
+        self.procs.append(proc)
+        return proc
+
+    def start(self, workers: int = 2) -> None:
+        sched = self.root / "scheduler.json"
+        self._start("scheduler", [sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
+                                  "--port", "0", "--no-dashboard", "--scheduler-file", str(sched)])
+        for i in range(workers):
+            self.workers.append(self._start(f"worker{i}", [
+                sys.executable, "-m", "distributed.cli.dask_worker", "--scheduler-file", str(sched), "--host", "127.0.0.1",
+                "--nthreads", "1", "--no-dashboard", "--local-directory", str(self.root / f"w{i}")]))
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while not sched.is_file() or not json.loads(sched.read_text() or "{}").get("address"):
+            assert all(p.poll() is None for p in self.procs), self.logs()
+            assert time.monotonic() < deadline, "the scheduler did not start"
+            time.sleep(0.2)
+        self.address = json.loads(sched.read_text())["address"]
+        assert self.address.startswith("tcp://127.0.0.1:")
+        from distributed import Client
+
+        with Client(self.address, timeout=START_TIMEOUT_S, set_as_default=False) as client:
+            client.wait_for_workers(workers, timeout=START_TIMEOUT_S)
+
+    def kill_group(self, proc: subprocess.Popen, sig: int = signal.SIGKILL) -> None:
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(proc.pid, sig)
+
+    def stop(self) -> None:
+        for p in reversed(self.procs):
+            if p.poll() is None:
+                self.kill_group(p, signal.SIGTERM)
+        deadline = time.monotonic() + STOP_GRACE_S
+        for p in self.procs:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                p.wait(max(0.1, deadline - time.monotonic()))
+        for p in self.procs:
+            self.kill_group(p)  # the group: also a run's process the worker left
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                p.wait(5)
+
+    def logs(self) -> str:
+        return "\n".join(f"== {f.name}\n{f.read_text(errors='replace')[-2000:]}" for f in sorted(self.root.glob("*.log")))
+
+
+@pytest.fixture
+def dask_cluster(tmp_path: Path) -> Iterator[DaskCluster]:
+    c = DaskCluster(tmp_path / "dask")
+    try:
+        c.start()
+        yield c
+    finally:
+        c.stop()
+        _clean_leftovers(tmp_path / "dask" / "state")
+
+
+def _clean_leftovers(state: Path) -> None:
+    """What a killed worker's run recorded and could not remove (namespaces, processes)."""
+    if not state.is_dir():
+        return
+    from testbed.run import registry
+
+    old = os.environ.get(registry.STATE_ENV)
+    os.environ[registry.STATE_ENV] = str(state)
+    try:
+        for record in registry.leftovers():
+            registry.clean(record)
+    finally:
+        if old is None:
+            os.environ.pop(registry.STATE_ENV, None)
+        else:
+            os.environ[registry.STATE_ENV] = old
+
+
+def _scenarios(tmp_path: Path) -> list[str]:
+    """Two small scenarios: the generator's smallest class with a fault, and a one-UAV one."""
+    params = generate.Params(uavs=2, targets=2, relays=1, width=6, height=6, range=3.0, faults=1)
+    (data,), _ = generate.generate(params, 1, seed=5)
+    a = tmp_path / "gen.yaml"
+    a.write_text(yaml.safe_dump(data, sort_keys=False))
+    b = tmp_path / "solo.yaml"
+    b.write_text(yaml.safe_dump({
+        "name": "solo", "seed": 2, "map": {"width": 4, "height": 4}, "radio": {"range": 3},
+        "home": {"name": "base", "pos": [0, 0]}, "uavs": [{"name": "u1"}], "targets": [{"name": "t1", "pos": [4, 4]}],
+    }, sort_keys=False))
+    return [str(a), str(b)]
+
+
+def _rows(rows: list[dict]) -> list[dict]:
+    return [{**r, "run_dir": Path(r["run_dir"]).name, "wall_seconds": None} for r in rows]
+
+
+def _logs(out: Path) -> dict[str, dict[str, list[dict]]]:
+    return {run.name: {p.stem: [comparable(e) for e in read(p)] for p in sorted((run / "nodes").glob("*.jsonl"))}
+            for run in sorted(out.iterdir()) if run.is_dir()}
+
+
+def _results(out: Path) -> dict[str, dict]:
+    keep = ("failed", "mission_length", "total_staleness", "targets", "tracks", "planned_mission_length",
+            "planned_total_staleness", "crashed", "briefed", "isolation")
+    return {run.name: {k: json.loads((run / "results.json").read_text()).get(k) for k in keep}
+            for run in sorted(out.iterdir()) if run.is_dir()}
+
+
+# -- the tests ---------------------------------------------------------------------------------
+@pytest.mark.slow
+def test_cluster_batch_equals_the_local_batch(tmp_path, dask_cluster):
+    netns_or_skip()
+    files = _scenarios(tmp_path)
+    local = batch.run_batch(files, "aware,unaware", 1, workers=2, out=tmp_path / "local", plots=False)
+    seen: list[tuple[int, int, int]] = []
+    remote_ = batch.run_batch(files, "aware,unaware", 1, out=tmp_path / "cluster", cluster=dask_cluster.address,
+                              on_state=lambda *s: seen.append(s))
+    assert not local.failed, local.rows
+    assert _rows(remote_.rows) == _rows(local.rows)
+    assert {r["isolation"] for r in remote_.rows} == {"netns"}  # root here: the workers may use namespaces
+    assert _results(tmp_path / "cluster") == _results(tmp_path / "local")
+    logs = _logs(tmp_path / "cluster")
+    assert logs == _logs(tmp_path / "local")
+    assert all(len(nodes) >= 3 and all(nodes.values()) for nodes in logs.values())  # base, relay, UAVs: events
+    record = json.loads((tmp_path / "cluster" / "cluster.json").read_text())
+    assert {r["worker"] for r in record["runs"]} <= set(_workers(dask_cluster.address))
+    assert all(r["attempts"] == 1 and len(r["sha256"]) == 64 and r["bytes"] > 0 for r in record["runs"])
+    assert seen[-1] == (4, 0, 0) and max(s[1] for s in seen) >= 1  # done, running, failed
+    for name in ("summary.json", "summary.csv", "gains-unaware.png", "staleness-aware-unaware.png"):
+        assert (tmp_path / "cluster" / name).is_file()
+    assert not [p for p in (tmp_path / "cluster").iterdir() if p.name.startswith(".")]  # no partial unpack left
+
+
+def _workers(address: str) -> list[str]:
+    from distributed import Client
+
+    with Client(address, set_as_default=False) as client:
+        return list(client.scheduler_info()["workers"])
+
+
+def _solo(tmp_path: Path, n: int) -> list[str]:
+    paths = []
+    for i in range(n):
+        p = tmp_path / f"s{i}.yaml"
+        p.write_text(yaml.safe_dump({
+            "name": f"s{i}", "seed": i, "map": {"width": 4, "height": 4}, "radio": {"range": 3},
+            "home": {"name": "base", "pos": [0, 0]}, "uavs": [{"name": "u1"}], "targets": [{"name": "t1", "pos": [4, 4]}],
+        }))
+        paths.append(str(p))
+    return paths
+
+
+def test_a_worker_killed_mid_batch_loses_no_run(tmp_path, dask_cluster):
+    files = _solo(tmp_path, 4)
+    pids = tmp_path / "dask" / "pids"
+    killed: list[int] = []
+
+    def kill_one(done: int, running: int, failed: int) -> None:
+        if killed or running < 2:  # both workers busy: kill the one running the earliest started run
+            return
+        for f in sorted(pids.iterdir(), key=lambda p: p.stat().st_mtime):
+            try:
+                group = os.getpgid(int(f.read_text()))
+            except (ProcessLookupError, ValueError):
+                continue  # that run has finished
+            victim = next((w for w in dask_cluster.workers if w.pid == group), None)
+            if victim is not None:
+                dask_cluster.kill_group(victim)
+                killed.append(victim.pid)
+                return
+
+    result = batch.run_batch(files, "aware,unaware", 1, out=tmp_path / "cluster", cluster=dask_cluster.address,
+                             runner=cluster_runners.slow_runner, on_state=kill_one, plots=False)
+    assert killed, "no worker was killed: the test did not test anything"
+    local = batch.run_batch(files, "aware,unaware", 1, workers=0, out=tmp_path / "local",
+                            runner=cluster_runners.slow_runner, plots=False)
+    assert not result.failed, [r["error"] for r in result.rows]
+    assert _rows(result.rows) == _rows(local.rows)
+    assert _logs(tmp_path / "cluster") == _logs(tmp_path / "local")
+    record = json.loads((tmp_path / "cluster" / "cluster.json").read_text())
+    retried = [r for r in record["runs"] if len(r["started_on"]) > 1]
+    assert retried and all(r["worker"] != r["started_on"][0] for r in retried)  # finished elsewhere
+
+
+def test_a_damaged_archive_is_fetched_again(tmp_path, dask_cluster, monkeypatch):
+    real, calls = remote.sha256, []
+
+    def damaged_once(data: bytes) -> str:  # the submitter's check sees the first archive as damaged
+        calls.append(1)
+        return "0" * 64 if len(calls) == 1 else real(data)
+
+    monkeypatch.setattr(cluster.remote, "sha256", damaged_once)
+    result = batch.run_batch(_solo(tmp_path, 1), "aware", 1, out=tmp_path / "o", cluster=dask_cluster.address,
+                             runner=cluster_runners.slow_runner, plots=False)
+    assert not result.failed
+    (run,) = json.loads((tmp_path / "o" / "cluster.json").read_text())["runs"]
+    assert run["attempts"] == 2
+    assert (tmp_path / "o" / "s0-aware-r1" / "results.json").is_file()
+
+
+def test_no_scheduler_is_bad_input_and_writes_nothing(tmp_path, monkeypatch):
+    monkeypatch.setattr(cluster, "CONNECT_TIMEOUT_S", 1.0)
+    with pytest.raises(InputError, match="no Dask scheduler answers"):
+        batch.run_batch(_solo(tmp_path, 1), "aware", 1, out=tmp_path / "o", cluster="tcp://127.0.0.1:9",
+                        runner=cluster_runners.slow_runner)
+    assert not (tmp_path / "o").exists()
+
+
+def test_an_archive_is_unpacked_whole_or_not_at_all(tmp_path):
+    run = tmp_path / "src" / "alpha-aware-r1"
+    (run / "nodes").mkdir(parents=True)
+    (run / "nodes" / "base.jsonl").write_text("{}\n")
+    out = tmp_path / "out"
+    out.mkdir()
+    cluster.unpack(remote.pack(run), out / "alpha-aware-r1", out)
+    assert (out / "alpha-aware-r1" / "nodes" / "base.jsonl").read_text() == "{}\n"
+    with pytest.raises(Exception, match="not this run directory"):
+        cluster.unpack(remote.pack(run), out / "beta-aware-r1", out)
+    assert sorted(p.name for p in out.iterdir()) == ["alpha-aware-r1"]  # nothing half-written
