@@ -71,10 +71,11 @@ class DaskCluster:
             time.sleep(0.2)
         self.address = json.loads(sched.read_text())["address"]
         assert self.address.startswith("tcp://127.0.0.1:")
-        from distributed import Client
+        if workers:
+            from distributed import Client
 
-        with Client(self.address, timeout=START_TIMEOUT_S, set_as_default=False) as client:
-            client.wait_for_workers(workers, timeout=START_TIMEOUT_S)
+            with Client(self.address, timeout=START_TIMEOUT_S, set_as_default=False) as client:
+                client.wait_for_workers(workers, timeout=START_TIMEOUT_S)
 
     def kill_group(self, proc: subprocess.Popen, sig: int = signal.SIGKILL) -> None:
         with contextlib.suppress(ProcessLookupError, PermissionError):
@@ -97,15 +98,21 @@ class DaskCluster:
         return "\n".join(f"== {f.name}\n{f.read_text(errors='replace')[-2000:]}" for f in sorted(self.root.glob("*.log")))
 
 
-@pytest.fixture
-def dask_cluster(tmp_path: Path) -> Iterator[DaskCluster]:
-    c = DaskCluster(tmp_path / "dask")
+@contextlib.contextmanager
+def _started(root: Path, workers: int) -> Iterator[DaskCluster]:
+    c = DaskCluster(root)
     try:
-        c.start()
+        c.start(workers)
         yield c
     finally:
         c.stop()
-        _clean_leftovers(tmp_path / "dask" / "state")
+        _clean_leftovers(root / "state")
+
+
+@pytest.fixture
+def dask_cluster(tmp_path: Path) -> Iterator[DaskCluster]:
+    with _started(tmp_path / "dask", 2) as c:
+        yield c
 
 
 def _clean_leftovers(state: Path) -> None:
@@ -267,3 +274,49 @@ def test_an_archive_is_unpacked_whole_or_not_at_all(tmp_path):
     with pytest.raises(Exception, match="not this run directory"):
         cluster.unpack(remote.pack(run), out / "beta-aware-r1", out)
     assert sorted(p.name for p in out.iterdir()) == ["alpha-aware-r1"]  # nothing half-written
+
+
+@pytest.mark.parametrize("address, says", [
+    ("tcp://127.0.0.1:9", "no Dask scheduler answers there (Connection refused)"),
+    ("127.0.0.1", "not a scheduler address"),
+    ("tcp://127.0.0.1:port", "not a scheduler address"),
+    ("bogus://127.0.0.1:8786", "unknown protocol 'bogus'"),
+])
+def test_a_bad_cluster_address_is_one_line_and_exit_2(tmp_path, address, says):
+    (topo,) = _solo(tmp_path, 1)
+    proc = subprocess.run([sys.executable, "-m", "testbed", "batch", topo, "--out", str(tmp_path / "o"),
+                           "--cluster", address], capture_output=True, text=True, cwd=REPO, timeout=120,
+                          env={**os.environ, "PYTHONPATH": str(REPO)})
+    assert proc.returncode == 2, proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("testbed batch:")]
+    assert len(lines) == 1 and says in lines[0], proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_scheduler_without_workers_is_bad_input(tmp_path, monkeypatch):
+    monkeypatch.setattr(cluster, "WORKER_WAIT_S", 1.0)
+    with _started(tmp_path / "dask", 0) as c:
+        with pytest.raises(InputError, match="no worker joined that scheduler"):
+            batch.run_batch(_solo(tmp_path, 1), "aware", 1, out=tmp_path / "o", cluster=c.address,
+                            runner=cluster_runners.slow_runner)
+    assert not (tmp_path / "o").exists()
+
+
+def test_the_sweep_runs_on_the_cluster(tmp_path, dask_cluster, monkeypatch, capsys):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("sweep", REPO / "scripts" / "sweep.py")
+    sweep = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(sweep)
+    monkeypatch.setattr(batch, "DEFAULT_RUNNER", cluster_runners.slow_runner)  # the figures are not the point here
+    rc = sweep.main(["--per-class", "1", "--cluster", dask_cluster.address, "--out", str(tmp_path / "sw"), "--json"])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    fig = out["figures"]
+    assert (fig["scenarios"], fig["runs"], fig["failed_runs"], fig["cluster"]) == (5, 10, 0, dask_cluster.address)
+    groups = {g["group"] for g in out["summary"]["gains"]}
+    assert groups == {c.label() for c in sweep.CLASSES} | {"all"}
+    record = json.loads((tmp_path / "sw" / "batch" / "cluster.json").read_text())
+    assert len(record["runs"]) == 10 and {r["worker"] for r in record["runs"]} <= set(_workers(dask_cluster.address))
+    assert "| all | 5 | 5 |" in sweep.markdown(out["summary"])

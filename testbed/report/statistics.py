@@ -164,6 +164,7 @@ def gains(ps: Sequence[Pair]) -> dict[str, Any]:
             "better": _share(sum(1 for x in g if x > 0), len(g)),
             "equal": _share(sum(1 for x in g if x == 0), len(g)),
             "worse": _share(sum(1 for x in g if x < 0), len(g)),
+            "sign_test_p": sign_test(sum(1 for x in g if x > 0), sum(1 for x in g if x < 0)),
         }
     holds = [p for p in done if all(p.gain(m) >= 0 for m in METRICS)]
     strict = [p for p in holds if any(p.gain(m) > 0 for m in METRICS)]
@@ -176,6 +177,16 @@ def gains(ps: Sequence[Pair]) -> dict[str, Any]:
         "fails": [p.scenario for p in done if p not in holds] + [p.scenario for p in ps if p.aware is None and p.other is not None],
     }
     return out
+
+
+def sign_test(better: int, worse: int) -> float | None:
+    """Two-sided exact sign test (ties dropped): the chance of a split at least this uneven
+    between better and worse if either were equally likely. None without a non-tie."""
+    n = better + worse
+    if n == 0:
+        return None
+    tail = sum(math.comb(n, i) for i in range(min(better, worse) + 1)) / (1 << n)  # exact ints: any n
+    return float(min(1.0, 2.0 * tail))
 
 
 def _share(k: int, n: int) -> dict[str, Any]:
@@ -211,7 +222,7 @@ def summarize(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
 # -- files -------------------------------------------------------------------------------------
 CSV_COLUMNS = ("section", "group", "strategy", "baseline", "subset", "metric", "n", "mean", "median",
-               "ci95_low", "ci95_high", "better", "equal", "worse", "runs", "failed", "not_proven_optimal")
+               "ci95_low", "ci95_high", "better", "equal", "worse", "sign_test_p", "runs", "failed", "not_proven_optimal")
 
 
 def csv_rows(summary: dict[str, Any]) -> list[dict[str, Any]]:
@@ -228,6 +239,7 @@ def csv_rows(summary: dict[str, Any]) -> list[dict[str, Any]]:
                     out.append({"section": section, "group": g["group"], "strategy": REFERENCE, "baseline": g["baseline"],
                                 "subset": subset, "metric": m, **_flat(block[m][section]),
                                 **{k: block[m][k]["count"] for k in ("better", "equal", "worse")},
+                                "sign_test_p": block[m]["sign_test_p"],
                                 "runs": block["scenarios"]})
     return out
 

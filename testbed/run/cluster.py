@@ -23,6 +23,7 @@ from __future__ import annotations
 import logging
 import os
 import shutil
+import socket
 import tarfile
 import tempfile
 import time
@@ -54,6 +55,29 @@ def available() -> bool:
     return True
 
 
+def check_address(address: str) -> None:
+    """InputError unless ``address`` is a scheduler address something listens on (tcp and
+    tls: a plain connect first, which says refused or unknown host at once)."""
+    from distributed.comm import parse_address
+    from distributed.comm.addressing import parse_host_port
+    from distributed.comm.registry import backends
+
+    try:
+        scheme, loc = parse_address(address)
+        if scheme not in backends:
+            raise ValueError(f"unknown protocol {scheme!r}, expected one of {', '.join(sorted(backends))}")
+        host, port = parse_host_port(loc)
+    except ValueError as err:
+        raise InputError(f"--cluster {address!r}: not a scheduler address such as tcp://host:8786 ({err})") from None
+    if scheme not in ("tcp", "tls"):
+        return
+    try:
+        socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S).close()
+    except OSError as err:
+        reason = err.strerror or str(err) or err.__class__.__name__
+        raise InputError(f"--cluster {address}: no Dask scheduler answers there ({reason})") from None
+
+
 @dataclass
 class _Run:
     index: int
@@ -76,15 +100,19 @@ class Cluster:
             raise InputError("--cluster needs Dask's distributed package: pip install '.[cluster]'")
         from distributed import Client
 
+        check_address(self.address)
+        client = Client.__new__(Client)  # held before it connects: a failed connect is closed here, at once
         try:
-            self.client = Client(self.address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+            client.__init__(self.address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
         except (OSError, TimeoutError, ValueError) as err:
+            client.close()  # else its finaliser waits 20 s and prints a traceback
             raise InputError(f"--cluster {self.address}: no Dask scheduler answers there ({err})") from None
+        self.client = client
         try:
-            self.client.wait_for_workers(1, timeout=WORKER_WAIT_S)
+            client.wait_for_workers(1, timeout=WORKER_WAIT_S)
         except TimeoutError:
-            self.client.close()
-            raise RunError(f"--cluster {self.address}: no worker joined the scheduler within {WORKER_WAIT_S:.0f} s") from None
+            self.__exit__()
+            raise InputError(f"--cluster {self.address}: no worker joined that scheduler within {WORKER_WAIT_S:.0f} s") from None
         return self
 
     def __exit__(self, *exc: object) -> None:
