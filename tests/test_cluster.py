@@ -56,14 +56,18 @@ class DaskCluster:
         self.procs.append(proc)
         return proc
 
-    def start(self, workers: int = 2) -> None:
+    def start(self, workers: int = 2, unprivileged: int = 0) -> None:
+        """The scheduler and ``workers`` workers named w0, w1, ...; the last ``unprivileged``
+        of them in a new user namespace, where they are not root (no netns: process isolation)."""
         sched = self.root / "scheduler.json"
         self._start("scheduler", [sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
                                   "--port", "0", "--no-dashboard", "--scheduler-file", str(sched)])
         for i in range(workers):
+            prefix = ["unshare", "--user"] if i >= workers - unprivileged else []
             self.workers.append(self._start(f"worker{i}", [
-                sys.executable, "-m", "distributed.cli.dask_worker", "--scheduler-file", str(sched), "--host", "127.0.0.1",
-                "--nthreads", "1", "--no-dashboard", "--local-directory", str(self.root / f"w{i}")]))
+                *prefix, sys.executable, "-m", "distributed.cli.dask_worker", "--scheduler-file", str(sched),
+                "--host", "127.0.0.1", "--nthreads", "1", "--no-dashboard", "--name", f"w{i}",
+                "--local-directory", str(self.root / f"w{i}")]))
         deadline = time.monotonic() + START_TIMEOUT_S
         while not sched.is_file() or not json.loads(sched.read_text() or "{}").get("address"):
             assert all(p.poll() is None for p in self.procs), self.logs()
@@ -99,10 +103,10 @@ class DaskCluster:
 
 
 @contextlib.contextmanager
-def _started(root: Path, workers: int) -> Iterator[DaskCluster]:
+def _started(root: Path, workers: int, unprivileged: int = 0) -> Iterator[DaskCluster]:
     c = DaskCluster(root)
     try:
-        c.start(workers)
+        c.start(workers, unprivileged)
         yield c
     finally:
         c.stop()
@@ -165,22 +169,33 @@ def _results(out: Path) -> dict[str, dict]:
 
 # -- the tests ---------------------------------------------------------------------------------
 @pytest.mark.slow
-def test_cluster_batch_equals_the_local_batch(tmp_path, dask_cluster):
+def test_cluster_batch_equals_the_local_batch(tmp_path):
+    """Real missions on a root worker (netns) and an unprivileged one (process isolation)."""
     netns_or_skip()
     files = _scenarios(tmp_path)
     local = batch.run_batch(files, "aware,unaware", 1, workers=2, out=tmp_path / "local", plots=False)
     seen: list[tuple[int, int, int]] = []
-    remote_ = batch.run_batch(files, "aware,unaware", 1, out=tmp_path / "cluster", cluster=dask_cluster.address,
-                              on_state=lambda *s: seen.append(s))
+    with _started(tmp_path / "dask", 2, unprivileged=1) as dask_cluster:
+        remote_ = batch.run_batch(files, "aware,unaware", 1, out=tmp_path / "cluster", cluster=dask_cluster.address,
+                                  on_state=lambda *s: seen.append(s))
+        names = _workers(dask_cluster.address)
     assert not local.failed, local.rows
-    assert _rows(remote_.rows) == _rows(local.rows)
-    assert {r["isolation"] for r in remote_.rows} == {"netns"}  # root here: the workers may use namespaces
-    assert _results(tmp_path / "cluster") == _results(tmp_path / "local")
-    logs = _logs(tmp_path / "cluster")
-    assert logs == _logs(tmp_path / "local")
-    assert all(len(nodes) >= 3 and all(nodes.values()) for nodes in logs.values())  # base, relay, UAVs: events
+    assert {r["isolation"] for r in local.rows} == {"netns"}
+    drop = lambda rows: [{k: v for k, v in r.items() if k != "isolation"} for r in _rows(rows)]
+    assert drop(remote_.rows) == drop(local.rows)
     record = json.loads((tmp_path / "cluster" / "cluster.json").read_text())
-    assert {r["worker"] for r in record["runs"]} <= set(_workers(dask_cluster.address))
+    ran_on = {r["run_dir"]: names[r["worker"]] for r in record["runs"]}  # every worker is one of ours
+    expected = {"w0": "netns", "w1": "process"}  # w1 is not root: namespaces are not allowed there
+    assert {Path(r["run_dir"]).name: r["isolation"] for r in remote_.rows} == {k: expected[w] for k, w in ran_on.items()}
+    assert set(ran_on.values()) == {"w0", "w1"}, ran_on  # four runs, two idle workers: both took some
+    no_iso = lambda res: {k: {f: v for f, v in r.items() if f != "isolation"} for k, r in res.items()}
+    assert no_iso(_results(tmp_path / "cluster")) == no_iso(_results(tmp_path / "local"))
+    logs = _logs(tmp_path / "cluster")
+    assert logs == _logs(tmp_path / "local")  # the same events in every node, in either isolation
+    nodes = {"solo": {"base", "u1"}, "g5-0000-u2t2r1-6x6-f1": {"base", "u1", "u2", "r1"}}
+    for run, logged in logs.items():
+        scenario = run.rsplit("-", 2)[0]
+        assert nodes[scenario] <= set(logged) and all(logged[n] for n in nodes[scenario]), (run, sorted(logged))
     assert all(r["attempts"] == 1 and len(r["sha256"]) == 64 and r["bytes"] > 0 for r in record["runs"])
     assert seen[-1] == (4, 0, 0) and max(s[1] for s in seen) >= 1  # done, running, failed
     for name in ("summary.json", "summary.csv", "gains-unaware.png", "staleness-aware-unaware.png"):
@@ -188,11 +203,12 @@ def test_cluster_batch_equals_the_local_batch(tmp_path, dask_cluster):
     assert not [p for p in (tmp_path / "cluster").iterdir() if p.name.startswith(".")]  # no partial unpack left
 
 
-def _workers(address: str) -> list[str]:
+def _workers(address: str) -> dict[str, str]:
+    """Every worker's address -> its name."""
     from distributed import Client
 
     with Client(address, set_as_default=False) as client:
-        return list(client.scheduler_info()["workers"])
+        return {a: w["name"] for a, w in client.scheduler_info()["workers"].items()}
 
 
 def _solo(tmp_path: Path, n: int) -> list[str]:
