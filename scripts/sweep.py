@@ -4,13 +4,14 @@
     python scripts/sweep.py [--per-class N] [--seed S] [--workers 2] [--cluster ADDRESS] [--out DIR] [--json]
 
 Generates N scenarios of each size class in :data:`CLASSES` (2-4 UAVs, 3-8 targets, with
-and without faults; small maps, so that 200 scenarios x 2 strategies fit in 30 minutes on
-a 2-core machine), runs them under aware and unaware as ``testbed batch`` does (locally with
+and without faults; small maps keep every plan and replan short: the README gives the
+measured time), runs them under aware and unaware as ``testbed batch`` does (locally with
 --workers, or on a Dask cluster with --cluster), which writes results, summary.json/csv and
 the plots into DIR/batch, and prints a markdown table per size class: the paired gains of
 aware over unaware with their 95 % bootstrap CIs, the fraction of scenarios where aware is
 better, equal, worse, and where the claim holds (aware no worse in mission length and in
 staleness). Failed runs are listed with their reasons. --json prints the figures as JSON.
+``--summarize DIR`` runs nothing: it recomputes the statistics, figures and table of DIR.
 Exit 0 when every run completed its mission, 1 if any failed, 2 for bad input.
 """
 
@@ -67,7 +68,8 @@ def _ci(stat: dict[str, Any] | None, pct: bool = False) -> str:
 
 
 def _frac(block: dict[str, Any]) -> str:
-    return "/".join(f"{block[k]['count']}" for k in ("better", "equal", "worse"))
+    p = block.get("sign_test_p")
+    return "/".join(f"{block[k]['count']}" for k in ("better", "equal", "worse")) + ("" if p is None else f" (p {p:.1g})")
 
 
 def _pct(share: dict[str, Any]) -> str:
@@ -77,7 +79,7 @@ def _pct(share: dict[str, Any]) -> str:
 def markdown(summary: dict[str, Any], baseline: str = "unaware") -> str:
     lines = [
         f"aware against {baseline}: gain = {baseline} - aware per scenario (steps; > 0: aware better), "
-        "mean [95 % bootstrap CI]; better/equal/worse: scenarios; claim: aware no worse on both metrics "
+        "mean [95 % bootstrap CI]; better/equal/worse: scenarios (p: exact two-sided sign test); claim: aware no worse on both metrics "
         "(strictly: and better on one)",
         "",
         "| size class | scenarios | paired | not proven optimal | length gain | length rel. | length b/e/w "
@@ -105,7 +107,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--isolation", default="auto", choices=batch.ISOLATIONS)
     p.add_argument("--out", default=None, help="directory (default runs/sweep-<time>); must not exist or be empty")
     p.add_argument("--json", action="store_true", help="print the figures as one JSON object")
+    p.add_argument("--summarize", default=None, metavar="DIR",
+                   help="runs nothing: recompute the statistics, figures and table of the sweep in DIR")
     args = p.parse_args(argv)
+    if args.summarize:
+        return resummarize(Path(args.summarize), args.json)
     if args.per_class < 1 or args.workers < 1:
         print("sweep: --per-class and --workers are whole numbers >= 1", file=sys.stderr)
         return 2
@@ -145,23 +151,54 @@ def main(argv: list[str] | None = None) -> int:
         "isolation": sorted({str(r["isolation"]) for r in result.rows}),
         "workers": None if args.cluster else args.workers, "cluster": args.cluster, "out": str(out),
     }
+    report = _report(figures, summary, len(CLASSES))
+    files.write_json(out / "sweep.json", {"figures": figures, "summary": summary})
+    files.write_bytes(out / "table.md", (report + "\n").encode())
     if args.json:
         print(json.dumps({"figures": figures, "summary": summary}, indent=2))
     else:
-        print(CLAIM)
-        print(f"{len(paths)} scenarios in {len(CLASSES)} size classes, {len(result.rows)} runs, "
-              f"{took / 60:.1f} min ({'cluster ' + args.cluster if args.cluster else f'--workers {args.workers}'}), "
-              f"isolation {', '.join(figures['isolation'])}")
+        print(report)
         print()
-        print(markdown(summary))
-        if summary["failed_runs"]:
-            print()
-            print(f"failed runs ({len(summary['failed_runs'])}):")
-            for f in summary["failed_runs"]:
-                print(f"- {Path(f['run_dir']).name}: {f['reason']}")
-        print()
-        print(f"files: {out / 'batch'} (summary.csv, summary.json, gains-unaware.png, staleness-aware-unaware.png)")
+        print(f"files: {out} (sweep.json, table.md), {out / 'batch'} (summary.csv, summary.json, "
+              "gains-unaware.png, staleness-aware-unaware.png)")
     return 1 if result.failed else 0
+
+
+def resummarize(out: Path, as_json: bool) -> int:
+    """summary.json/csv, the gain figures, sweep.json and table.md again from DIR/batch/results.json."""
+    from testbed.report import gainplots, statistics
+
+    try:
+        rows = batch.read_results(out / "batch" / "results.json")
+        old = files.read_json(out / "sweep.json", "sweep") if (out / "sweep.json").is_file() else {}
+    except TestbedError as err:
+        print(f"sweep: {err}", file=sys.stderr)
+        return 2
+    summary = statistics.write(rows, out / "batch")
+    gainplots.write(rows, out / "batch")
+    figures = {"scenarios": len({r["scenario"] for r in rows}), "runs": len(rows),
+               "failed_runs": sum(1 for r in rows if r["failed"]), "seconds": None,
+               "isolation": sorted({str(r["isolation"]) for r in rows}), "workers": None, "cluster": None,
+               "out": str(out), **(old.get("figures") or {})}
+    report = _report(figures, summary, len({r["group"] for r in rows}))
+    files.write_json(out / "sweep.json", {"figures": figures, "summary": summary})
+    files.write_bytes(out / "table.md", (report + "\n").encode())
+    print(json.dumps({"figures": figures, "summary": summary}, indent=2) if as_json else report)
+    return 1 if figures["failed_runs"] else 0
+
+
+def _report(figures: dict[str, Any], summary: dict[str, Any], classes: int) -> str:
+    """The sweep in markdown: how it ran, the table, every failed run with its reason."""
+    where = f"cluster {figures['cluster']}" if figures["cluster"] else f"--workers {figures['workers']}"
+    took = "time not recorded" if figures["seconds"] is None else f"{figures['seconds'] / 60:.1f} min ({where})"
+    lines = [CLAIM, "",
+             f"{figures['scenarios']} scenarios in {classes} size classes, {figures['runs']} runs, "
+             f"{took}, isolation {', '.join(figures['isolation'])}", "",
+             markdown(summary)]
+    if summary["failed_runs"]:
+        lines += ["", f"failed runs ({len(summary['failed_runs'])}):"]
+        lines += [f"- {Path(f['run_dir']).name}: {f['reason']}" for f in summary["failed_runs"]]
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

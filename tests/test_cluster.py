@@ -336,3 +336,27 @@ def test_the_sweep_runs_on_the_cluster(tmp_path, dask_cluster, monkeypatch, caps
     record = json.loads((tmp_path / "sw" / "batch" / "cluster.json").read_text())
     assert len(record["runs"]) == 10 and {r["worker"] for r in record["runs"]} <= set(_workers(dask_cluster.address))
     assert "| all | 5 | 5 |" in sweep.markdown(out["summary"])
+    table = (tmp_path / "sw" / "table.md").read_text()
+    assert "| all | 5 | 5 |" in table and "10 runs" in table
+    assert json.loads((tmp_path / "sw" / "sweep.json").read_text())["figures"] == fig
+    (tmp_path / "sw" / "table.md").unlink()
+    assert sweep.main(["--summarize", str(tmp_path / "sw")]) == 0  # the statistics again, nothing run
+    assert (tmp_path / "sw" / "table.md").read_text() == table
+    assert sweep.main(["--summarize", str(tmp_path / "nothing")]) == 2
+
+
+@pytest.mark.slow
+def test_the_cli_runs_a_batch_on_the_cluster(tmp_path, dask_cluster):
+    (topo,) = _solo(tmp_path, 1)
+    out = tmp_path / "o"
+    proc = subprocess.run([sys.executable, "-m", "testbed", "batch", topo, "--out", str(out), "--cluster",
+                           dask_cluster.address], capture_output=True, text=True, cwd=REPO, timeout=600,
+                          env={**os.environ, "PYTHONPATH": str(REPO), "COLUMNS": "200"})
+    assert proc.returncode == 0, proc.stderr
+    assert "2/2" in proc.stderr and "running 0, failed 0" in proc.stderr, proc.stderr  # done, running, failed
+    rows = batch.read_results(out / "results.json")
+    assert [(r["strategy"], r["failed"]) for r in rows] == [("aware", False), ("unaware", False)]
+    for r in rows:
+        assert json.loads((Path(r["run_dir"]) / "results.json").read_text())["mission_length"] == r["mission_length"]
+    assert {r["run_dir"] for r in json.loads((out / "cluster.json").read_text())["runs"]} == {
+        "s0-aware-r1", "s0-unaware-r1"}
