@@ -2,7 +2,7 @@
 
 ``slow_runner`` writes a run directory as mission.run does, with figures that depend only on
 the scenario and strategy, after ``SLOW_S`` seconds; it records its pid in ``$PIDS_DIR`` so
-that a test can find (and kill) the worker running it.
+that a test can find (and kill) the worker running it. ``long_runner`` runs until stopped.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from testbed.model import topology
 from testbed.run import rundir
 
 SLOW_S = 2.0
+LONG_S = 300.0
 LENGTH = {"aware": 6, "unaware": 9, "optimistic": 7}
 
 
@@ -37,3 +38,13 @@ def slow_runner(topology_file: str, strategy: str, isolation: str, out: str) -> 
     }
     files.write_json(d / "results.json", results)
     return results
+
+
+def long_runner(topology_file: str, strategy: str, isolation: str, out: str) -> dict:
+    """Runs until it is stopped (SIGTERM -> KeyboardInterrupt in a batch worker): for interrupts."""
+    rundir.create(out)
+    pids = os.environ.get("PIDS_DIR")
+    if pids:
+        Path(pids, f"long.{os.getpid()}").write_text(str(os.getpid()))
+    time.sleep(LONG_S)
+    raise AssertionError("long_runner was not stopped")

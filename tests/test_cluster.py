@@ -360,3 +360,43 @@ def test_the_cli_runs_a_batch_on_the_cluster(tmp_path, dask_cluster):
         assert json.loads((Path(r["run_dir"]) / "results.json").read_text())["mission_length"] == r["mission_length"]
     assert {r["run_dir"] for r in json.loads((out / "cluster.json").read_text())["runs"]} == {
         "s0-aware-r1", "s0-unaware-r1"}
+
+
+def test_an_interrupted_cluster_batch_stops_its_runs_on_the_workers(tmp_path, dask_cluster):
+    files = _solo(tmp_path, 3)
+    pids = tmp_path / "dask" / "pids"
+    code = ("import sys, cluster_runners; from testbed.run import batch\n"
+            "try:\n"
+            f"    batch.run_batch({files!r}, 'aware', 1, out={str(tmp_path / 'o')!r}, cluster={dask_cluster.address!r},"
+            " runner=cluster_runners.long_runner, plots=False)\n"
+            "except KeyboardInterrupt:\n    sys.exit(130)\n")
+    proc = subprocess.Popen([sys.executable, "-c", code], env=dask_cluster.env, cwd=REPO, stdin=subprocess.DEVNULL,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while len(list(pids.glob("long.*"))) < 2:  # both workers are running one
+            assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()[0]
+            time.sleep(0.2)
+        runs = [int(f.read_text()) for f in pids.glob("long.*")]
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, out
+    data = json.loads((tmp_path / "o" / "results.json").read_text())
+    assert data["interrupted"] is True and all(r["failed"] for r in data["runs"])
+    deadline = time.monotonic() + 60
+    while any(_alive(pid) for pid in runs) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not [pid for pid in runs if _alive(pid)]  # the runs on the workers were told to stop
+    assert all(p.poll() is None for p in dask_cluster.workers)  # and the workers live on
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
