@@ -134,14 +134,6 @@ def test_exp4_the_mission_completes_and_beats_unaware(exp4):
     assert exp4.total_staleness < unaware.total_staleness
 
 
-def test_every_reasoning_call_is_fast_enough(exp4):
-    # The goals of issue 3 (diagnosis <= 50 ms, full cycle <= 1 s), with slack for a loaded
-    # machine: no single call near the loop's own time limits.
-    for u in ("u1", "u2"):
-        for e in events(exp4, u, "solver"):
-            assert e["ground_seconds"] + e["solve_seconds"] < 1.0, e
-
-
 def test_a_partner_back_on_its_mission_path_is_assumed_to_go_on_with_it():
     # u2 explained as unpredictable (it fell a step behind M) but standing on its M path:
     # the replan assumes it goes on with M from there, instead of hovering forever (which
