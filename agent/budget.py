@@ -39,3 +39,72 @@ class Budget:
             None if self.seconds is None else self.seconds * fraction,
             None if self.conflicts is None else max(1, int(self.conflicts * fraction)),
         )
+
+
+# --- work seconds: a budget spent over many groundings and solves (agent.planner) ------------
+# CONFLICTS_PER_SECOND holds on programs of the paper's size (exp2-exp4: 5.4k-6.7k symbolic
+# atoms); a conflict costs more on a larger program (2.2k conflicts/s of CPU at 21k atoms,
+# measured on the 4 UAV x 10 target benchmark instance), so the rate falls with the size.
+REFERENCE_ATOMS = 6_000
+GROUND_RULES_PER_SECOND = 400_000  # 17k rules in 0.035 s (exp2), 133k in 0.43 s (CPU)
+
+
+def conflict_rate(atoms: int) -> float:
+    """Conflicts per second of budget on a program of ``atoms`` symbolic atoms."""
+    return CONFLICTS_PER_SECOND * min(1.0, REFERENCE_ATOMS / max(1, atoms))
+
+
+class Effort:
+    """What one planning call has spent of its budget of ``seconds``.
+
+    Outside deterministic mode the clock is the wall clock. In deterministic mode it is
+    *work seconds*, counted from what clingo reports (conflicts at :func:`conflict_rate`,
+    grounded rules at GROUND_RULES_PER_SECOND) and from work the caller charges itself, so
+    the same on every machine; the wall clock is then only the safety net (WALL_SAFETY times
+    the budget), and a solve it cuts short says so (``Outcome.bound == "wall"``).
+    """
+
+    def __init__(self, seconds: float | None, deterministic: bool) -> None:
+        import time
+
+        self._now = time.perf_counter
+        self.t0 = self._now()
+        self.seconds = float("inf") if seconds is None else float(seconds)
+        self.deterministic = deterministic
+        self.work = 0.0  # work seconds charged so far (deterministic mode)
+        self.conflicts = 0
+
+    def wall(self) -> float:
+        return self._now() - self.t0
+
+    def spent(self) -> float:
+        return self.work if self.deterministic else self.wall()
+
+    def left(self, share: float = 1.0) -> float:
+        """Budget seconds left of ``share`` of the whole budget (may be negative)."""
+        return self.seconds * share - self.spent()
+
+    def exhausted(self, share: float = 1.0) -> bool:
+        wall_left = self.seconds * (WALL_SAFETY if self.deterministic else 1.0) - self.wall()
+        return self.left(share) <= 0 or wall_left <= 0
+
+    def solve_budget(self, seconds: float, atoms: int, conflicts: int | None = None) -> Budget:
+        """The limits of one solve of at most ``seconds`` of budget (and ``conflicts``, if
+        given) on a program of ``atoms`` symbolic atoms."""
+        seconds = max(0.0, min(seconds, self.left()))
+        if self.deterministic:
+            wall = self.seconds * WALL_SAFETY - self.wall()
+            limit = max(1, int(seconds * conflict_rate(atoms)))
+            return Budget(max(0.0, wall), limit if conflicts is None else min(limit, conflicts))
+        return Budget(seconds, conflicts)
+
+    def charge_solve(self, conflicts: int, atoms: int) -> None:
+        self.conflicts += conflicts
+        self.work += conflicts / conflict_rate(atoms)
+
+    def charge_ground(self, rules: int) -> None:
+        self.work += rules / GROUND_RULES_PER_SECOND
+
+    def charge(self, seconds: float) -> None:
+        """Work the caller measured in its own deterministic units (Python search)."""
+        self.work += seconds

@@ -1,115 +1,73 @@
-"""The mission planner: a topology in, the optimal plan of every UAV out.
+"""The mission planner: a topology in, every UAV's plan out, with a proven lower bound beside it.
 
 Strategies (see shared/design.md): ``aware`` plans with the radio network (asp/domain.lp),
 ``unaware`` counts a picture only when its UAV is home (asp/unaware.lp), ``optimistic``
 assumes every radio is always in contact (asp/optimistic.lp). Predicted metrics always
-follow the strategy's own model.
+follow the strategy's own model. Every plan carries a lower bound (agent.bound) made only of
+what was proven, and the gap to it.
 
-How it searches. Mission length is the first objective, so the planner grounds horizons
-k = LB, LB+1, ... (LB: no picture is taken before its nearest UAV gets there) and the first
-k with any plan is the minimal mission length, proven by the failures below it; at that k
-it optimises staleness (the length objective is then constant). Each k is a fresh
-one-shot grounding rather than clingo's incremental ``#program step(t)``: domain.lp is a
-one-shot program shared with diagnosis and replanning, grounding is the smaller part of
-the time, and a horizon equal to the optimum keeps every proof small (measured on an early
-exp2 layout, optimum 18: proving it took 0.8 s at horizon 18, 1.6 s at 20, 2.5 s at 24).
-When half the budget is gone before any plan, anytime solves follow, steered towards a
-greedy plan (asp/hint.lp): at a horizon between k and the greedy plan's length, then at
-that length; the best plan is reported as not proven optimal unless branch-and-bound
-finishes. After a proof, a multi-shot step on the same control (asp/tidy.lp) removes
-needless moves without changing the proven metrics.
+Method ``exact``, the reference: mission length is the first objective, so it grounds
+horizons k = LB, LB+1, ... (LB: no picture is taken before its nearest UAV gets there) and
+the first k with any plan is the minimal mission length, proven by the failures below it; at
+that k it optimises staleness. Each k is a fresh one-shot grounding: a horizon equal to the
+optimum keeps every proof small (measured on an early exp2 layout, optimum 18: 0.8 s at
+horizon 18, 1.6 s at 20, 2.5 s at 24). When half the budget is gone before any plan, anytime
+solves steered to a greedy plan (asp/hint.lp) follow. A proven plan is tidied (asp/tidy.lp).
+
+Method ``auto``, the default, keeps that search for what it does well (proofs on the paper's
+sizes) and adds what scales: the visiting relaxation's bound (agent.relaxation), which lets
+the horizons start higher; a first plan in milliseconds from target assignment and routing
+in Python (agent.routes); the horizon search within a share of the budget, from the bound
+up to that plan's length, where it is steered by the plan; then large-neighbourhood search
+(agent.lns) for the rest of the budget. Deterministic mode counts work seconds
+(agent.budget.Effort), never the clock.
 """
 
 from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
-import clingo
-
-from agent import facts
-from agent.budget import Budget
+from agent import facts, relaxation
+from agent.bound import LowerBound
+from agent.budget import Budget, Effort
 from agent.errors import NoPlanError
-from agent.solver import Outcome, Solver
+from agent.lns import Search
+from agent.plan import MissionPlan, TargetPrediction
+from agent.program import (
+    ENCODINGS,
+    paths_of,
+    plan_from_model,
+    plan_from_replay,
+    plan_metrics,
+    respect_twins,
+    solver_for,
+    symmetry_facts,
+    tidy,
+)
+from agent.routes import Router, equal_length, plan_routes
+from agent.solver import Outcome
+from agent.validate import Replay, Replayer
 from testbed.model import geometry
 from testbed.model.topology import Pos, Topology
+
+__all__ = ["METHODS", "STRATEGIES", "MissionPlan", "TargetPrediction", "bounds", "greedy_paths", "plan_metrics",
+           "plan_mission", "symmetry_facts"]
 
 logger = logging.getLogger(__name__)
 
 STRATEGIES = ("aware", "unaware", "optimistic")
-_ENCODINGS = {
-    "aware": (("domain.lp", "planner.lp"), "geometry"),
-    "unaware": (("domain.lp", "unaware.lp", "planner.lp"), "none"),
-    "optimistic": (("domain.lp", "optimistic.lp", "planner.lp"), "none"),
-    # the benchmark's deliberately naive encoding of the aware model
-    "naive": (("naive_domain.lp", "planner.lp"), "naive"),
-}
-_SEARCH_SHARE = 0.5  # of the budget spent looking for the minimal length before falling back
-_TIDY_CONFLICTS = 2_000  # effort spent removing needless moves from a proven plan
-
-
-@dataclass(frozen=True)
-class TargetPrediction:
-    taken_step: int
-    received_step: int
-    taken_by: str
-
-
-@dataclass(frozen=True)
-class MissionPlan:
-    scenario: str
-    strategy: str
-    optimal: bool
-    mission_length: int
-    total_staleness: int
-    targets: Mapping[str, TargetPrediction]
-    paths: Mapping[str, list[Pos]]
-    ground_seconds: float
-    solve_seconds: float
-    stats: Mapping[str, Any] = field(default_factory=dict, compare=False)
-
-    def moves(self, uav: str) -> list[Pos | None]:
-        """The move of ``uav`` during each step 0..mission_length-1 (None: stays)."""
-        path = self.paths[uav]
-        return [b if b != a else None for a, b in zip(path, path[1:])]
-
-    def to_json(self) -> dict[str, Any]:
-        """The plan itself: what travels to the UAVs (no wall-clock figures, which differ from
-        one machine to the next; see :meth:`timings`)."""
-        return {
-            "scenario": self.scenario,
-            "strategy": self.strategy,
-            "optimal": self.optimal,
-            "mission_length": self.mission_length,
-            "total_staleness": self.total_staleness,
-            "targets": {
-                t: {"taken_step": p.taken_step, "received_step": p.received_step, "taken_by": p.taken_by}
-                for t, p in self.targets.items()
-            },
-            "paths": {u: [list(p) for p in path] for u, path in self.paths.items()},
-        }
-
-    def timings(self) -> dict[str, float]:
-        """How long planning took (wall clock): for plan.json and reports."""
-        return {"ground_seconds": round(self.ground_seconds, 4), "solve_seconds": round(self.solve_seconds, 4)}
-
-    @classmethod
-    def from_json(cls, data: Mapping[str, Any]) -> MissionPlan:
-        return cls(
-            scenario=data["scenario"],
-            strategy=data["strategy"],
-            optimal=bool(data["optimal"]),
-            mission_length=int(data["mission_length"]),
-            total_staleness=int(data["total_staleness"]),
-            targets={t: TargetPrediction(int(p["taken_step"]), int(p["received_step"]), p["taken_by"])
-                     for t, p in data["targets"].items()},
-            paths={u: [(int(x), int(y)) for x, y in path] for u, path in data["paths"].items()},
-            ground_seconds=float(data.get("ground_seconds", 0.0)),
-            solve_seconds=float(data.get("solve_seconds", 0.0)),
-        )
+METHODS = ("auto", "exact")
+_ENCODINGS = ENCODINGS
+_SEARCH_SHARE = 0.5  # exact: of the budget spent looking for the minimal length before falling back
+EXACT_SHARE = 0.3  # auto: of the budget for the horizon search before the neighbourhood search
+ROUTE_EVALUATIONS = 20_000  # auto: local-search evaluations of the first plan
+# Work seconds charged for the Python parts in deterministic mode (measured on this machine).
+_ROUTE_SECONDS_PER_EVALUATION = 3e-5
+_RELAX_SECONDS_PER_OP = 1.5e-8  # per subset x target^2 of Held-Karp
 
 
 def plan_mission(
@@ -117,26 +75,180 @@ def plan_mission(
     strategy: str = "aware",
     time_limit_s: float | None = None,
     deterministic: bool = False,
+    method: str = "auto",
 ) -> MissionPlan:
-    """The optimal plan for ``topo`` under ``strategy``; raises NoPlanError if there is none.
+    """The best plan for ``topo`` under ``strategy`` within the budget; raises NoPlanError
+    if there is none.
 
-    ``time_limit_s`` defaults to the scenario's ``planner.time_limit_s``. When it cuts the
-    search short the best plan found is returned with ``optimal=False``.
+    ``time_limit_s`` defaults to the scenario's ``planner.time_limit_s``. The plan says
+    whether it is proven optimal, and carries its lower bound and gap either way.
     """
     if strategy not in _ENCODINGS:
         raise ValueError(f"strategy must be one of {STRATEGIES}, got {strategy!r}")
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     limit = topo.planner.time_limit_s if time_limit_s is None else time_limit_s
+    if method == "exact":
+        return _plan_exact(topo, strategy, limit, deterministic)
+    return _plan_auto(topo, strategy, limit, deterministic)
+
+
+# --- auto ----------------------------------------------------------------------------------
+@dataclass
+class _Best:
+    paths: dict[str, list[Pos]]
+    replay: Replay
+
+    @property
+    def length(self) -> int:
+        return self.replay.mission_length  # type: ignore[return-value]
+
+
+def _plan_auto(topo: Topology, strategy: str, limit: float, deterministic: bool) -> MissionPlan:
+    effort = Effort(limit, deterministic)
+    t0 = time.perf_counter()
+    lower, _ = bounds(topo, strategy)
+    horizon = topo.horizon
+    relaxed = relaxation.lower_bound(topo, strategy)
+    m = min(len(topo.targets), relaxation.MAX_EXACT_TARGETS)
+    effort.charge((1 << m) * m * m * len(set(topo.uav_starts.values())) * _RELAX_SECONDS_PER_OP)
+    floor = relaxed.total_staleness  # holds at every length (agent.relaxation)
+    bound = LowerBound(max(lower, relaxed.mission_length), floor)
+    stats: dict[str, Any] = {"method": "auto", "lengths_refuted": [], "distance_bound": lower,
+                             "relaxation_bound": relaxed.mission_length}
+    trace: list[tuple[float, list[int]]] = []
+    if bound.mission_length > horizon:
+        raise NoPlanError(f"{topo.name}: a target needs {bound.mission_length} steps to reach, beyond the horizon "
+                          f"of {horizon}")
+    replayer = Replayer(topo, strategy)
+    best = _first_plan(topo, strategy, replayer, effort, horizon)
+    if best is not None:
+        trace.append((round(time.perf_counter() - t0, 4), list(best.replay.cost() or ())))
+        stats["first_plan"] = list(best.replay.cost() or ())
+    ground_s = solve_s = 0.0
+
+    if best is not None and bound.for_plan(best.length).meets(*best.replay.cost()):  # type: ignore[misc]
+        stats.update(trace=trace, search_seconds=round(time.perf_counter() - t0, 4), **_effort_stats(effort))
+        return plan_from_replay(topo, strategy, best.paths, best.replay, 0.0, 0.0, optimal=True, bound=bound,
+                                stats=stats)
+
+    # The horizon search, from the bound up to the first plan's length, where it looks only
+    # for a better plan (clasp's initial bound), so that unsat proves the first plan optimal.
+    k = bound.mission_length
+    top = horizon if best is None else min(horizon, best.length)
+    while k <= top:
+        if effort.exhausted(EXACT_SHARE):
+            break
+        at_best = best is not None and k == best.length
+        solver = solver_for(topo, strategy, k, deterministic)
+        ground_s += solver.ground()
+        atoms = solver.size()
+        started = time.perf_counter() - t0
+        out = solver.solve(budget=effort.solve_budget(effort.left(EXACT_SHARE), atoms),
+                           better_than=best.replay.cost() if at_best else None)  # type: ignore[union-attr]
+        _charge(effort, out, atoms)
+        solve_s += out.solve_seconds
+        if out.status == "unsat" and at_best:
+            stats.update(trace=trace, search_seconds=round(time.perf_counter() - t0, 4), **_effort_stats(effort))
+            return plan_from_replay(topo, strategy, best.paths, best.replay, ground_s, solve_s,  # type: ignore[union-attr]
+                                    optimal=True, bound=bound, stats=stats)
+        if out.status == "unsat":
+            stats["lengths_refuted"].append(k)
+            k += 1
+            bound = LowerBound(k, floor)
+            continue
+        if not out.has_model:
+            break  # the share for the exact search is spent
+        trace += [(round(started + t, 4), list(c)) for t, c in out.trace]
+        if out.status == "optimal":  # the length is k (k - 1 refuted, or k the bound); staleness proven
+            stats["search_seconds"] = round(time.perf_counter() - t0, 4)
+            done = tidy(solver, out, effort.solve_budget(effort.left(), atoms).seconds or 0.0)
+            if done is not None:
+                solve_s += done.solve_seconds
+                if done.has_model:
+                    out = done
+            stats.update(trace=trace, **_effort_stats(effort))
+            return plan_from_model(topo, strategy, out, ground_s, solve_s, optimal=True, bound=bound, stats=stats)
+        found = _replayed(replayer, paths_of(out.symbols, topo.uav_names))
+        if found is not None and (best is None or found.replay.cost() < best.replay.cost()):  # type: ignore[operator]
+            best = found
+        break
+    if best is None and k > horizon:
+        raise NoPlanError(f"{topo.name}: no plan brings every picture home within the horizon of {horizon} steps")
+    if best is None:
+        best = _anytime(topo, strategy, replayer, effort, horizon, stats)
+        if best is None:
+            raise NoPlanError(f"{topo.name}: no plan found within the time limit of {limit:g} s")
+
+    # Large-neighbourhood search with the rest of the budget.
+    encodings, network = _ENCODINGS[strategy]
+    search = Search(topo, encodings, network, replayer, effort, deterministic)
+    lns_t0 = time.perf_counter() - t0
+    result = search.improve(best.paths, best.replay)
+    trace += [(round(lns_t0 + t, 4), c) for t, c in result.trace[1:]]
+    stats.update(lns_iterations=result.iterations, lns_improvements=result.improvements,
+                 search_seconds=round(time.perf_counter() - t0, 4), trace=trace, **_effort_stats(effort))
+    return plan_from_replay(topo, strategy, result.paths, result.replay, ground_s, solve_s, optimal=result.proven,
+                            bound=bound, stats=stats)
+
+
+def _first_plan(topo: Topology, strategy: str, replayer: Replayer, effort: Effort, horizon: int) -> _Best | None:
+    """The better of the routed plan (agent.routes) and the greedy one, if within the horizon."""
+    router = Router(topo, strategy, replayer)
+    routes, used = plan_routes(router, ROUTE_EVALUATIONS)
+    effort.charge(used * _ROUTE_SECONDS_PER_EVALUATION)
+    candidates = [router.paths(routes)]
+    greedy = greedy_paths(topo)
+    if greedy is not None:
+        candidates.append(greedy)
+    found = [b for b in (_replayed(replayer, p) for p in candidates) if b is not None and b.length <= horizon]
+    return min(found, key=lambda b: b.replay.cost(), default=None)
+
+
+def _replayed(replayer: Replayer, paths: Mapping[str, list[Pos]]) -> _Best | None:
+    replay = replayer.replay(paths)
+    if not replay.complete:
+        return None
+    return _Best(equal_length(paths, replay.mission_length), replay)  # type: ignore[arg-type]
+
+
+def _anytime(
+    topo: Topology, strategy: str, replayer: Replayer, effort: Effort, horizon: int, stats: dict[str, Any]
+) -> _Best | None:
+    """No plan yet (none within the horizon from Python, no model in the exact share): one
+    anytime solve of the whole team at ``horizon`` with what is left."""
+    solver = solver_for(topo, strategy, horizon, effort.deterministic)
+    solver.ground()
+    atoms = solver.size()
+    out = solver.solve(budget=effort.solve_budget(effort.left(), atoms))
+    _charge(effort, out, atoms)
+    stats["fallback_horizon"] = horizon
+    return _replayed(replayer, paths_of(out.symbols, topo.uav_names)) if out.has_model else None
+
+
+def _charge(effort: Effort, out: Outcome, atoms: int) -> None:
+    effort.charge_ground(int(out.stats.get("rules", 0)))
+    effort.charge_solve(int(out.stats.get("conflicts", 0)), atoms)
+
+
+def _effort_stats(effort: Effort) -> dict[str, Any]:
+    return {"conflicts_total": effort.conflicts, "work_seconds": round(effort.work, 4),
+            "wall_seconds": round(effort.wall(), 4)}
+
+
+# --- exact (the reference) -----------------------------------------------------------------
+def _plan_exact(topo: Topology, strategy: str, limit: float, deterministic: bool) -> MissionPlan:
     spend = _Spending(Budget.of(limit, deterministic))
     lower, upper = bounds(topo, strategy)
     horizon = topo.horizon
     if lower > horizon:
         raise NoPlanError(f"{topo.name}: a target needs {lower} steps to reach, beyond the horizon of {horizon}")
     ground_s = solve_s = 0.0
-    stats: dict[str, Any] = {"lengths_refuted": []}
+    stats: dict[str, Any] = {"method": "exact", "lengths_refuted": []}
 
     k = lower
     while k <= horizon:
-        solver = _solver(topo, strategy, k, deterministic)
+        solver = solver_for(topo, strategy, k, deterministic)
         ground_s += solver.ground()
         search = spend.left(_SEARCH_SHARE)
         if search.exhausted:
@@ -161,13 +273,14 @@ def plan_mission(
         optimal = out.status == "optimal"
         if optimal:
             before = solver.ground_seconds
-            tidy = _tidy(solver, out, spend.left().seconds)
+            done = tidy(solver, out, spend.left().seconds)
             ground_s += solver.ground_seconds - before
-            if tidy is not None:
-                solve_s += tidy.solve_seconds
-                if tidy.has_model:
-                    out = tidy
-        return _plan(topo, strategy, out, ground_s, solve_s, optimal=optimal, stats=spend.record(stats))
+            if done is not None:
+                solve_s += done.solve_seconds
+                if done.has_model:
+                    out = done
+        return plan_from_model(topo, strategy, out, ground_s, solve_s, optimal=optimal, bound=LowerBound(k),
+                               stats=spend.record(stats))
     else:
         raise NoPlanError(f"{topo.name}: no plan brings every picture home within the horizon of {horizon} steps")
 
@@ -184,7 +297,7 @@ def plan_mission(
         if left.exhausted:
             break
         logger.info("%s: no plan at length %d yet; anytime search at horizon %d", topo.name, k, fallback)
-        solver = _solver(topo, strategy, fallback, deterministic, hint=greedy)
+        solver = solver_for(topo, strategy, fallback, deterministic, hint=greedy)
         ground_s += solver.ground()
         started = spend.elapsed()
         last = fallback == top
@@ -196,8 +309,8 @@ def plan_mission(
         if out.has_model:
             stats["fallback_horizon"] = fallback
             _record_search(stats, out, started, spend.elapsed())
-            return _plan(topo, strategy, out, ground_s, solve_s, optimal=out.status == "optimal",
-                         stats=spend.record(stats))
+            return plan_from_model(topo, strategy, out, ground_s, solve_s, optimal=out.status == "optimal",
+                                   bound=LowerBound(k), stats=spend.record(stats))
         if out.status == "unsat" and fallback == horizon:
             raise NoPlanError(f"{topo.name}: no plan brings every picture home within the horizon of {horizon} steps")
     raise NoPlanError(f"{topo.name}: no plan found within the time limit of {limit:g} s")
@@ -258,37 +371,6 @@ def _record_search(stats: dict[str, Any], out: Outcome, started: float, ended: f
     stats["trace"] = [(round(started + t, 4), list(c)) for t, c in out.trace]
 
 
-def _tidy(solver: Solver, out: Outcome, budget_s: float) -> Outcome | None:
-    """Among plans as good as ``out``, one with fewer moves (asp/tidy.lp, same control).
-
-    Bounded by conflicts, not time, so that deterministic mode stays machine-independent;
-    any model keeps the proven optimal length and staleness (checked). None: nothing better.
-    """
-    if budget_s <= 0:
-        return None
-    metrics = plan_metrics(out.symbols)
-    solver.ground_part("tidy", *metrics)
-    tidy = solver.solve(budget_s, conflict_limit=_TIDY_CONFLICTS)
-    if tidy.has_model and plan_metrics(tidy.symbols) != metrics:
-        logger.warning("tidy step changed the metrics (%s -> %s); keeping the proven plan", metrics,
-                       plan_metrics(tidy.symbols))
-        return None
-    return tidy
-
-
-def plan_metrics(symbols: Iterable[clingo.Symbol]) -> tuple[int, int]:
-    """(mission length, total staleness) of a shown model, from its taken/received steps.
-
-    From the model, not from the cost vector: clingo leaves out priority levels with no atoms.
-    """
-    taken: dict[clingo.Symbol, int] = {}
-    received: dict[clingo.Symbol, int] = {}
-    for sym in symbols:
-        if sym.name in ("taken_step", "received_step"):
-            (taken if sym.name == "taken_step" else received)[sym.arguments[0]] = sym.arguments[1].number
-    return max(received.values()), sum(received[t] - taken[t] for t in received)
-
-
 def bounds(topo: Topology, strategy: str = "aware") -> tuple[int, int]:
     """(lower, upper) bounds on the mission length, from lattice distances alone.
 
@@ -338,86 +420,5 @@ def greedy_paths(topo: Topology) -> dict[str, list[Pos]] | None:
             return None
         path += geometry.shortest_path(topo.map, path[-1], home)[1:]
     n = max(len(p) for p in paths.values())
-    paths = {u: p + [p[-1]] * (n - len(p)) for u, p in paths.items()}
     # Respect planner.lp's symmetry breaking: the first twin photographs the first target.
-    first = topo.targets[0].pos
-    for group in _twin_groups(topo):
-        taker = next((u for u in group if first in paths[u]), None)
-        if taker is not None and taker != group[0]:
-            paths[taker], paths[group[0]] = paths[group[0]], paths[taker]
-    return paths
-
-
-def _solver(
-    topo: Topology, strategy: str, horizon: int, deterministic: bool, hint: Mapping[str, list[Pos]] | None = None
-) -> Solver:
-    encodings, network = _ENCODINGS[strategy]
-    # The plan never reads in_contact (pictures spread along links): do not ground it.
-    program = [f for f in facts.mission_facts(topo, horizon, network) if not f.startswith("contact_source(")]
-    program += symmetry_facts(topo)
-    encodings = (*encodings, "tidy.lp")
-    if hint is None:
-        return Solver(encodings, sorted(program), deterministic=deterministic)
-    program += [
-        f"hint({facts.term(u)},{facts.loc(b)},{s})"
-        for u, path in hint.items()
-        for s, (a, b) in enumerate(zip(path, path[1:]))
-        if a != b and s < horizon
-    ]
-    return Solver((*encodings, "hint.lp"), sorted(program), deterministic=deterministic, args=["--heuristic=Domain"])
-
-
-def _twin_groups(topo: Topology) -> list[list[str]]:
-    """UAVs with the same start, sorted by name: interchangeable in a mission plan."""
-    by_start: dict[Pos, list[str]] = {}
-    for u, p in topo.uav_starts.items():
-        by_start.setdefault(tuple(p), []).append(u)
-    return [sorted(g) for g in by_start.values() if len(g) > 1]
-
-
-def symmetry_facts(topo: Topology) -> list[str]:
-    """twin/2 for interchangeable UAVs, first_target/1 (see planner.lp)."""
-    out = [f"first_target({facts.term(topo.targets[0].name)})"]
-    for group in _twin_groups(topo):
-        out += [f"twin({facts.term(a)},{facts.term(b)})" for i, a in enumerate(group) for b in group[i + 1:]]
-    return out
-
-
-def _plan(
-    topo: Topology, strategy: str, out: Outcome, ground_s: float, solve_s: float, *, optimal: bool,
-    stats: dict[str, Any],
-) -> MissionPlan:
-    taken: dict[str, int] = {}
-    received: dict[str, int] = {}
-    takers: dict[str, list[str]] = {}
-    at: dict[str, dict[int, Pos]] = {u: {} for u in topo.uav_names}
-    for sym in out.symbols:
-        args = sym.arguments
-        if sym.name == "taken_step":
-            taken[facts.name_of(args[0])] = args[1].number
-        elif sym.name == "received_step":
-            received[facts.name_of(args[0])] = args[1].number
-        elif sym.name == "taken_by":
-            takers.setdefault(facts.name_of(args[1]), []).append(facts.name_of(args[0]))
-        elif sym.name == "h" and args[0].name == "at":
-            u, p = args[0].arguments
-            at[facts.name_of(u)][args[1].number] = facts.pos_of(p)
-    length = max(received.values())
-    targets = {
-        t: TargetPrediction(taken[t], received[t], sorted(takers[t])[0]) for t in topo.target_positions
-    }
-    paths = {u: [at[u][s] for s in range(length + 1)] for u in topo.uav_names}
-    stats = {**stats, **out.stats, "cost": list(out.cost), "horizon": max(max(a) for a in at.values()),
-             "moves": sum(a != b for path in paths.values() for a, b in zip(path, path[1:]))}
-    return MissionPlan(
-        scenario=topo.name,
-        strategy=strategy,
-        optimal=optimal,
-        mission_length=length,
-        total_staleness=sum(received[t] - taken[t] for t in targets),
-        targets=targets,
-        paths=paths,
-        ground_seconds=ground_s,
-        solve_seconds=solve_s,
-        stats=stats,
-    )
+    return respect_twins(topo, {u: p + [p[-1]] * (n - len(p)) for u, p in paths.items()})

@@ -80,6 +80,11 @@ class Solver:
             self._grounded = True
         return self.ground_seconds
 
+    def size(self) -> int:
+        """Symbolic atoms of the grounded program: its size, the same on every machine."""
+        self.ground()
+        return len(self.control.symbolic_atoms)
+
     def ground_part(self, name: str, *args: int) -> float:
         """Ground one more ``#program name(...)`` part (multi-shot); returns the seconds."""
         self.ground()
@@ -98,6 +103,7 @@ class Solver:
         conflict_limit: int | None = None,
         statistics: bool = True,
         budget: Budget | None = None,
+        better_than: Sequence[int] | None = None,
     ) -> Outcome:
         """Solve (optimising if the program has #minimize) within ``time_limit_s`` seconds.
 
@@ -106,13 +112,17 @@ class Solver:
         after that many conflicts -- unlike a time limit, the same on every machine.
         ``statistics``: fill ``Outcome.stats`` (clingo builds its whole statistics tree for it,
         about 1 ms: the agent's per-step calls leave it out). ``budget`` sets both limits at
-        once (:class:`agent.budget.Budget`).
+        once (:class:`agent.budget.Budget`). ``better_than``: admit only models whose cost is
+        lexicographically below this one (clasp's initial bound), so ``unsat`` proves it optimal.
         """
         if budget is not None:
             time_limit_s, conflict_limit = budget.seconds, budget.conflicts
         self.ground()
         limit = "umax" if conflict_limit is None else f"{conflict_limit},umax"
         self.control.configuration.solve.solve_limit = limit
+        if better_than:  # clasp's initial bound admits costs <= it: one less on the last level
+            bound = [*better_than[:-1], better_than[-1] - 1]
+            self.control.configuration.solve.opt_mode = "opt," + ",".join(map(str, bound))
         best: list[tuple[tuple[clingo.Symbol, ...], tuple[int, ...]]] = []
         count = [0]
         trace: list[tuple[float, tuple[int, ...]]] = []
@@ -128,6 +138,8 @@ class Solver:
             if not finished:
                 handle.cancel()
             result = handle.get()
+        if better_than:
+            self.control.configuration.solve.opt_mode = "opt"
         seconds = time.perf_counter() - t0
         if finished and result.unsatisfiable:
             status = "unsat"

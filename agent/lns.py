@@ -1,0 +1,134 @@
+"""Large-neighbourhood search over the mission-planning program: keep the plan of most UAVs,
+re-solve the others' with clingo, keep what is better, repeat.
+
+Each iteration grounds the strategy's encodings at the current mission length with choices
+only for the freed UAVs (only they get reach/3 facts), the others flying on (keep/2,
+asp/lns.lp), and the freed UAVs' current moves as hints (asp/hint.lp): the first model is
+the current plan, and branch-and-bound improves on it within a conflict limit. A result
+counts only once agent.validate has replayed it. Neighbourhoods are sets of UAVs, those
+whose pictures arrive last first; after a round without improvement they grow, up to the
+whole team, where a search that finishes proves the plan optimal.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+from agent import facts
+from agent.budget import Effort
+from agent.solver import Solver
+from agent.validate import Replay, Replayer
+from testbed.model.topology import Pos, Topology
+
+logger = logging.getLogger(__name__)
+
+ITERATION_SHARE = 0.06  # of the whole budget, per iteration ...
+ITERATION_SECONDS = (0.2, 3.0)  # ... within these bounds (budget seconds)
+FIRST_SIZE = 2  # UAVs freed at first
+
+
+@dataclass
+class Result:
+    paths: dict[str, list[Pos]]
+    replay: Replay
+    proven: bool = False  # a search over the whole team at this length finished
+    iterations: int = 0
+    improvements: int = 0
+    trace: list[tuple[float, list[int]]] = field(default_factory=list)  # (budget seconds, cost)
+
+
+class Search:
+    """The LNS of one planning call: its program parts and its current plan."""
+
+    def __init__(
+        self, topo: Topology, encodings: Sequence[str], network: str, replayer: Replayer, effort: Effort,
+        deterministic: bool,
+    ) -> None:
+        self.topo, self.encodings, self.replayer, self.effort = topo, tuple(encodings), replayer, effort
+        self.deterministic = deterministic
+        self.static = [f for f in facts.static_facts(topo, network) if not f.startswith("contact_source(")]
+        self.initial = facts.initial_facts(topo)
+        self.uavs = sorted(topo.uav_names)
+
+    def improve(self, paths: Mapping[str, list[Pos]], replay: Replay, share: float = 1.0) -> Result:
+        """Improve ``paths`` (their ``replay``) until ``share`` of the budget is spent or the
+        search has nothing left to try."""
+        best = Result({u: list(p) for u, p in paths.items()}, replay)
+        best.trace.append((round(self.effort.spent(), 4), list(replay.cost() or ())))
+        size, tried = min(FIRST_SIZE, len(self.uavs)), 0
+        per_iteration = min(max(self.effort.seconds * ITERATION_SHARE, ITERATION_SECONDS[0]), ITERATION_SECONDS[1])
+        while not self.effort.exhausted(share):
+            order = self._neighbourhoods(best, size)
+            free = order[tried % len(order)]
+            whole = len(free) == len(self.uavs)
+            seconds = self.effort.left(share) if whole else min(per_iteration, self.effort.left(share))
+            found, finished = self._solve(best, free, seconds)
+            best.iterations += 1
+            if found is not None:
+                best.paths, best.replay = found
+                best.improvements += 1
+                best.trace.append((round(self.effort.spent(), 4), list(found[1].cost() or ())))
+                tried = 0
+                continue
+            if whole:
+                best.proven = finished
+                break
+            tried += 1
+            if tried >= len(order):
+                size, tried = size + 1, 0
+        return best
+
+    def _neighbourhoods(self, best: Result, size: int) -> list[tuple[str, ...]]:
+        """UAV sets of ``size``, those whose pictures arrive latest and stalest first."""
+        rp = best.replay
+        late = {u: (0, 0) for u in self.uavs}
+        for t, takers in rp.takers.items():
+            u = min(takers)
+            r, s = rp.received[t], rp.received[t] - rp.taken[t]
+            late[u] = (max(late[u][0], r), late[u][1] + s)
+        return sorted(itertools.combinations(self.uavs, size),
+                      key=lambda c: (tuple(sorted((-late[u][0], -late[u][1]) for u in c)), c))
+
+    def _solve(
+        self, best: Result, free: tuple[str, ...], seconds: float
+    ) -> tuple[tuple[dict[str, list[Pos]], Replay] | None, bool]:
+        """One iteration: (better paths and their replay, or None; whether the search finished)."""
+        length = best.replay.mission_length or 0
+        program = self.static + facts.step_facts(length) + self.initial
+        for u in free:
+            program += facts.reach_facts(self.topo, length, {u: self.topo.uav_starts[u]})
+        for u in self.uavs:
+            path = best.paths[u]
+            for s in range(length):
+                if path[s + 1] != path[s]:
+                    move = f"{facts.term(u)},{facts.loc(path[s + 1])}"
+                    program.append(f"hint({move},{s})" if u in free else f"keep(move({move}),{s})")
+        solver = Solver((*self.encodings, "lns.lp", "hint.lp"), sorted(program), deterministic=self.deterministic,
+                        args=["--heuristic=Domain"])
+        solver.ground()
+        atoms = solver.size()
+        out = solver.solve(budget=self.effort.solve_budget(seconds, atoms))
+        self.effort.charge_ground(int(out.stats.get("rules", 0)))
+        self.effort.charge_solve(int(out.stats.get("conflicts", 0)), atoms)
+        finished = out.status in ("optimal", "unsat")
+        if not out.has_model:
+            return None, finished
+        paths = _paths(out.symbols, self.uavs, length)
+        replay = self.replayer.replay(paths)
+        cost, now = replay.cost(), best.replay.cost()
+        logger.debug("lns %s: %s -> %s (%s, %d conflicts)", free, now, cost, out.status, out.stats.get("conflicts", 0))
+        if cost is None or now is None or cost >= now:
+            return None, finished
+        return ({u: p[: cost[0] + 1] for u, p in paths.items()}, replay), finished
+
+
+def _paths(symbols, uavs: Sequence[str], length: int) -> dict[str, list[Pos]]:
+    at: dict[str, dict[int, Pos]] = {u: {} for u in uavs}
+    for sym in symbols:
+        if sym.name == "h" and sym.arguments[0].name == "at":
+            u, p = sym.arguments[0].arguments
+            at[facts.name_of(u)][sym.arguments[1].number] = facts.pos_of(p)
+    return {u: [at[u][s] for s in range(length + 1)] for u in uavs}
