@@ -18,6 +18,7 @@ from agent.bound import LowerBound, gap_pct
 from agent.plan import MissionPlan, TargetPrediction
 from agent.solver import Outcome, Solver
 from agent.validate import Replay
+from testbed.model import world
 from testbed.model.topology import Pos, Topology
 
 logger = logging.getLogger(__name__)
@@ -169,7 +170,14 @@ def _assemble(
         bound = LowerBound(length, staleness)
     bound = bound.for_plan(length)
     optimal = bound.meets(length, staleness)  # a bound the plan meets proves it optimal
-    stats = {**stats, "moves": sum(a != b for p in paths.values() for a, b in zip(p, p[1:]))}
+    # The ASP model, the fast replay and the world model (testbed/model/world.py) must agree
+    # on what the plan achieves; a disagreement is a bug in one of them, said loudly.
+    check = world.replay(topo, paths, world.STRATEGY_SHARING.get(strategy, "network"), events=False)
+    if (check.mission_length, check.total_staleness) != (length, staleness):
+        logger.error("%s: the plan claims %d/%d but the world model replays it as %s/%s", topo.name, length,
+                     staleness, check.mission_length, check.total_staleness)
+    stats = {**stats, "moves": sum(a != b for p in paths.values() for a, b in zip(p, p[1:])),
+             "world_replay": [check.mission_length, check.total_staleness]}
     return MissionPlan(
         scenario=topo.name, strategy=strategy, optimal=optimal, mission_length=length, total_staleness=staleness,
         targets=targets, paths=paths, ground_seconds=ground_s, solve_seconds=solve_s, lower_bound=bound,
