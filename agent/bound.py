@@ -49,12 +49,18 @@ class LowerBound:
         return cls(int(data["mission_length"]), None if s is None else int(s))
 
 
-def gap_pct(length: int, staleness: int, bound: LowerBound) -> float:
-    """How far a plan may be from the optimum, in % of the plan's value (as MIP solvers
-    report it): on mission length if the plan is longer than the bound, else on staleness.
-    0.0 exactly when the bound proves the plan optimal."""
+def gap_pct(length: int, bound: LowerBound) -> float:
+    """How far the plan's mission length (the first objective) may be from the optimum's, in %
+    of the plan's (as MIP solvers report a gap). 0.0: the length is proven minimal; the plan
+    is proven optimal only if its staleness meets the bound too (see :func:`staleness_gap_pct`)."""
+    return 0.0 if length <= bound.mission_length else _pct(length - bound.mission_length, length)
+
+
+def staleness_gap_pct(length: int, staleness: int, bound: LowerBound) -> float | None:
+    """The same for total staleness, once the length is proven minimal (None before: the
+    staleness of an optimum of another length says nothing about this plan's)."""
     if length > bound.mission_length:
-        return _pct(length - bound.mission_length, length)
+        return None
     floor = bound.total_staleness or 0
     return 0.0 if staleness <= floor else _pct(staleness - floor, staleness)
 

@@ -43,15 +43,27 @@ class Budget:
 
 # --- work seconds: a budget spent over many groundings and solves (agent.planner) ------------
 # CONFLICTS_PER_SECOND holds on programs of the paper's size (exp2-exp4: 5.4k-6.7k symbolic
-# atoms); a conflict costs more on a larger program (2.2k conflicts/s of CPU at 21k atoms,
-# measured on the 4 UAV x 10 target benchmark instance), so the rate falls with the size.
+# atoms). A conflict costs more on a larger program, and so does a ground rule; both rates
+# below fall with the size as measured side by side in one run on this machine (conflicts:
+# 0.38 ms each at 5.4k atoms, 2.6 ms at 13k, 22 ms at 64k; rules: 115k/s at 17k rules, 39k/s
+# at 880k), scaled to the reference rates. Approximate by nature: the wall clock stays the
+# safety net (WALL_SAFETY), and a solve it cuts short says so.
 REFERENCE_ATOMS = 6_000
-GROUND_RULES_PER_SECOND = 400_000  # 17k rules in 0.035 s (exp2), 133k in 0.43 s (CPU)
+CONFLICT_SIZE_EXPONENT = 1.7
+GROUND_RULES_PER_SECOND = 400_000  # 17k rules in 0.035 s (exp2, unloaded)
+REFERENCE_RULES = 17_000
+GROUND_SIZE_EXPONENT = 0.3
 
 
 def conflict_rate(atoms: int) -> float:
     """Conflicts per second of budget on a program of ``atoms`` symbolic atoms."""
-    return CONFLICTS_PER_SECOND * min(1.0, REFERENCE_ATOMS / max(1, atoms))
+    return CONFLICTS_PER_SECOND * min(1.0, REFERENCE_ATOMS / max(1, atoms)) ** CONFLICT_SIZE_EXPONENT
+
+
+def ground_seconds(rules: int) -> float:
+    """Budget seconds to ground a program of ``rules`` ground rules."""
+    rate = GROUND_RULES_PER_SECOND * min(1.0, REFERENCE_RULES / max(1, rules)) ** GROUND_SIZE_EXPONENT
+    return rules / rate
 
 
 class Effort:
@@ -103,7 +115,7 @@ class Effort:
         self.work += conflicts / conflict_rate(atoms)
 
     def charge_ground(self, rules: int) -> None:
-        self.work += rules / GROUND_RULES_PER_SECOND
+        self.work += ground_seconds(rules)
 
     def charge(self, seconds: float) -> None:
         """Work the caller measured in its own deterministic units (Python search)."""

@@ -18,7 +18,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 from agent import facts
-from agent.budget import Effort
+from agent.budget import Effort, ground_seconds
+from agent.program import predicted_rules
 from agent.solver import Solver
 from agent.validate import Replay, Replayer
 from testbed.model.topology import Pos, Topology
@@ -37,7 +38,7 @@ class Result:
     proven: bool = False  # a search over the whole team at this length finished
     iterations: int = 0
     improvements: int = 0
-    trace: list[tuple[float, list[int]]] = field(default_factory=list)  # (budget seconds, cost)
+    trace: list[tuple[float, list[int]]] = field(default_factory=list)  # (wall seconds from the call, cost)
 
 
 class Search:
@@ -52,33 +53,45 @@ class Search:
         self.static = [f for f in facts.static_facts(topo, network) if not f.startswith("contact_source(")]
         self.initial = facts.initial_facts(topo)
         self.uavs = sorted(topo.uav_names)
+        self.ground_seconds = self.solve_seconds = 0.0  # wall clock, over every iteration
 
     def improve(self, paths: Mapping[str, list[Pos]], replay: Replay, share: float = 1.0) -> Result:
         """Improve ``paths`` (their ``replay``) until ``share`` of the budget is spent or the
-        search has nothing left to try."""
+        search has nothing left to try. A neighbourhood whose grounding alone would not fit
+        in its iteration is passed over; when none of a size fits, the search ends."""
         best = Result({u: list(p) for u, p in paths.items()}, replay)
-        best.trace.append((round(self.effort.spent(), 4), list(replay.cost() or ())))
-        size, tried = min(FIRST_SIZE, len(self.uavs)), 0
+        best.trace.append((round(self.effort.wall(), 4), list(replay.cost() or ())))
+        size, tried, skipped = min(FIRST_SIZE, len(self.uavs)), 0, 0
         per_iteration = min(max(self.effort.seconds * ITERATION_SHARE, ITERATION_SECONDS[0]), ITERATION_SECONDS[1])
         while not self.effort.exhausted(share):
             order = self._neighbourhoods(best, size)
             free = order[tried % len(order)]
             whole = len(free) == len(self.uavs)
             seconds = self.effort.left(share) if whole else min(per_iteration, self.effort.left(share))
+            length = best.replay.mission_length or 0
+            if ground_seconds(predicted_rules(self.topo, length, free)) > seconds:
+                tried, skipped = tried + 1, skipped + 1
+                if tried >= len(order):
+                    if skipped >= len(order) and size > 1:
+                        break  # not one neighbourhood of this size fits: larger ones do not either
+                    size, tried, skipped = size + 1, 0, 0
+                if size > len(self.uavs):
+                    break
+                continue
             found, finished = self._solve(best, free, seconds)
             best.iterations += 1
             if found is not None:
                 best.paths, best.replay = found
                 best.improvements += 1
-                best.trace.append((round(self.effort.spent(), 4), list(found[1].cost() or ())))
-                tried = 0
+                best.trace.append((round(self.effort.wall(), 4), list(found[1].cost() or ())))
+                tried = skipped = 0
                 continue
             if whole:
                 best.proven = finished
                 break
             tried += 1
             if tried >= len(order):
-                size, tried = size + 1, 0
+                size, tried, skipped = size + 1, 0, 0
         return best
 
     def _neighbourhoods(self, best: Result, size: int) -> list[tuple[str, ...]]:
@@ -113,7 +126,13 @@ class Search:
         out = solver.solve(budget=self.effort.solve_budget(seconds, atoms))
         self.effort.charge_ground(int(out.stats.get("rules", 0)))
         self.effort.charge_solve(int(out.stats.get("conflicts", 0)), atoms)
-        finished = out.status in ("optimal", "unsat")
+        self.ground_seconds += solver.ground_seconds
+        self.solve_seconds += out.solve_seconds
+        # Only an optimum proves anything: the current plan is a model of this program, so an
+        # "unsat" would be a disagreement between the encodings and agent.validate.
+        finished = out.status == "optimal"
+        if out.status == "unsat":
+            logger.error("lns %s: the current plan's program is unsatisfiable", free)
         if not out.has_model:
             return None, finished
         paths = _paths(out.symbols, self.uavs, length)

@@ -12,7 +12,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from agent.bound import LowerBound
+from agent.bound import LowerBound, staleness_gap_pct
 from testbed.model.topology import Pos
 
 
@@ -35,13 +35,20 @@ class MissionPlan:
     ground_seconds: float
     solve_seconds: float
     lower_bound: LowerBound | None = None  # None: a plan not made by the planner (scripted)
-    gap_pct: float | None = None
+    gap_pct: float | None = None  # on mission length (agent.bound.gap_pct)
     stats: Mapping[str, Any] = field(default_factory=dict, compare=False)
 
     def moves(self, uav: str) -> list[Pos | None]:
         """The move of ``uav`` during each step 0..mission_length-1 (None: stays)."""
         path = self.paths[uav]
         return [b if b != a else None for a, b in zip(path, path[1:])]
+
+    @property
+    def staleness_gap_pct(self) -> float | None:
+        """The gap on total staleness, once the length is proven minimal (agent.bound)."""
+        if self.lower_bound is None:
+            return None
+        return staleness_gap_pct(self.mission_length, self.total_staleness, self.lower_bound)
 
     def to_json(self) -> dict[str, Any]:
         """The plan itself: what travels to the UAVs (no wall-clock figures; see :meth:`timings`)."""
@@ -53,6 +60,7 @@ class MissionPlan:
             "total_staleness": self.total_staleness,
             "lower_bound": None if self.lower_bound is None else self.lower_bound.to_json(),
             "gap_pct": self.gap_pct,
+            "staleness_gap_pct": self.staleness_gap_pct,
             "targets": {
                 t: {"taken_step": p.taken_step, "received_step": p.received_step, "taken_by": p.taken_by}
                 for t, p in self.targets.items()

@@ -33,7 +33,7 @@ from typing import Any
 
 from agent import facts, relaxation
 from agent.bound import LowerBound
-from agent.budget import Budget, Effort
+from agent.budget import Budget, Effort, ground_seconds
 from agent.errors import NoPlanError
 from agent.lns import Search
 from agent.plan import MissionPlan, TargetPrediction
@@ -43,6 +43,7 @@ from agent.program import (
     plan_from_model,
     plan_from_replay,
     plan_metrics,
+    predicted_rules,
     respect_twins,
     solver_for,
     symmetry_facts,
@@ -106,7 +107,7 @@ class _Best:
 
 def _plan_auto(topo: Topology, strategy: str, limit: float, deterministic: bool) -> MissionPlan:
     effort = Effort(limit, deterministic)
-    t0 = time.perf_counter()
+    t0 = effort.t0  # the trace's origin, also in agent.lns
     lower, _ = bounds(topo, strategy)
     horizon = topo.horizon
     relaxed = relaxation.lower_bound(topo, strategy)
@@ -127,40 +128,31 @@ def _plan_auto(topo: Topology, strategy: str, limit: float, deterministic: bool)
         stats["first_plan"] = list(best.replay.cost() or ())
     ground_s = solve_s = 0.0
 
-    if best is not None and bound.for_plan(best.length).meets(*best.replay.cost()):  # type: ignore[misc]
-        stats.update(trace=trace, search_seconds=round(time.perf_counter() - t0, 4), **_effort_stats(effort))
-        return plan_from_replay(topo, strategy, best.paths, best.replay, 0.0, 0.0, optimal=True, bound=bound,
-                                stats=stats)
-
-    # The horizon search, from the bound up to the first plan's length, where it looks only
-    # for a better plan (clasp's initial bound), so that unsat proves the first plan optimal.
+    # The reference search (as method "exact"), from the bound up to the first plan's length,
+    # within a share of the budget and only where the grounding fits in it: on the paper's
+    # sizes it proves the optimum and gives the very plan "exact" gives.
     k = bound.mission_length
     top = horizon if best is None else min(horizon, best.length)
-    while k <= top:
-        if effort.exhausted(EXACT_SHARE):
+    while k <= top and not effort.exhausted(EXACT_SHARE):
+        if ground_seconds(predicted_rules(topo, k)) > effort.left(EXACT_SHARE):
+            stats["exact_skipped_at"] = k  # its grounding alone would spend the share
             break
-        at_best = best is not None and k == best.length
         solver = solver_for(topo, strategy, k, deterministic)
         ground_s += solver.ground()
         atoms = solver.size()
         started = time.perf_counter() - t0
-        out = solver.solve(budget=effort.solve_budget(effort.left(EXACT_SHARE), atoms),
-                           better_than=best.replay.cost() if at_best else None)  # type: ignore[union-attr]
+        out = solver.solve(budget=effort.solve_budget(effort.left(EXACT_SHARE), atoms))
         _charge(effort, out, atoms)
         solve_s += out.solve_seconds
-        if out.status == "unsat" and at_best:
-            stats.update(trace=trace, search_seconds=round(time.perf_counter() - t0, 4), **_effort_stats(effort))
-            return plan_from_replay(topo, strategy, best.paths, best.replay, ground_s, solve_s,  # type: ignore[union-attr]
-                                    optimal=True, bound=bound, stats=stats)
         if out.status == "unsat":
             stats["lengths_refuted"].append(k)
             k += 1
             bound = LowerBound(k, floor)
             continue
         if not out.has_model:
-            break  # the share for the exact search is spent
+            break  # the share for the reference search is spent
         trace += [(round(started + t, 4), list(c)) for t, c in out.trace]
-        if out.status == "optimal":  # the length is k (k - 1 refuted, or k the bound); staleness proven
+        if out.status == "optimal":  # length k (k - 1 refuted, or k the bound), staleness proven
             stats["search_seconds"] = round(time.perf_counter() - t0, 4)
             done = tidy(solver, out, effort.solve_budget(effort.left(), atoms).seconds or 0.0)
             if done is not None:
@@ -179,13 +171,18 @@ def _plan_auto(topo: Topology, strategy: str, limit: float, deterministic: bool)
         best = _anytime(topo, strategy, replayer, effort, horizon, stats)
         if best is None:
             raise NoPlanError(f"{topo.name}: no plan found within the time limit of {limit:g} s")
+    if bound.for_plan(best.length).meets(*best.replay.cost()):  # type: ignore[misc]
+        stats.update(trace=trace, search_seconds=round(time.perf_counter() - t0, 4), **_effort_stats(effort))
+        return plan_from_replay(topo, strategy, best.paths, best.replay, ground_s, solve_s, optimal=True,
+                                bound=bound, stats=stats)
 
     # Large-neighbourhood search with the rest of the budget.
     encodings, network = _ENCODINGS[strategy]
     search = Search(topo, encodings, network, replayer, effort, deterministic)
-    lns_t0 = time.perf_counter() - t0
     result = search.improve(best.paths, best.replay)
-    trace += [(round(lns_t0 + t, 4), c) for t, c in result.trace[1:]]
+    trace += result.trace[1:]
+    ground_s += search.ground_seconds
+    solve_s += search.solve_seconds
     stats.update(lns_iterations=result.iterations, lns_improvements=result.improvements,
                  search_seconds=round(time.perf_counter() - t0, 4), trace=trace, **_effort_stats(effort))
     return plan_from_replay(topo, strategy, result.paths, result.replay, ground_s, solve_s, optimal=result.proven,

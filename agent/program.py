@@ -54,6 +54,19 @@ def solver_for(
     return Solver((*encodings, "hint.lp"), sorted(program), deterministic=deterministic, args=["--heuristic=Domain"])
 
 
+def predicted_rules(topo: Topology, horizon: int, uavs: Iterable[str] | None = None) -> int:
+    """About how many ground rules the planning program at ``horizon`` has, choices given
+    only to ``uavs`` (default all), before grounding it: so that a search skips a grounding
+    its budget cannot pay for. Fitted on exp2, exp3 and generated 4 and 8 UAV programs
+    (rules per candidate position grow with the team: links between UAVs)."""
+    chosen = set(topo.uav_names if uavs is None else uavs)
+    cand = 0
+    for u in sorted(chosen):
+        d = facts.lattice_distances(topo, topo.uav_starts[u])
+        cand += sum(horizon - v + 1 for v in d.values() if v <= horizon)
+    return int(cand * (2 + 9 * len(topo.uav_names)))
+
+
 def twin_groups(topo: Topology) -> list[list[str]]:
     """UAVs with the same start, sorted by name: interchangeable in a mission plan."""
     by_start: dict[Pos, list[str]] = {}
@@ -181,5 +194,5 @@ def _assemble(
     return MissionPlan(
         scenario=topo.name, strategy=strategy, optimal=optimal, mission_length=length, total_staleness=staleness,
         targets=targets, paths=paths, ground_seconds=ground_s, solve_seconds=solve_s, lower_bound=bound,
-        gap_pct=gap_pct(length, staleness, bound), stats=stats,
+        gap_pct=gap_pct(length, bound), stats=stats,
     )

@@ -17,6 +17,7 @@ there, so its staleness is at least its target's lattice distance to home, at an
 from __future__ import annotations
 
 import math
+
 import numpy as np
 
 from agent import facts

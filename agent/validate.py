@@ -221,7 +221,10 @@ def problems(topo: Topology, plan: MissionPlan) -> list[str]:
 
 
 def bound_problems(plan: MissionPlan) -> list[str]:
-    """A lower bound above the plan, or one below a plan claimed optimal, or a wrong gap."""
+    """A lower bound above the plan, one below a plan claimed optimal, or a gap that does
+    not follow from the bound (agent.bound)."""
+    from agent.bound import gap_pct
+
     lb = plan.lower_bound
     if lb is None:
         return ["no lower bound"]
@@ -233,7 +236,9 @@ def bound_problems(plan: MissionPlan) -> list[str]:
         out.append(f"staleness bound {lb.total_staleness} above the plan's {plan.total_staleness}")
     if plan.optimal and (lb.mission_length, lb.total_staleness) != (plan.mission_length, plan.total_staleness):
         out.append(f"claims optimal, but its bound {lb.mission_length}/{lb.total_staleness} is below it")
-    if plan.optimal != (plan.gap_pct == 0.0) and not (plan.gap_pct == 0.0 and not plan.optimal and
-                                                      lb.total_staleness == plan.total_staleness):
-        out.append(f"gap {plan.gap_pct} % does not match optimal={plan.optimal}")
+    if plan.gap_pct != gap_pct(plan.mission_length, lb):
+        out.append(f"gap {plan.gap_pct} % does not follow from length {plan.mission_length} and bound "
+                   f"{lb.mission_length}")
+    if plan.optimal and (plan.gap_pct, plan.staleness_gap_pct) != (0.0, 0.0):
+        out.append(f"claims optimal with gaps {plan.gap_pct} % / {plan.staleness_gap_pct} %")
     return out
