@@ -45,11 +45,12 @@ class Budget:
 # CONFLICTS_PER_SECOND holds on programs of the paper's size (exp2-exp4: 5.4k-6.7k symbolic
 # atoms). A conflict costs more on a larger program, and so does a ground rule; both rates
 # below fall with the size as measured side by side in one run on this machine (conflicts:
-# 0.38 ms each at 5.4k atoms, 2.6 ms at 13k, 22 ms at 64k; rules: 115k/s at 17k rules, 39k/s
+# 0.38 ms each at 5.4k atoms, 2.6 ms at 13k, 22 ms at 64k, under a load 3.5x that of the
+# reference rates; rules: 115k/s at 17k rules, 39k/s
 # at 880k), scaled to the reference rates. Approximate by nature: the wall clock stays the
 # safety net (WALL_SAFETY), and a solve it cuts short says so.
 REFERENCE_ATOMS = 6_000
-CONFLICT_SIZE_EXPONENT = 1.7
+CONFLICT_SIZE_EXPONENT = 2.0
 GROUND_RULES_PER_SECOND = 400_000  # 17k rules in 0.035 s (exp2, unloaded)
 REFERENCE_RULES = 17_000
 GROUND_SIZE_EXPONENT = 0.3

@@ -57,26 +57,31 @@ class Search:
 
     def improve(self, paths: Mapping[str, list[Pos]], replay: Replay, share: float = 1.0) -> Result:
         """Improve ``paths`` (their ``replay``) until ``share`` of the budget is spent or the
-        search has nothing left to try. A neighbourhood whose grounding alone would not fit
-        in its iteration is passed over; when none of a size fits, the search ends."""
+        search has nothing left to try.
+
+        An iteration gets ITERATION_SHARE of the budget, or twice what its grounding is
+        predicted to cost if that is more, up to ITERATION_SECONDS[1]; a neighbourhood whose
+        grounding does not fit in that is passed over. The first size is the largest up to
+        FIRST_SIZE that fits; when none of a size fits, the search ends."""
         best = Result({u: list(p) for u, p in paths.items()}, replay)
         best.trace.append((round(self.effort.wall(), 4), list(replay.cost() or ())))
-        size, tried, skipped = min(FIRST_SIZE, len(self.uavs)), 0, 0
         per_iteration = min(max(self.effort.seconds * ITERATION_SHARE, ITERATION_SECONDS[0]), ITERATION_SECONDS[1])
-        while not self.effort.exhausted(share):
+        size = min(FIRST_SIZE, len(self.uavs))
+        while size > 1 and self._iteration_seconds(best, self._neighbourhoods(best, size)[0], per_iteration,
+                                                   share) is None:
+            size -= 1
+        tried = skipped = 0
+        while not self.effort.exhausted(share) and size <= len(self.uavs):
             order = self._neighbourhoods(best, size)
             free = order[tried % len(order)]
             whole = len(free) == len(self.uavs)
-            seconds = self.effort.left(share) if whole else min(per_iteration, self.effort.left(share))
-            length = best.replay.mission_length or 0
-            if ground_seconds(predicted_rules(self.topo, length, free)) > seconds:
+            seconds = self._iteration_seconds(best, free, per_iteration, share, whole)
+            if seconds is None:
                 tried, skipped = tried + 1, skipped + 1
                 if tried >= len(order):
-                    if skipped >= len(order) and size > 1:
+                    if skipped >= len(order):
                         break  # not one neighbourhood of this size fits: larger ones do not either
                     size, tried, skipped = size + 1, 0, 0
-                if size > len(self.uavs):
-                    break
                 continue
             found, finished = self._solve(best, free, seconds)
             best.iterations += 1
@@ -93,6 +98,17 @@ class Search:
             if tried >= len(order):
                 size, tried, skipped = size + 1, 0, 0
         return best
+
+    def _iteration_seconds(
+        self, best: Result, free: tuple[str, ...], per_iteration: float, share: float, whole: bool = False
+    ) -> float | None:
+        """Budget seconds for one iteration freeing ``free``; None if its grounding does not fit."""
+        left = self.effort.left(share)
+        ground = ground_seconds(predicted_rules(self.topo, best.replay.mission_length or 0, free))
+        if whole:
+            return left if 2 * ground <= left else None
+        seconds = min(max(per_iteration, 2 * ground), ITERATION_SECONDS[1], left)
+        return seconds if 2 * ground <= seconds else None
 
     def _neighbourhoods(self, best: Result, size: int) -> list[tuple[str, ...]]:
         """UAV sets of ``size``, those whose pictures arrive latest and stalest first."""
@@ -123,7 +139,8 @@ class Search:
                         args=["--heuristic=Domain"])
         solver.ground()
         atoms = solver.size()
-        out = solver.solve(budget=self.effort.solve_budget(seconds, atoms))
+        ground = ground_seconds(predicted_rules(self.topo, length, free))
+        out = solver.solve(budget=self.effort.solve_budget(max(seconds - ground, 0.0), atoms))
         self.effort.charge_ground(int(out.stats.get("rules", 0)))
         self.effort.charge_solve(int(out.stats.get("conflicts", 0)), atoms)
         self.ground_seconds += solver.ground_seconds

@@ -1,6 +1,7 @@
 """Benchmark of the mission planner: every scenario in topologies/, then a scaling table.
 
     python scripts/bench_planner.py [--time-limit S] [--quick] [--json]
+    python scripts/bench_planner.py --scale [--time-limit S] [--seeds N] [--json]
 
 For each scenario: grounding time (all groundings of the call), time to the first plan
 and its cost, time to the proven optimum ("proof s", or the end of the budget when the
@@ -12,6 +13,15 @@ shot at the greedy plan's horizon, without the reachability bound or symmetry br
 The scaling tables use generated scenarios (2-4 UAVs x 3-8 targets, on exp2's map and on
 a larger one) and show the anytime behaviour where the proof is out of reach: first and
 best plan, and whether it is proven.
+
+``--scale`` runs only the planner-at-scale table: scenarios from testbed.model.generate
+(2-8 UAVs, 3-16 targets, 49-225 waypoints, a relay backbone, 5 % blocked cells), each
+planned with a wall-clock budget of ``--time-limit`` seconds (default 10) by the default
+planner (method ``auto``: reference search, routed first plan, LNS) and, side by side in
+the same run, by today's search (method ``exact``, the planner before this table). Per
+run: plan found, proven optimal, the proven lower bound and ``gap_pct``, mission length and
+staleness, seconds to the first plan, and whether the plan is valid (agent.validate and
+the world model's replay agree with what it claims).
 
 Other benchmarks (diagnosis, control-loop cycles) can add their sections with
 :func:`register_section`.
@@ -161,7 +171,7 @@ def _print_table(title: str, rows: list[Row]) -> None:
     Console(width=200).print(table)
 
 
-_HEADERS = {"mission_length": "length", "total_staleness": "staleness", "ground_s": "ground s",
+_HEADERS = {"mission_length": "length", "gap_pct": "gap %", "total_staleness": "staleness", "ground_s": "ground s",
             "first_s": "first plan s", "first_cost": "first plan", "proof_s": "proof s",
             "total_s": "total s"}
 
@@ -174,13 +184,76 @@ def _cell(value: object) -> str:
     return str(value)
 
 
+# --- at scale ------------------------------------------------------------------------
+# (uavs, targets, relays, map side): spacing 3, so 7x7 = 49 ... 15x15 = 225 waypoints
+SCALE_SIZES = [(2, 3, 2, 18), (3, 5, 3, 24), (4, 8, 5, 30), (4, 10, 6, 30), (6, 12, 7, 36), (8, 16, 8, 42)]
+SCALE_METHODS = ("auto", "exact")
+
+
+def scale_instance(uavs: int, targets: int, relays: int, side: int, seed: int) -> Topology:
+    from testbed.model import generate
+
+    p = generate.Params(uavs=uavs, targets=targets, relays=relays, width=side, height=side, spacing=3,
+                        blocked=0.05)
+    data, _ = generate.generate(p, 1, seed)
+    return parse(data[0])
+
+
+def scale_row(topo: Topology, method: str, limit: float) -> Row:
+    from agent import validate
+    from testbed.model import world
+
+    t0 = time.perf_counter()
+    try:
+        plan = plan_mission(topo, "aware", limit, deterministic=False, method=method)
+    except NoPlanError as err:
+        return {"method": method, "found": False, "error": str(err), "total_s": _r(time.perf_counter() - t0)}
+    total = time.perf_counter() - t0
+    replay = world.replay(topo, plan.paths, "network", events=False)
+    problems = validate.problems(topo, plan)
+    if (replay.mission_length, replay.total_staleness) != (plan.mission_length, plan.total_staleness):
+        problems.append("the world model disagrees")
+    trace = plan.stats.get("trace") or []
+    lb = plan.lower_bound
+    return {
+        "method": method,
+        "found": True,
+        "proven": plan.optimal,
+        "mission_length": plan.mission_length,
+        "total_staleness": plan.total_staleness,
+        "bound": [lb.mission_length, lb.total_staleness] if lb else None,
+        "gap_pct": plan.gap_pct,
+        "first_s": trace[0][0] if trace else None,
+        "total_s": _r(total),
+        "valid": not problems,
+        "problems": problems[:3],
+    }
+
+
+def scale_rows(limit: float, seeds: int, methods: tuple[str, ...] = SCALE_METHODS) -> list[Row]:
+    rows = []
+    for uavs, targets, relays, side in SCALE_SIZES:
+        for seed in range(1, seeds + 1):
+            topo = scale_instance(uavs, targets, relays, side, seed)
+            waypoints = (side // 3 + 1) ** 2
+            for method in methods:
+                rows.append({"uavs": uavs, "targets": targets, "waypoints": waypoints,
+                             "blocked": len(topo.map.blocked), "relays": relays, "seed": seed,
+                             **scale_row(topo, method, limit)})
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--time-limit", type=float, default=10.0, help="budget per planning call, seconds (default 10)")
     ap.add_argument("--quick", action="store_true", help="scaling table with 2 UAVs only")
     ap.add_argument("--no-naive", action="store_true", help="leave out the naive baselines")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--scale", action="store_true", help="only the planner-at-scale table (generated, 2-8 UAVs)")
+    ap.add_argument("--seeds", type=int, default=1, help="--scale: instances per size (default 1)")
     args = ap.parse_args(argv)
+    if args.scale:
+        return _scale_main(args)
     variants = ["efficient"] if args.no_naive else ["efficient", "naive-domain", "naive-all"]
     started = time.perf_counter()
     sections = [
@@ -202,6 +275,22 @@ def main(argv: list[str] | None = None) -> int:
         for title, rows in sections:
             _print_table(title, rows)
         print(f"total wall time {time.perf_counter() - started:.1f} s")
+    return 0
+
+
+def _scale_main(args: argparse.Namespace) -> int:
+    import os
+
+    started = time.perf_counter()
+    rows = scale_rows(args.time_limit, args.seeds)
+    title = (f"planner at scale: generated scenarios, wall-clock budget {args.time_limit:g} s each, auto beside "
+             f"exact (today's search)")
+    if args.json:
+        print(json.dumps({"time_limit_s": args.time_limit, "load_average": os.getloadavg(),
+                          "sections": [{"title": title, "rows": rows}], "wall_s": _r(time.perf_counter() - started)}))
+    else:
+        _print_table(title, [{k: v for k, v in r.items() if k != "problems"} for r in rows])
+        print(f"load average {os.getloadavg()[0]:.1f}; total wall time {time.perf_counter() - started:.1f} s")
     return 0
 
 

@@ -42,6 +42,19 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _bound_line(plan: MissionPlan) -> str:
+    """The proven lower bound and the gaps to it, in words."""
+    lb = plan.lower_bound
+    if lb is None:
+        return "lower bound: none (a plan not made by the planner)"
+    staleness = "unknown" if lb.total_staleness is None else str(lb.total_staleness)
+    line = (f"lower bound: mission length {lb.mission_length}, total staleness at that length {staleness}; "
+            f"gap {plan.gap_pct:g} % on mission length")
+    if plan.staleness_gap_pct is not None:
+        line += f", {plan.staleness_gap_pct:g} % on staleness"
+    return line
+
+
 def _print_tables(plan: MissionPlan) -> None:
     from rich.console import Console
     from rich.table import Table
@@ -54,6 +67,7 @@ def _print_tables(plan: MissionPlan) -> None:
         f"ground {plan.ground_seconds:.3f} s, solve {plan.solve_seconds:.3f} s"
     )
     console.print(summary, soft_wrap=True)
+    console.print(_bound_line(plan), soft_wrap=True)
     targets = Table(title="predicted pictures")
     for col in ("target", "taken by", "taken", "received", "staleness"):
         targets.add_column(col, justify="left" if col in ("target", "taken by") else "right")

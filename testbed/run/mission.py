@@ -146,6 +146,8 @@ def _results(
         "planned_mission_length": plan.get("mission_length") if plan else None,
         "planned_total_staleness": plan.get("total_staleness") if plan else None,
         "plan_optimal": plan.get("optimal") if plan else None,
+        "plan_lower_bound": plan.get("lower_bound") if plan else None,
+        "plan_gap_pct": plan.get("gap_pct") if plan else None,
         "targets": m.targets,
         "planned_targets": plan.get("targets") if plan else None,
         "steps_run": len(outcome.steps) if outcome else 0,
