@@ -21,9 +21,10 @@ from functools import lru_cache
 from typing import TYPE_CHECKING
 
 from agent import facts as F
-from agent.budget import Budget
+from agent.budget import CONFLICTS_PER_SECOND, Budget, conflict_rate
 from agent.diagnosis import Paths, State, Timing, plan_paths
 from agent.errors import NoPlanError
+from agent.program import predicted_rules
 from agent.solver import Outcome, Solver
 from agent.world import Pos
 from testbed.model.topology import Topology
@@ -38,6 +39,9 @@ ENCODINGS = ("domain.lp", "behaviour.lp", "replan.lp")
 # did (otherwise an "unaware" team would repair its plans with network-aware reasoning).
 _BASELINES = {"unaware": "unaware.lp", "optimistic": "optimistic.lp"}
 MODES = ("normal", "alone", "carry")
+# Above this many predicted ground rules (agent.program.predicted_rules) a replan is large:
+# 4x the largest of the paper's scenarios at their whole horizon (exp4: 61k).
+LARGE_RULES = 250_000
 
 
 def encodings(strategy: str) -> tuple[str, ...]:
@@ -145,8 +149,11 @@ def compute_plan(
     ground_s = solve_s = 0.0
     for k in sorted({min(remaining, 2 * left + 4), remaining}):
         facts = _facts(topo, me, paths, state, now, off_plan, k, resuming, strategy) + _previous(previous, now, k)
-        solver = Solver(encodings(strategy), facts, deterministic=deterministic)
-        out = solver.solve(budget=Budget.of(time_limit_s, deterministic))
+        large = predicted_rules(topo, k, [me]) > LARGE_RULES
+        extra = ("replan_hint.lp",) if large and previous is not None else ()
+        solver = Solver((*encodings(strategy), *extra), facts, deterministic=deterministic,
+                        args=["--heuristic=Domain"] if extra else ())
+        out = solver.solve(budget=_budget(solver, time_limit_s, deterministic, large))
         ground_s += solver.ground_seconds
         solve_s += out.solve_seconds
         if out.has_model:
@@ -156,6 +163,17 @@ def compute_plan(
             err.timed_out = True
             raise err
     raise NoPlanError(f"{me}: no plan delivers every picture by step {now + remaining}")
+
+
+def _budget(solver: Solver, time_limit_s: float | None, deterministic: bool, large: bool) -> Budget:
+    """The solve's limits. On a large program a conflict costs more (agent.budget), so the
+    conflict limit of a deterministic budget falls with the program's size there; below
+    LARGE_RULES the limits are those of the paper's budgets."""
+    budget = Budget.of(time_limit_s, deterministic)
+    if not large or budget.conflicts is None:
+        return budget
+    scale = conflict_rate(solver.size()) / CONFLICTS_PER_SECOND
+    return Budget(budget.seconds, max(1, int(budget.conflicts * scale)))
 
 
 def _alone(topo: Topology, me: str, state: State) -> State:

@@ -203,3 +203,37 @@ def test_unsolvable_within_the_horizon_is_an_error():
     topo = _topo("far", 6, 1, 1.0, [], [("u1", None)], [("t1", (6, 1))])
     with pytest.raises(NoPlanError):
         plan_mission(_with_horizon(topo, 3), "aware", deterministic=True)
+
+
+def test_replan_on_a_large_scenario_stays_within_its_budget(monkeypatch):
+    """A UAV's replan on 8 UAVs x 16 targets (225 waypoints), deterministic budget of the
+    agents: a plan within the conflicts its program's size allows, legal from where the UAV
+    is, and one with which, the others flying the mission plan, every picture gets home."""
+    from agent import replan
+    from agent.diagnosis import State, Timing
+    from agent.loop import REPLAN_LIMIT_S
+
+    topo = _large()
+    plan = plan_mission(topo, "aware", time_limit_s=1.0, deterministic=True)
+    now, me = 3, sorted(topo.uav_names)[1]
+    w = world.World(topo)
+    for s in range(1, now + 1):
+        w.place({u: plan.paths[u][min(s, len(plan.paths[u]) - 1)] for u in topo.uav_names})
+    state = State({u: w.pos[u] for u in topo.uav_names}, frozenset(), {n: frozenset(h) for n, h in w.has.items() if h})
+    seen: dict = {}
+    budget_of, own_plan = replan._budget, replan._own_plan
+    monkeypatch.setattr(replan, "_budget", lambda *a: seen.setdefault("budget", budget_of(*a)))
+    monkeypatch.setattr(replan, "_own_plan", lambda *a: seen.setdefault("out", a[3]) and own_plan(*a))
+    previous = replan.OwnPlan(me, 0, tuple(plan.paths[me]), {}, True, Timing(0.0, 0.0))
+    own = replan.compute_plan(topo, me, plan, state, now, deterministic=True, time_limit_s=REPLAN_LIMIT_S,
+                              previous=previous)
+    full = replan.Budget.of(REPLAN_LIMIT_S, True)
+    assert seen["budget"].conflicts < full.conflicts  # a large program: fewer conflicts per second
+    assert seen["out"].stats["conflicts"] <= seen["budget"].conflicts + 1
+    assert own.path[0] == state.positions[me]
+    tracks = {u: list(plan.paths[u][: now + 1]) for u in topo.uav_names}
+    for u in topo.uav_names:
+        tracks[u] += list(own.path[1:]) if u == me else list(plan.paths[u][now + 1:])
+    assert validate.illegal_moves(topo, tracks) == []
+    got = world.replay(topo, tracks, "network", events=False)
+    assert not got.failed
