@@ -19,7 +19,8 @@ from testbed.model.geometry import within_range
 from testbed.model.topology import parse
 
 TOPOLOGIES = Path(__file__).resolve().parent.parent / "topologies"
-KEYS = {"scenario", "strategy", "optimal", "mission_length", "total_staleness", "targets", "paths"}
+KEYS = {"scenario", "strategy", "optimal", "mission_length", "total_staleness", "lower_bound", "gap_pct",
+        "staleness_gap_pct", "targets", "paths"}
 TIMINGS = {"ground_seconds", "solve_seconds"}  # wall clock: beside the plan, never inside it
 
 
@@ -99,6 +100,7 @@ def test_json_round_trip(exp2):
     back = MissionPlan.from_json(json.loads(json.dumps(data)))
     assert back.paths == plans["aware"].paths and back.targets == plans["aware"].targets
     assert back.mission_length == plans["aware"].mission_length
+    assert back.lower_bound == plans["aware"].lower_bound and back.gap_pct == plans["aware"].gap_pct
 
 
 def test_cli_json_prints_one_object(capsys):
@@ -108,6 +110,8 @@ def test_cli_json_prints_one_object(capsys):
     data = json.loads(out)
     assert set(data) == KEYS | TIMINGS
     assert data["total_staleness"] == 0 and data["optimal"] is True
+    assert data["lower_bound"] == {"mission_length": data["mission_length"], "total_staleness": 0}
+    assert data["gap_pct"] == 0.0 and data["staleness_gap_pct"] == 0.0
     assert all(set(t) == {"taken_step", "received_step", "taken_by"} for t in data["targets"].values())
     assert all(len(p) == data["mission_length"] + 1 for p in data["paths"].values())
 
@@ -117,6 +121,22 @@ def test_cli_table_names_the_metrics(capsys):
     out = capsys.readouterr().out
     expected = plan_mission(topology.load(TOPOLOGIES / "exp1-static-mule.yaml"), "optimistic")
     assert f"mission length {expected.mission_length}," in out and "proven optimal" in out and "t2" in out
+    assert f"lower bound: mission length {expected.mission_length}, total staleness at that length 0; gap 0 %" in out
+
+
+def test_cli_shows_an_unproven_bound_and_its_gap(capsys):
+    """A budget too small for a proof: the bound below the plan and the gap to it, in both forms."""
+    path = str(TOPOLOGIES / "exp3-five-targets.yaml")
+    assert main(["plan", path, "--json", "--deterministic", "--time-limit", "0.001"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["optimal"] is False
+    lb = data["lower_bound"]
+    assert lb["mission_length"] <= data["mission_length"]
+    assert data["gap_pct"] == round(100 * (data["mission_length"] - lb["mission_length"]) / data["mission_length"], 2) \
+        or data["gap_pct"] == 0.0
+    assert main(["plan", path, "--deterministic", "--time-limit", "0.001"]) == 0
+    out = capsys.readouterr().out
+    assert f"lower bound: mission length {lb['mission_length']}" in out and "NOT proven optimal" in out
 
 
 def _too_short(tmp_path: Path) -> Path:
