@@ -38,6 +38,7 @@ class Result:
     proven: bool = False  # a search over the whole team at this length finished
     iterations: int = 0
     improvements: int = 0
+    shorten_tries: int = 0  # iterations that first looked for a plan one step shorter
     trace: list[tuple[float, list[int]]] = field(default_factory=list)  # (wall seconds from the call, cost)
 
 
@@ -54,6 +55,7 @@ class Search:
         self.initial = facts.initial_facts(topo)
         self.uavs = sorted(topo.uav_names)
         self.ground_seconds = self.solve_seconds = 0.0  # wall clock, over every iteration
+        self.min_length = 0  # a proven lower bound on the mission length (the caller's)
 
     def improve(self, paths: Mapping[str, list[Pos]], replay: Replay, share: float = 1.0) -> Result:
         """Improve ``paths`` (their ``replay``) until ``share`` of the budget is spent or the
@@ -83,7 +85,17 @@ class Search:
                         break  # not one neighbourhood of this size fits: larger ones do not either
                     size, tried, skipped = size + 1, 0, 0
                 continue
-            found, finished = self._solve(best, free, seconds)
+            found, finished = None, False
+            length = best.replay.mission_length or 0
+            if not whole and length - 1 >= self.min_length and self._late(best) <= set(free):
+                # Every UAV whose picture arrives last is free: first look for a shorter plan
+                # (a horizon one less, the kept UAVs cut to it), an easier question than
+                # improving on the current plan at its own length.
+                found, _ = self._solve(best, free, seconds / 2, horizon=length - 1)
+                best.shorten_tries += 1
+                seconds /= 2
+            if found is None:
+                found, finished = self._solve(best, free, seconds)
             best.iterations += 1
             if found is not None:
                 best.paths, best.replay = found
@@ -98,6 +110,12 @@ class Search:
             if tried >= len(order):
                 size, tried, skipped = size + 1, 0, 0
         return best
+
+    def _late(self, best: Result) -> set[str]:
+        """The UAVs that photographed the pictures arriving at the last step."""
+        rp = best.replay
+        last = rp.mission_length
+        return {min(rp.takers[t]) for t, r in rp.received.items() if r == last}
 
     def _iteration_seconds(
         self, best: Result, free: tuple[str, ...], per_iteration: float, share: float, whole: bool = False
@@ -122,10 +140,11 @@ class Search:
                       key=lambda c: (tuple(sorted((-late[u][0], -late[u][1]) for u in c)), c))
 
     def _solve(
-        self, best: Result, free: tuple[str, ...], seconds: float
+        self, best: Result, free: tuple[str, ...], seconds: float, horizon: int | None = None
     ) -> tuple[tuple[dict[str, list[Pos]], Replay] | None, bool]:
-        """One iteration: (better paths and their replay, or None; whether the search finished)."""
-        length = best.replay.mission_length or 0
+        """One iteration at ``horizon`` (default: the current length): (better paths and their
+        replay, or None; whether the search finished)."""
+        length = (best.replay.mission_length or 0) if horizon is None else horizon
         program = self.static + facts.step_facts(length) + self.initial
         for u in free:
             program += facts.reach_facts(self.topo, length, {u: self.topo.uav_starts[u]})

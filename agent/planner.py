@@ -179,11 +179,13 @@ def _plan_auto(topo: Topology, strategy: str, limit: float, deterministic: bool)
     # Large-neighbourhood search with the rest of the budget.
     encodings, network = _ENCODINGS[strategy]
     search = Search(topo, encodings, network, replayer, effort, deterministic)
+    search.min_length = bound.mission_length
     result = search.improve(best.paths, best.replay)
     trace += result.trace[1:]
     ground_s += search.ground_seconds
     solve_s += search.solve_seconds
     stats.update(lns_iterations=result.iterations, lns_improvements=result.improvements,
+                 lns_shorten_tries=result.shorten_tries,
                  search_seconds=round(time.perf_counter() - t0, 4), trace=trace, **_effort_stats(effort))
     return plan_from_replay(topo, strategy, result.paths, result.replay, ground_s, solve_s, optimal=result.proven,
                             bound=bound, stats=stats)

@@ -199,7 +199,7 @@ def _delivery_stops(router: Router, routes: Routes, u: str, budget: list[int]) -
     r = routes[u]
     done = False
     for i in range(1, len(r)):
-        if budget[0] <= 0:
+        if budget[0] <= 0 or i >= len(r):  # r shrinks when a stop is dropped
             break
         trial = r[:i] + r[i + 1:] if r[i] == DELIVER else r[:i] + [DELIVER] + r[i:]
         if r[i - 1] == DELIVER and r[i] != DELIVER:

@@ -3,7 +3,8 @@
     python scripts/bench_planner.py [--time-limit S] [--quick] [--json]
     python scripts/bench_planner.py --scale [--time-limit S] [--seeds N] [--json]
 
-For each scenario: grounding time (all groundings of the call), time to the first plan
+For each scenario (variant ``efficient``: the default planner, method ``auto``; ``exact``:
+the reference search alone, as the planner was before its scale methods): grounding time (all groundings of the call), time to the first plan
 and its cost, time to the proven optimum ("proof s", or the end of the budget when the
 status is "best so far") and the total including the move-tidying step; for the efficient
 encoding (asp/domain.lp) and, side by side in the same run, two baselines:
@@ -66,7 +67,9 @@ def measure(topo: Topology, variant: str, limit: float) -> Row:
     try:
         if variant == "naive-all":
             return _naive_all(topo, limit)
-        plan = plan_mission(topo, "naive" if variant == "naive-domain" else "aware", limit, deterministic=True)
+        method = "exact" if variant in ("exact", "naive-domain") else "auto"
+        plan = plan_mission(topo, "naive" if variant == "naive-domain" else "aware", limit, deterministic=True,
+                            method=method)
     except NoPlanError as err:
         return {"variant": variant, "status": "no plan", "error": str(err), "total_s": _r(time.perf_counter() - t0)}
     trace = plan.stats.get("trace") or []
@@ -254,7 +257,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.scale:
         return _scale_main(args)
-    variants = ["efficient"] if args.no_naive else ["efficient", "naive-domain", "naive-all"]
+    variants = ["efficient", "exact"] if args.no_naive else ["efficient", "exact", "naive-domain", "naive-all"]
     started = time.perf_counter()
     sections = [
         ("planner on topologies/ (deterministic, -t1)", scenario_rows(args.time_limit, variants)),

@@ -22,8 +22,8 @@ def bench():
 
 def test_every_variant_finds_the_same_optimum(bench):
     topo = topology.load(ROOT / "topologies" / "exp1-static-mule.yaml")
-    rows = [bench.measure(topo, v, 30.0) for v in ("efficient", "naive-domain", "naive-all")]
-    assert [r["status"] for r in rows] == ["optimal"] * 3
+    rows = [bench.measure(topo, v, 30.0) for v in ("efficient", "exact", "naive-domain", "naive-all")]
+    assert [r["status"] for r in rows] == ["optimal"] * 4
     assert len({(r["mission_length"], r["total_staleness"]) for r in rows}) == 1
     assert all(r["ground_s"] >= 0 and r["total_s"] >= r["ground_s"] for r in rows)
 
@@ -41,3 +41,20 @@ def test_sections_can_be_added(bench):
         assert title == "extra" and rows == [{"name": "x", "seconds": 1.5}]
     finally:
         bench._SECTIONS.pop()
+
+
+def test_scale_instances_and_rows(bench):
+    """The scaling table's instances are the sizes it says, and a row reports a checked plan."""
+    uavs, targets, relays, side = bench.SCALE_SIZES[0]
+    topo = bench.scale_instance(uavs, targets, relays, side, 1)
+    assert topo == bench.scale_instance(uavs, targets, relays, side, 1)
+    assert (len(topo.uav_names), len(topo.targets), len(topo.relays)) == (uavs, targets, relays)
+    assert (side // 3 + 1) ** 2 == 49
+    assert [s[:2] for s in (bench.SCALE_SIZES[0], bench.SCALE_SIZES[-1])] == [(2, 3), (8, 16)]
+    assert (bench.SCALE_SIZES[-1][3] // 3 + 1) ** 2 == 225
+    for method in bench.SCALE_METHODS:
+        row = bench.scale_row(topo, method, 2.0)
+        assert row["found"] and row["valid"], row
+        assert row["bound"][0] <= row["mission_length"]
+        assert row["proven"] == (row["gap_pct"] == 0.0 and row["bound"] == [row["mission_length"],
+                                                                           row["total_staleness"]])

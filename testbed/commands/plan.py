@@ -1,6 +1,7 @@
 """``testbed plan TOPOLOGY [--strategy S] [--json]``: run only the mission planner.
 
-Prints the plan, its predicted metrics, whether clingo proved it optimal, and the times.
+Prints the plan, its predicted metrics, whether it is proven optimal, the proven lower bound
+beside it and the gap to it (agent.bound), and the times.
 With ``--json`` exactly one JSON object (``MissionPlan.to_json()`` and its timings) goes to stdout. No plan
 within the horizon: one line on stderr and exit status 1.
 """
