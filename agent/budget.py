@@ -86,6 +86,18 @@ class Effort:
         self.deterministic = deterministic
         self.work = 0.0  # work seconds charged so far (deterministic mode)
         self.conflicts = 0
+        self.slowdown = 1.0  # wall seconds per budget second seen so far (wall-clock mode only)
+
+    def ground_cost(self, rules: int) -> float:
+        """Budget seconds a grounding of ``rules`` rules is expected to take: the reference
+        rate, and outside deterministic mode times the slowdown this call has seen (a loaded
+        machine grounds slower), so that a search does not start what it cannot finish."""
+        return ground_seconds(rules) * (1.0 if self.deterministic else self.slowdown)
+
+    def observe(self, wall_seconds: float, reference_seconds: float) -> None:
+        """Work of ``reference_seconds`` at the reference rates took ``wall_seconds`` here."""
+        if not self.deterministic and reference_seconds > 0.005:
+            self.slowdown = max(self.slowdown, min(wall_seconds / reference_seconds, 50.0))
 
     def wall(self) -> float:
         return self._now() - self.t0

@@ -122,7 +122,7 @@ class Search:
     ) -> float | None:
         """Budget seconds for one iteration freeing ``free``; None if its grounding does not fit."""
         left = self.effort.left(share)
-        ground = ground_seconds(predicted_rules(self.topo, best.replay.mission_length or 0, free))
+        ground = self.effort.ground_cost(predicted_rules(self.topo, best.replay.mission_length or 0, free))
         if whole:
             return left if 2 * ground <= left else None
         seconds = min(max(per_iteration, 2 * ground), ITERATION_SECONDS[1], left)
@@ -158,7 +158,9 @@ class Search:
                         args=["--heuristic=Domain"])
         solver.ground()
         atoms = solver.size()
-        ground = ground_seconds(predicted_rules(self.topo, length, free))
+        predicted = predicted_rules(self.topo, length, free)
+        self.effort.observe(solver.ground_seconds, ground_seconds(predicted))
+        ground = self.effort.ground_cost(predicted)
         out = solver.solve(budget=self.effort.solve_budget(max(seconds - ground, 0.0), atoms))
         self.effort.charge_ground(int(out.stats.get("rules", 0)))
         self.effort.charge_solve(int(out.stats.get("conflicts", 0)), atoms)

@@ -65,6 +65,7 @@ METHODS = ("auto", "exact")
 _ENCODINGS = ENCODINGS
 _SEARCH_SHARE = 0.5  # exact: of the budget spent looking for the minimal length before falling back
 EXACT_SHARE = 0.3  # auto: of the budget for the horizon search before the neighbourhood search
+GROUND_MARGIN = 3.0  # auto: a reference grounding must be predicted to take a third of its share at most
 ROUTE_EVALUATIONS = 20_000  # auto: local-search evaluations of the first plan
 # Work seconds charged for the Python parts in deterministic mode (measured on this machine).
 _ROUTE_SECONDS_PER_EVALUATION = 3e-5
@@ -134,11 +135,13 @@ def _plan_auto(topo: Topology, strategy: str, limit: float, deterministic: bool)
     k = bound.mission_length
     top = horizon if best is None else min(horizon, best.length)
     while k <= top and not effort.exhausted(EXACT_SHARE):
-        if ground_seconds(predicted_rules(topo, k)) > effort.left(EXACT_SHARE):
+        predicted = predicted_rules(topo, k)
+        if GROUND_MARGIN * effort.ground_cost(predicted) > effort.left(EXACT_SHARE):
             stats["exact_skipped_at"] = k  # its grounding alone would spend the share
             break
         solver = solver_for(topo, strategy, k, deterministic)
         ground_s += solver.ground()
+        effort.observe(solver.ground_seconds, ground_seconds(predicted))
         atoms = solver.size()
         started = time.perf_counter() - t0
         out = solver.solve(budget=effort.solve_budget(effort.left(EXACT_SHARE), atoms))
