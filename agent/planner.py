@@ -17,8 +17,9 @@ solves steered to a greedy plan (asp/hint.lp) follow. A proven plan is tidied (a
 Method ``auto``, the default, keeps that search for what it does well (proofs on the paper's
 sizes) and adds what scales: the visiting relaxation's bound (agent.relaxation), which lets
 the horizons start higher; a first plan in milliseconds from target assignment and routing
-in Python (agent.routes); the horizon search within a share of the budget, from the bound
-up to that plan's length, where it is steered by the plan; then large-neighbourhood search
+in Python (agent.routes); the horizon search exactly as ``exact`` runs it (so the paper's
+scenarios get exact's very plan), from the bound up to that plan's length, within a share of
+the budget and only where its grounding is predicted to fit; then large-neighbourhood search
 (agent.lns) for the rest of the budget. Deterministic mode counts work seconds
 (agent.budget.Effort), never the clock.
 """
