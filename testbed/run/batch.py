@@ -61,7 +61,6 @@ COLUMNS = (
     "error",
     "group",
     "isolation",
-    "plan_optimal",
 )
 
 TEARDOWN_GRACE_S = 4.0  # after SIGTERM, how long a worker may take to tear its run down
@@ -254,7 +253,6 @@ def make_row(spec: RunSpec, results: dict[str, Any], error: str | None, wall: fl
         "error": error or results.get("error"),
         "group": spec.group or spec.scenario,
         "isolation": results.get("isolation"),  # what the run used: netns, or process where netns was not allowed
-        "plan_optimal": results.get("plan_optimal"),
     }
 
 
