@@ -5,7 +5,8 @@ waypoint pairs are within range, the move graph -- is computed once, here, so th
 encoding ever compares distances per step (see asp/domain.lp for the predicates).
 
 Terms: a location is the tuple ``(X,Y)``; a name is an ASP constant, or a quoted string when
-it contains ``-`` (allowed in topology names, not in ASP constants). :func:`name_of` and
+it contains ``-`` (allowed in topology names, not in ASP constants) or is a clingo keyword
+(``not``). :func:`name_of` and
 :func:`pos_of` turn clingo symbols back into Python values.
 """
 
@@ -26,12 +27,14 @@ logger = logging.getLogger(__name__)
 
 NETWORKS = ("geometry", "none", "naive")
 _CONST = re.compile(r"^[a-z][a-z0-9_]*$")
+# Identifiers clingo's parser takes as keywords, not as constants: such a name is quoted.
+KEYWORDS = frozenset({"not"})
 
 
 # --- terms ---------------------------------------------------------------------------------
 def term(name: str) -> str:
-    """The ASP term for a node or target name."""
-    return name if _CONST.match(name) else '"' + name + '"'
+    """The ASP term for a node or target name (quoted when not a plain constant)."""
+    return name if _CONST.match(name) and name not in KEYWORDS else '"' + name + '"'
 
 
 def loc(p: Pos) -> str:

@@ -71,9 +71,9 @@ def test_run_network_creates_and_removes_namespaces_and_veths(run) -> None:
     run_id, registry = run
     before = set(kernel.list_namespaces())
     with kernel.RunNetwork(run_id, ["base", "r1", "u1"], registry) as net:
-        names = {f"tb-{run_id}-{n}" for n in ("air", "base", "r1", "u1")}
+        names = {f"tb-{run_id}-{n}" for n in ("@air", "base", "r1", "u1")}
         assert names <= set(kernel.list_namespaces())
-        assert net.namespaces[0] == net.air_namespace == f"tb-{run_id}-air"
+        assert net.namespaces[0] == net.air_namespace == f"tb-{run_id}-@air"
         assert _links(net.air_namespace) == {"lo", f"tb{run_id}a0", f"tb{run_id}a1", f"tb{run_id}a2"}
         assert _links(net.namespace("r1")) == {"lo", f"tb{run_id}n1"}
         assert _addrs(net.namespace("r1")) == {"127.0.0.1/8", "10.77.0.6/30"}
@@ -82,7 +82,9 @@ def test_run_network_creates_and_removes_namespaces_and_veths(run) -> None:
         recorded = json.loads(registry.path.read_text())
         assert {n["name"] for n in recorded["namespaces"]} == names
         assert {v["name"] for v in recorded["veths"]} == {f"tb{run_id}a{i}" for i in range(3)}
-    assert set(kernel.list_namespaces()) == before
+    # Only this run's: other runs on the machine come and go meanwhile.
+    assert {n for n in kernel.list_namespaces() if n.startswith(f"tb-{run_id}-")} == {
+        n for n in before if n.startswith(f"tb-{run_id}-")}
     recorded = json.loads(registry.path.read_text())
     assert all(e["removed"] for key in ("namespaces", "veths", "pids") for e in recorded[key])
 
@@ -194,8 +196,9 @@ def test_bad_run_ids_and_names_are_refused() -> None:
         kernel.RunNetwork("XYZ", ["a"], None)  # type: ignore[arg-type]
     with pytest.raises(KernelError):
         kernel.RunNetwork("abcdef", ["a", "a"], None)  # type: ignore[arg-type]
-    with pytest.raises(KernelError):
-        kernel.RunNetwork("abcdef", ["air"], None)  # type: ignore[arg-type]
+    # A radio may be called "air": the air's namespace is "@air", which no radio name can be.
+    net = kernel.RunNetwork("abcdef", ["air"], None)  # type: ignore[arg-type]
+    assert net.air_namespace == "tb-abcdef-@air" and net.namespace("air") == "tb-abcdef-air"
     with pytest.raises(KernelError):
         kernel.RunNetwork("abcdef", ["../etc"], None)  # type: ignore[arg-type]
 

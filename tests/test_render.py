@@ -50,7 +50,7 @@ def make_run(path: Path, track=TRACK, events=True) -> Path:
     }
     (path / "results.json").write_text(json.dumps(results))
     if events:
-        with EventLog(path / "nodes" / "clock.jsonl", "clock") as log:
+        with EventLog(path / "nodes" / "@clock.jsonl", "@clock") as log:
             log.emit("fault", t=10.0, step=2, kind="fail", node="r2")
         with EventLog(path / "nodes" / "u1.jsonl", "u1") as log:
             for s, p in enumerate(track):
@@ -200,8 +200,8 @@ def _set_results(d: Path, **changes) -> None:
 
 
 def _bad_event(d: Path) -> None:
-    with open(d / "nodes" / "clock.jsonl", "a") as fh:
-        fh.write(json.dumps({"t": 1, "step": 3, "node": "clock", "event": "fault", "kind": "fail", "node2": 1}) + "\n")
+    with open(d / "nodes" / "@clock.jsonl", "a") as fh:
+        fh.write(json.dumps({"t": 1, "step": 3, "node": "@clock", "event": "fault", "kind": "fail", "node2": 1}) + "\n")
 
 
 BAD = {

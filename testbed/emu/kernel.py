@@ -6,7 +6,7 @@ operation and the kernel's reason.
 
 A run's network (:class:`RunNetwork`, names and addresses fixed by docs/architecture.md):
 
-    tb-<run>-air                       the air: the broker, and the air end of every veth
+    tb-<run>-@air                      the air: the broker, and the air end of every veth
       tb<run>a<idx>  10.77.x.y+1/30  ─┐
     tb-<run>-<node>                    │ veth pair, one per radio node (idx = Topology.radios
       tb<run>n<idx>  10.77.x.y+2/30  ─┘ index, the order of ``nodes``)
@@ -49,7 +49,7 @@ from testbed.errors import KernelError
 logger = logging.getLogger(__name__)
 
 NETNS_DIR = "/var/run/netns"  # where ``ip netns`` and pyroute2 bind-mount named namespaces
-AIR = "air"
+AIR = "@air"  # no radio name starts with "@": a radio may be called "air"
 PREFIXLEN = 30
 MAX_NODES = 1 << 14  # /30 subnets in 10.77.0.0/16
 STOP_TIMEOUT_S = 2.0  # SIGTERM grace before SIGKILL in teardown
@@ -476,8 +476,6 @@ class RunNetwork:
         for name in nodes:
             if not constants.NAME_RE.match(name):
                 raise KernelError("run network", f"node name {name!r} is not a valid name")
-            if name == AIR:
-                raise KernelError("run network", f"node name {AIR!r} clashes with the air namespace")
         self.run_id = run_id
         self.registry = registry
         self.air_namespace = f"tb-{run_id}-{AIR}"

@@ -6,7 +6,7 @@
 
 A scene is computed only from the run directory: positions from ``results.json`` tracks
 (falling back to the UAVs' ``position`` events, then to their starts), radio states from the
-``fault`` events of ``nodes/clock.jsonl`` up to the step, links with the link model over those
+``fault`` events of ``nodes/@clock.jsonl`` up to the step, links with the link model over those
 positions and states, pictures held from ``picture_taken`` / ``picture_stored`` /
 ``picture_received`` events up to the step (and the per-target figures of results.json).
 
@@ -33,7 +33,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from testbed import files
+from testbed import constants, files
 from testbed.emu import eventlog
 from testbed.errors import InputError
 from testbed.model import topology
@@ -48,7 +48,7 @@ class Run:
     path: Path
     topo: topology.Topology
     results: dict[str, Any]
-    events: dict[str, list[dict[str, Any]]]  # node (or "clock") -> its events, in log order
+    events: dict[str, list[dict[str, Any]]]  # node (or the step clock, "@clock") -> its events, in log order
 
     @property
     def steps_run(self) -> int:
@@ -84,7 +84,7 @@ def load_run(path: str | Path) -> Run:
     topo = topology.load(path / "topology.yaml")
     results = _read_results(path / "results.json", topo)
     events: dict[str, list[dict[str, Any]]] = {}
-    for node in ("clock", *topo.radios):
+    for node in (constants.STEPPER, *topo.radios):
         file = path / "nodes" / f"{node}.jsonl"
         if file.is_file():
             events[node] = _read_log(file, node, topo)
@@ -206,7 +206,7 @@ def scene(run: Run, step: int) -> Scene:
 
     up = {name: True for name in topo.radios}
     uav_state = {u: "ok" for u in topo.uav_names}
-    for rec in run.events.get("clock", []):
+    for rec in run.events.get(constants.STEPPER, []):
         if rec["event"] != "fault" or rec["step"] > step:
             continue
         kind, node = rec["kind"], rec["node"]
@@ -268,7 +268,7 @@ def _holders(run: Run, step: int) -> dict[str, set[str]]:
     targets = set(topo.target_positions)
     holders: dict[str, set[str]] = {}
     for node, records in run.events.items():
-        if node == "clock":
+        if node == constants.STEPPER:
             continue
         for rec in records:
             if rec["event"] not in PICTURE_EVENTS or rec["target"] not in targets:
