@@ -20,6 +20,7 @@ import clingo
 
 from agent import facts as F
 from agent.budget import Budget
+from agent.errors import OutOfBudget
 from agent.history import History
 from agent.solver import Outcome, Solver
 from agent.world import Pos
@@ -81,6 +82,7 @@ class Explanation:
     optimal: bool
     timing: Timing
     off_plan: frozenset[str] = field(default=frozenset())  # UAVs that left the mission plan
+    bound: str | None = None  # the budget that cut the search short (not proven minimal), if any
 
     @property
     def atoms(self) -> list[str]:
@@ -148,6 +150,10 @@ def explain(
 ) -> Explanation | None:
     """Explain_Observations(H): a minimal explanation of the whole history, or None.
 
+    None means that no course of events explains H. A budget that runs out before any
+    explanation is not that: it raises :class:`~agent.errors.OutOfBudget`; one that runs out
+    after some explanation returns the best so far (``optimal`` False, ``bound`` set).
+
     ``extra``: further rules (without the final dot), e.g. a constraint a test uses to ask
     for the best explanation of another kind. ``since``: explain only the observations of
     steps since then (the loop's fallback when nothing explains the whole history).
@@ -158,6 +164,8 @@ def explain(
     # improves from above (Exp-4, u1 at step 14: 101 ms -> 14 ms of solving).
     solver = Solver(DIAGNOSIS, program, deterministic=deterministic, args=DIAGNOSIS_OPTIONS)
     out = solver.solve(budget=Budget.of(time_limit_s, deterministic), statistics=False)
+    if out.status == "unknown":
+        raise OutOfBudget(f"{me}: diagnosis at step {h.step} found no explanation within its budget", out.bound)
     if not out.has_model:
         return None
     exo, moves, off = [], [], set()
@@ -193,4 +201,5 @@ def explain(
         out.status == "optimal",
         Timing.of(solver, out),
         frozenset(off),
+        out.bound if out.status != "optimal" else None,
     )

@@ -26,7 +26,7 @@ import clingo
 
 from agent import facts as F
 from agent.diagnosis import Explanation, Timing, explain, monitor, plan_paths
-from agent.errors import NoPlanError
+from agent.errors import NoPlanError, OutOfBudget
 from agent.history import History
 from agent.replan import OwnPlan, compute_plan
 from agent.world import Observation, Pos, World
@@ -144,23 +144,28 @@ class Agent:
     # -- the reasoning calls -----------------------------------------------------------------
     def _explain_and_replan(self, step: int) -> bool:
         """H := Explain_Observations(H); P := Compute_Plan(G, H, P). Returns Goal_Achieved."""
-        since = 0
-        e = explain(self.topo, self.name, self._paths, self.history, self.deterministic, DIAGNOSIS_LIMIT_S)
-        discarded: list[str] = []
-        if e is None:
-            e, discarded = self._explain_without_noise()
-        if e is None:
-            # Last resort, not expected: nothing the model can assume explains H even without
-            # the newest step. Explain what is seen now, the past left to the plan.
-            since = step
-            e = explain(self.topo, self.name, self._paths, self.history, self.deterministic, DIAGNOSIS_LIMIT_S, since=since)
+        try:
+            e, discarded, since = self._explain(step)
+        except OutOfBudget as err:
+            # Out of budget before any explanation: that says nothing about the world. Keep the
+            # previous explanation (stale) and P, and every observation: the next diagnosis
+            # explains them all again.
+            previous = self.explanation
+            self._log(
+                "diagnosis", explanation=list(previous.exogenous) if previous else None,
+                moves=list(previous.moves) if previous else [], seconds=0.0, optimal=False, since=0,
+                stale=True, bound=err.bound,
+            )
+            return False
         if e is None:
             self._log("diagnosis", explanation=None, seconds=0.0, since=since)
             return False
         self._solver("diagnosis", e.timing)
         self.explanation = e
         self.history.explanation = e.atoms
-        fields = {"discarded": discarded} if discarded else {}
+        fields: dict[str, object] = {"discarded": discarded} if discarded else {}
+        if e.bound is not None:
+            fields["bound"] = e.bound  # the best explanation found before the budget ran out
         self._log(
             "diagnosis", explanation=list(e.exogenous), moves=list(e.moves), seconds=round(e.timing.seconds, 4),
             optimal=e.optimal, since=since, **fields,
@@ -188,8 +193,9 @@ class Agent:
             )
         except NoPlanError as err:
             if getattr(err, "timed_out", False):
-                # Out of time before any plan (a loaded machine): keep flying P.
-                self._log("plan", plan=self.plan.atoms(), seconds=0.0, optimal=False, reason=str(err))
+                # Out of budget before any plan: not "no plan exists". Keep flying P (stale).
+                self._log("plan", plan=self.plan.atoms(), seconds=0.0, optimal=False, reason=str(err),
+                          stale=True, bound=getattr(err, "bound", None))
                 return False
             # No way to the goal from here: hover (an empty plan) rather than fly the old one.
             self.plan = OwnPlan(self.name, step, (e.state.positions[self.name],), {}, False, Timing(0.0, 0.0))
@@ -197,8 +203,26 @@ class Agent:
             return False
         self._solver("replan", p.timing)
         self.plan = p
-        self._log("plan", plan=p.atoms(), seconds=round(p.timing.seconds, 4), optimal=p.optimal)
+        fields = {"bound": p.bound} if p.bound is not None else {}
+        self._log("plan", plan=p.atoms(), seconds=round(p.timing.seconds, 4), optimal=p.optimal, **fields)
         return False
+
+    def _explain(self, step: int) -> tuple[Explanation | None, list[str], int]:
+        """The explanation of H, the observations set aside for it, and the step it explains from.
+
+        Raises OutOfBudget when a call runs out of budget before any answer: only a call that
+        proves that nothing explains the observations leads to setting any aside.
+        """
+        e = explain(self.topo, self.name, self._paths, self.history, self.deterministic, DIAGNOSIS_LIMIT_S)
+        if e is not None:
+            return e, [], 0
+        e, discarded = self._explain_without_noise()
+        if e is not None:
+            return e, discarded, 0
+        # Last resort, not expected: nothing the model can assume explains H even without the
+        # newest step. Explain what is seen now, the past left to the plan.
+        e = explain(self.topo, self.name, self._paths, self.history, self.deterministic, DIAGNOSIS_LIMIT_S, since=step)
+        return e, [], step
 
     def _explain_without_noise(self) -> tuple[Explanation | None, list[str]]:
         """Explain the whole history without the newest observations no course of events fits.
@@ -207,7 +231,8 @@ class Agent:
         it unexplainable, they are the network's view lagging the model (a route that has
         not converged yet at the end of a data phase, or one kept a little after its link
         went), not the world. They are set aside -- the lost contacts first, then the whole
-        step -- and removed from H, so that later diagnoses explain the rest.
+        step -- and removed from H, so that later diagnoses explain the rest. Only a proof
+        that nothing explains them sets them aside (a call out of budget raises OutOfBudget).
         """
         latest = set(self._latest)
         lost = {a for a in latest if a.startswith(("obs(in_contact(", "obs(linked(")) and ",false," in a}

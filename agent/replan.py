@@ -16,7 +16,7 @@ nothing of the network at all.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 from typing import TYPE_CHECKING
 
@@ -55,6 +55,7 @@ class OwnPlan:
     received: dict[str, int]  # predicted received steps (absolute) of pictures still missing
     optimal: bool
     timing: Timing
+    bound: str | None = None  # the budget that cut the search short (the best plan so far), if any
 
     def next_waypoint(self, step: int) -> Pos | None:
         """Next_Action: the waypoint to move to at ``step`` (None: stay)."""
@@ -150,10 +151,12 @@ def compute_plan(
         ground_s += solver.ground_seconds
         solve_s += out.solve_seconds
         if out.has_model:
-            return _own_plan(me, now, state.positions[me], out, out.status == "optimal", Timing(ground_s, solve_s))
+            plan = _own_plan(me, now, state.positions[me], out, out.status == "optimal", Timing(ground_s, solve_s))
+            return replace(plan, bound=out.bound) if out.status != "optimal" else plan
         if out.status == "unknown":
             err = NoPlanError(f"{me}: no plan found within {time_limit_s} s")
             err.timed_out = True
+            err.bound = out.bound
             raise err
     raise NoPlanError(f"{me}: no plan delivers every picture by step {now + remaining}")
 
