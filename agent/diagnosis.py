@@ -23,6 +23,7 @@ from agent.budget import Budget
 from agent.errors import OutOfBudget
 from agent.history import History
 from agent.solver import Outcome, Solver
+from agent.teammates import Heard, planned_facts
 from agent.world import Pos
 from testbed.model.topology import Topology
 
@@ -81,7 +82,7 @@ class Explanation:
     goal_achieved: bool
     optimal: bool
     timing: Timing
-    off_plan: frozenset[str] = field(default=frozenset())  # UAVs that left the mission plan
+    off_plan: frozenset[str] = field(default=frozenset())  # UAVs that left their expected plan, now
     bound: str | None = None  # the budget that cut the search short (not proven minimal), if any
 
     @property
@@ -99,16 +100,9 @@ def _static(topo: Topology, me: str) -> tuple[str, ...]:
 
 
 @lru_cache(maxsize=64)
-def _planned(topo: Topology, me: str, paths: Paths) -> tuple[str, ...]:
-    """M's moves of the other UAVs: planned(move(U,L),S) when U's position changes."""
-    out = []
-    for u, path in paths:
-        if u == me:
-            continue
-        for s in range(len(path) - 1):
-            if path[s + 1] != path[s]:
-                out.append(f"planned(move({F.term(u)},{F.loc(path[s + 1])}),{s})")
-    return tuple(sorted(out))
+def _planned(me: str, paths: Paths, heard: Heard) -> tuple[str, ...]:
+    """The other UAVs' expected moves: M's, replaced from each plan heard from them on."""
+    return tuple(planned_facts(me, paths, heard))
 
 
 def plan_paths(plan: MissionPlan) -> Paths:
@@ -117,7 +111,10 @@ def plan_paths(plan: MissionPlan) -> Paths:
 
 
 def _history_facts(topo: Topology, me: str, paths: Paths, h: History, with_explanation: bool, since: int = 0) -> list[str]:
-    dynamic = [*F.step_facts(h.step), f"now({h.step})", *_planned(topo, me, paths), *h.facts(with_explanation, since)]
+    planned = _planned(me, paths, tuple(h.heard))
+    # The heard positions are observations too: within the steps explained, like the others.
+    planned = tuple(a for a in planned if not a.startswith("obs(") or since <= int(a[a.rindex(",") + 1:-1]) <= h.step)
+    dynamic = [*F.step_facts(h.step), f"now({h.step})", *planned, *h.facts(with_explanation, since)]
     return [*_static(topo, me), *sorted(dynamic)]
 
 
@@ -180,8 +177,8 @@ def explain(
                 moves.append(str(s))
             else:
                 exo.append(str(s))
-                if action.name in ("aborted", "unpredictable"):
-                    off.add(F.name_of(action.arguments[0]))
+        elif s.name == "off_plan":
+            off.add(F.name_of(s.arguments[0]))
         elif s.name == "h":
             fl = s.arguments[0]
             if fl.name == "at":

@@ -3,8 +3,9 @@
 H is local to each agent (the paper's ``H``): ``obs(F, true|false, S)`` for every
 observation, ``hpd(move(U, L), S)`` for the agent's own actions, and the current
 explanation, a list of ``hpd(A, S)`` atoms for exogenous actions (and the inferred moves
-of unpredictable UAVs). Explain_Observations replaces the explanation as a whole: every
-diagnosis explains the whole history again, so a withdrawn hypothesis simply disappears.
+of unpredictable UAVs), and the plans heard from teammates (agent.teammates).
+Explain_Observations replaces the explanation as a whole: every diagnosis explains the
+whole history again, so a withdrawn hypothesis simply disappears.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from agent.facts import loc, term
+from agent.teammates import HeardPlan
 from agent.world import Observation, Pos
 from testbed.model.topology import Topology
 
@@ -23,19 +25,22 @@ def obs_atoms(topo: Topology, me: str, o: Observation, home_known: frozenset[str
     """The observations of one step as ``obs/3`` atoms, sorted.
 
     Partial on purpose: contact with every radio (true or false), which UAVs are heard
-    directly and where they are, own pictures, and home's list only when home is
-    reachable. Never whether a relay works.
+    directly and where they are, own pictures, own radio working, and home's list only
+    when home is reachable. Never whether another radio works.
 
     A picture a node holds is certain; one it lacks may still be on its way: the model
     shares pictures within the step, the network carries them hop by hop during the data
     phases (and home's published list reaches the agent a little later still). So a
-    picture missing at step S is recorded as missing at S-PICTURE_LAG, which is certain (a
-    picture once held stays), and that much transfer lag contradicts nothing. An own picture that home is
-    known to hold (``home_known``) is not recorded missing at all: nodes stop offering such
-    pictures to one another, so lacking it says nothing about the course of events.
+    picture missing at home at step S is recorded as missing at S-PICTURE_LAG, which is
+    certain (a picture once held stays), and that much transfer lag contradicts nothing.
+    A picture this UAV lacks is not recorded at all: nodes stop offering a picture home
+    holds, and a teammate may know that home holds it while this UAV does not (Exp-4 in the
+    emulator: u2 never passes t3 to u1, home has it), so lacking it says nothing certain.
     """
     s, m = o.step, term(me)
-    atoms = [f"obs(at({m},{loc(o.pos)}),true,{s})"]
+    # An agent observes only while its own radio works (a UAV whose radio is down is not
+    # asked): that much it knows of its own radio.
+    atoms = [f"obs(at({m},{loc(o.pos)}),true,{s})", f"obs(down({m}),false,{s})"]
     for r in topo.radios:
         if r != me:
             atoms.append(f"obs(in_contact({m},{term(r)}),{_tv(r in o.reachable)},{s})")
@@ -47,12 +52,9 @@ def obs_atoms(topo: Topology, me: str, o: Observation, home_known: frozenset[str
         if v != me:
             atoms.append(f"obs(at({term(v)},{loc(p)}),true,{s})")
     targets = sorted(topo.target_positions)
-    known = home_known | (o.home_received or frozenset())
     for t in targets:
         if t in o.own_pictures:
             atoms.append(f"obs(has({m},{term(t)}),true,{s})")
-        elif s >= PICTURE_LAG and t not in known:
-            atoms.append(f"obs(has({m},{term(t)}),false,{s - PICTURE_LAG})")
     if o.home_received is not None:
         home = term(topo.home.name)
         for t in targets:
@@ -79,6 +81,7 @@ class History:
     explanation: list[str] = field(default_factory=list)
     positions: dict[int, Pos] = field(default_factory=dict)  # own observed positions
     home_known: set[str] = field(default_factory=set)  # pictures home was seen to hold
+    heard: list[HeardPlan] = field(default_factory=list)  # plans heard from teammates, in order
 
     def record_observation(self, o: Observation) -> list[str]:
         if o.step <= self.step:

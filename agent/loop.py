@@ -29,6 +29,7 @@ from agent.diagnosis import Explanation, Timing, explain, monitor, plan_paths
 from agent.errors import NoPlanError, OutOfBudget
 from agent.history import History
 from agent.replan import OwnPlan, compute_plan
+from agent.teammates import HeardPlan, believed_paths, latest
 from agent.world import Observation, Pos, World
 from testbed.model.topology import Topology
 
@@ -88,6 +89,29 @@ class Agent:
     def goal_achieved(self) -> bool:
         return self._goal
 
+    # -- teammates ---------------------------------------------------------------------------
+    def hear(self, plan: HeardPlan) -> bool:
+        """A teammate's plan arrived: from its start on, it is the model of that UAV.
+
+        Returns True when it is news (another plan than the last one heard from that UAV).
+        """
+        if plan.sender == self.name or plan.sender not in self.topo.uav_names:
+            return False
+        last = latest(self.history.heard).get(plan.sender)
+        if last and (last[-1].start, last[-1].path) == (plan.start, plan.path):
+            return False
+        self.history.heard.append(plan)
+        self._log("plan_heard", **{"from": plan.sender}, plan_step=plan.start, steps=len(plan.path) - 1,
+                  plan=plan.atoms(), path=[list(p) for p in plan.path], explanation=list(plan.explanation))
+        return True
+
+    def shared_plan(self) -> HeardPlan | None:
+        """This UAV's current plan as it tells its teammates (None while it is M, known to all)."""
+        if self.plan is self._mission_own:
+            return None
+        exo = tuple(self.explanation.exogenous) if self.explanation is not None else ()
+        return HeardPlan(self.name, self.plan.start, tuple(self.plan.path), exo)
+
     # -- one iteration -----------------------------------------------------------------------
     def decide(self, obs: Observation) -> Pos | None:
         """Record the observations of ``obs.step`` and choose the move for that step."""
@@ -100,10 +124,10 @@ class Agent:
         if check.unexpected:
             self._log("unexpected", atoms=list(check.unexpected))
             goal = self._explain_and_replan(obs.step)
-        if obs.home_received is not None and not set(self.topo.target_positions) <= obs.home_received:
-            goal = False  # home's own list says otherwise: a picture is still on its way
-        if self._mode and not set(self.topo.target_positions) <= self.history.home_known:
-            goal = False  # stalled before: the model's word that pictures are home is not enough
+        if not set(self.topo.target_positions) <= self.history.home_known:
+            # Home's own list (the last one this UAV heard, pictures once home stay) says a
+            # picture is missing: the model's word that it is home is not enough.
+            goal = False
         if goal and not self._goal:
             self._log("goal")
         self._goal = goal
@@ -184,12 +208,17 @@ class Agent:
             has = dict(state.has)
             has[self.topo.home.name] = frozenset(home)
             state = replace(state, has=has)
+        if self.topo.home.name in state.down:
+            # No picture reaches a home that stays down: plan for the one world in which the
+            # mission can still succeed, home working again, rather than hover for want of a plan.
+            state = replace(state, down=state.down - {self.topo.home.name})
         try:
             p = compute_plan(
                 self.topo, self.name, self.mission, state, step, e.off_plan, self.deterministic, REPLAN_LIMIT_S,
                 previous=self._mission_own, mode=FALLBACKS[self._mode],
                 resuming=frozenset(F.name_of(clingo.parse_term(a).arguments[0].arguments[0])
                                    for a in e.exogenous if a.startswith("hpd(unpredictable(")),
+                paths=believed_paths(self._paths, tuple(self.history.heard), self.name),
             )
         except NoPlanError as err:
             if getattr(err, "timed_out", False):

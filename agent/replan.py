@@ -121,6 +121,7 @@ def compute_plan(
     previous: OwnPlan | None = None,
     resuming: frozenset[str] = frozenset(),
     mode: str = "normal",
+    paths: Paths | None = None,
 ) -> OwnPlan:
     """The best own plan from ``state`` at step ``now``; raise NoPlanError if there is none.
 
@@ -135,7 +136,7 @@ def compute_plan(
     remaining = (topo.horizon if horizon is None else horizon) - now
     if remaining < 1:
         raise NoPlanError(f"{me}: no steps left at step {now} (horizon {topo.horizon})")
-    paths = plan_paths(plan)
+    paths = plan_paths(plan) if paths is None else paths  # the others' expected paths (default M)
     strategy = plan.strategy
     if mode != "normal":
         state = _alone(topo, me, state)

@@ -19,6 +19,7 @@ from typing import Any
 import msgspec
 
 from agent.world import Observation, Pos
+from testbed.constants import DEFAULT_REPLANNING, REPLANNING
 from testbed.model.topology import Topology
 from testbed.model.world import World
 
@@ -104,17 +105,40 @@ def outcome(topo: Topology, sim: Simulation, strategy: str, logs: dict, plan: An
     )
 
 
+
+
+def exchange_plans(sim: Simulation, agents: Mapping[str, Any], logs: "_Logs") -> None:
+    """Every UAV tells each UAV in contact with it (over any number of hops) its current plan.
+
+    The emulator's plan exchange (testbed/emu/node/plan_exchange_service.py) carries the same
+    plans over the air during the data phase; here they arrive at once, before the step's
+    observations, as there they arrive before the step's end.
+    """
+    for u in sorted(agents):
+        plan = agents[u].shared_plan()
+        if plan is None:
+            continue
+        for v in sorted((sim.component(u) & set(agents)) - {u}):
+            if agents[v].hear(plan):
+                logs.for_uav(u)("plan_shared", to=v)
+
+
 def simulate(
     topo: Topology,
     strategy: str = "aware",
     deterministic: bool = True,
     plan: Any = None,
     max_steps: int | None = None,
+    replanning: str = DEFAULT_REPLANNING,
 ) -> SimResult:
     """Plan the mission (unless ``plan`` is given) and run every UAV's agent to the end.
 
-    The run ends when home holds every picture or at ``clock.max_steps``.
+    The run ends when home holds every picture or at ``clock.max_steps``. ``replanning``:
+    ``isolated`` (every agent replans alone and tells nobody), ``share`` (UAVs in contact
+    exchange their plans).
     """
+    if replanning not in REPLANNING:
+        raise ValueError(f"replanning must be one of {REPLANNING}, got {replanning!r}")
     from agent.loop import Agent  # the loop imports the reasoning; keep this module light
 
     if plan is None:
@@ -128,6 +152,8 @@ def simulate(
     }
     limit = topo.clock.max_steps if max_steps is None else max_steps
     while not sim.complete() and sim.step < limit:
+        if replanning != "isolated":
+            exchange_plans(sim, agents, logs)
         moves = {u: a.decide(sim.observe(u)) for u, a in agents.items() if sim.controlled(u)}
         sim.advance(moves)
     return outcome(topo, sim, strategy, logs.events, plan)

@@ -2,7 +2,8 @@
 % diagnosis.lp -- Explain_Observations(H): the simplest exogenous actions that make the
 % whole history agree with the reality check.
 %
-% Candidates: a relay breaks (and may work again later: repair), another UAV aborts (then,
+% Candidates: a radio breaks -- home, a relay or a UAV's -- (and may work again later:
+% repair), another UAV aborts (then,
 % like every aborted UAV, it stays where it was), or another UAV becomes unpredictable (then
 % it may move anywhere, one waypoint per step, and its inferred moves are part of the
 % explanation). A UAV has at most
@@ -15,32 +16,37 @@
 %   @1 fewest pictures held by unpredictable UAVs: a side effect only when it is forced;
 %   @0 deviations as late as the observations allow: normal for as long as possible.
 %
-% Expects: now(N), step/1 (0..N), next/2, waypoint/1, init/1, obs/3, relay/1, uav/1, me/1,
+% Expects: now(N), step/1 (0..N), next/2, waypoint/1, init/1, obs/3, radio/1, uav/1, me/1,
 %          and the domain, behaviour, observable, reality_check and goal encodings
 %          (agent.diagnosis loads them)
 % Defines: wild(U,S)    U is unpredictable at S
 %          walk(U,L,S)  U (not me) may be at L at S, as far as its seen places tell
 % Shows:   hpd(A,S)     the explanation: exogenous actions and the unpredictable UAVs' moves
 %          h(F,N)       the explained state at N: at/2, down/1, has/2
+%          off_plan(U,N) U does not follow its expected plan now
 %          goal_achieved
 % ==========================================================================================
 
-% A relay seen again after it broke was repaired (a recover event): without repairs, no
-% explanation of the whole history exists once a relay comes back. A relay may break and
-% come back more than once (each time costs an action, so the simplest story wins).
-{ o(break(R),S) : step(S), S < N } :- relay(R), now(N).
-{ o(repair(R),S) : step(S), S < N } :- relay(R), now(N).
+% A radio seen again after it broke was repaired (a recover event): without repairs, no
+% explanation of the whole history exists once a radio comes back. A radio may break and
+% come back more than once (each time costs an action, so the simplest story wins). Any
+% radio: home, relays, UAVs (this agent's own too, though it observes its own radio working
+% whenever it observes anything: agent.history records obs(down(me),false,S)).
+{ o(break(R),S) : step(S), S < N } :- radio(R), now(N).
+{ o(repair(R),S) : step(S), S < N } :- radio(R), now(N).
 :- o(break(R),S), h(down(R),S).
 :- o(repair(R),S), not h(down(R),S).
 { o(aborted(U),S) : step(S), S < N } 1 :- uav(U), not me(U), now(N).
-{ o(unpredictable(U),S) : step(S), S < N } 1 :- uav(U), not me(U), now(N).
+% Unpredictable more than once only across a heard plan (each time costs an action).
+{ o(unpredictable(U),S) : step(S), S < N } :- uav(U), not me(U), now(N).
 :- o(aborted(U),_), o(unpredictable(U),_).
 
 wild(U,S) :- o(unpredictable(U),S).
-wild(U,S+1) :- wild(U,S), step(S+1).
+wild(U,S+1) :- wild(U,S), step(S+1), not plan_from(U,S+1).  % until a plan heard from it starts
 % Its moves range over the places it can be at by then, on some walk from its start (a
 % neighbour or stay per step) through every place it was seen at, and never within range
-% of this agent when it was not heard (UAV radios do not break here): computed statically,
+% of this agent when it was not heard (an unpredictable UAV is assumed to keep its radio
+% working while it wanders; any other UAV's radio may break): computed statically,
 % forwards from step 0, then backwards from now. Any other place would contradict an
 % observation, so the answers are the same, and the grounding holds only these places.
 % Depending on h/2 instead (the neighbours of where it is) would also put every UAV's
@@ -60,6 +66,8 @@ walk(U,L,N) :- way(U,L,N), now(N).
 walk(U,L1,S) :- walk(U,L2,S+1), stay_or_next(L1,L2), way(U,L1,S).
 { o(move(U,L),S) : walk(U,L,S+1) } 1 :- wild(U,S), now(N), S < N.
 
+#defined plan_from/2.
+
 #minimize { 1@3,A,S : o(A,S), exogenous(A) }.
 #minimize { 1@2,U : o(unpredictable(U),_) }.
 #minimize { 1@1,U,T : h(has(U,T),N), wild(U,N), now(N) }.
@@ -71,4 +79,5 @@ walk(U,L1,S) :- walk(U,L2,S+1), stay_or_next(L1,L2), way(U,L1,S).
 #show h(at(U,L),N) : h(at(U,L),N), now(N).
 #show h(down(R),N) : h(down(R),N), now(N).
 #show h(has(X,T),N) : h(has(X,T),N), now(N).
+#show off_plan(U,N) : off_plan(U,N), now(N).
 #show goal_achieved/0.

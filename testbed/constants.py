@@ -12,6 +12,10 @@ import re
 STRATEGIES = ("aware", "unaware", "optimistic")
 ISOLATIONS = ("auto", "netns", "process")
 MODES = ("lockstep", "realtime")
+# How the UAVs' agents replan: alone and silent; telling each UAV in contact their plans;
+# and, in contact, one plan for the whole component (agent.simulator, the node's services).
+REPLANNING = ("isolated", "share", "joint")
+DEFAULT_REPLANNING = "joint"
 
 NAME_PATTERN = r"^[a-z][a-z0-9_-]{0,31}$"  # as shown to users
 NAME_RE = re.compile(r"^[a-z][a-z0-9_-]{0,31}\Z")  # as checked: ``$`` would accept a trailing newline

@@ -83,8 +83,8 @@ def test_a_missing_uav_is_explained_by_abort_and_it_stayed_where_it_was():
 
 def test_aborted_and_stayed_is_preferred_to_unpredictable():
     topo = corridor({"step": 5, "abort": "u2"})
-    # Unpredictable explains it with as few exogenous actions ...
-    other = diagnose(topo, 6, ":- o(aborted(U),S)")
+    # Unpredictable explains it with as few exogenous actions (so does u2's radio breaking) ...
+    other = diagnose(topo, 6, ":- o(aborted(U),S)", ":- o(break(U),S), uav(U)")
     assert len(other.exogenous) == 1 and other.exogenous[0].startswith("hpd(unpredictable(u2),")
     # ... but the minimal explanation is the abort.
     assert diagnose(topo, 6).exogenous == ("hpd(aborted(u2),5)",)

@@ -8,6 +8,10 @@ not there, and u1's simplest explanation is that u2 aborted. Later observations 
 elsewhere, the northern relays reached without home) make u1 withdraw that hypothesis for
 the breaks and an unpredictable u2. Both complete the mission. Nothing in the agent knows
 this scenario: the story is what the reasoning makes of the observations.
+
+This is the story of agents that replan alone (``replanning="isolated"``, the paper's); with
+plan exchange u1 hears u2's plan at their first contact and needs no unpredictable u2
+(tests/test_plan_exchange.py).
 """
 
 from __future__ import annotations
@@ -34,7 +38,7 @@ def topo():
 
 @pytest.fixture(scope="module")
 def example2():
-    return simulate(topo(), plan=plan_mission(topo(), deterministic=True))
+    return simulate(topo(), plan=plan_mission(topo(), deterministic=True), replanning="isolated")
 
 
 def events(result, uav, kind):

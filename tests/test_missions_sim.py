@@ -85,7 +85,8 @@ def test_a_fault_free_aware_mission_executes_its_plan(name):
 # --- Exp-4, the paper's Example Instance 2 -----------------------------------------------------
 @pytest.fixture(scope="module")
 def exp4():
-    return run("exp4-relay-failure", "aware")
+    # The paper's story: agents that replan alone (with plan exchange, tests/test_plan_exchange.py).
+    return simulate(topo("exp4-relay-failure"), "aware", deterministic=True, replanning="isolated")
 
 
 def test_exp4_u2_diagnoses_exactly_the_three_breaks(exp4):

@@ -10,6 +10,7 @@ from rich.console import Console
 from rich.live import Live
 from rich.table import Table
 
+from testbed import constants
 from testbed.run import mission, registry
 from testbed.run.harness import Harness
 from testbed.run.stepper import MissionOutcome, StepRecord
@@ -18,6 +19,9 @@ from testbed.run.stepper import MissionOutcome, StepRecord
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("topology", metavar="TOPOLOGY", help="scenario YAML file")
     p.add_argument("--strategy", default="aware", choices=mission.STRATEGIES, help="planning strategy (default aware)")
+    p.add_argument("--replanning", default=constants.DEFAULT_REPLANNING, choices=constants.REPLANNING,
+                   help="isolated: each UAV replans alone; share: UAVs in contact exchange plans; "
+                        f"joint: they also plan jointly (default {constants.DEFAULT_REPLANNING})")
     p.add_argument("--isolation", default="auto", choices=mission.ISOLATIONS,
                    help="netns: a network namespace per node; process: plain processes on loopback; auto: netns where possible")
     p.add_argument("--out", metavar="DIR", help="run directory (default runs/<scenario>-<strategy>-<time>)")
@@ -81,7 +85,8 @@ def _run(args: argparse.Namespace) -> int:
                           + (f", faults {rec.faults}" if rec.faults else ""))
 
     try:
-        results = mission.run(args.topology, args.strategy, args.isolation, args.out, args.paths, on_start, on_step)
+        results = mission.run(args.topology, args.strategy, args.isolation, args.out, args.paths, on_start, on_step,
+                              replanning=args.replanning)
     finally:
         if live is not None:
             live.stop()

@@ -38,6 +38,8 @@ EVENTS: dict[str, str] = {
     "action": "the action the agent chose (field: action)",
     "stalled": "idle with pictures missing at home and no progress: replans rely less on the others (fields: mode alone|carry, missing)",
     "goal": "the agent believes the goal achieved",
+    "plan_heard": "a teammate's plan arrived and is now this agent's model of it (fields: from, plan_step: the step it was made at, steps, plan, path, explanation: what it rests on)",
+    "plan_shared": "a teammate in contact holds this UAV's current plan (field: to)",
     "solver": "one reasoning call (fields: call, ground_seconds, solve_seconds)",
     "error": "a recoverable error inside the node (field: message)",
 }

@@ -28,6 +28,8 @@ from typing import Any, Literal, Union
 
 import msgspec
 
+from testbed import constants
+
 Mode = Literal["lockstep", "realtime"]
 Addr = tuple[str, int]
 
@@ -103,6 +105,7 @@ class NodeConfig(Message, tag="node_config"):
     mode: Mode = "lockstep"
     strategy: str = "aware"
     agents: bool = True
+    replanning: str = constants.DEFAULT_REPLANNING  # constants.REPLANNING
 
 
 class Brief(Message, tag="brief"):

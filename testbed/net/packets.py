@@ -23,6 +23,8 @@ class Proto(IntEnum):
     PLAN_ACK = 3
     HOME_STATUS = 4  # home's list of received pictures
     TRAFFIC = 5  # background constant-bit-rate flows
+    TEAM_PLAN = 6  # a UAV's current plan, to each UAV in contact (agent.teammates.HeardPlan)
+    TEAM_PLAN_ACK = 7
 
 
 class PacketError(ValueError):

@@ -97,6 +97,7 @@ class Harness:
     strategy: str = "aware"
     isolation: str = "auto"  # auto | netns | process
     agents: bool = True
+    replanning: str = constants.DEFAULT_REPLANNING  # isolated | share | joint
     isolation_used: str = field(init=False, default="")
     isolation_reason: str = field(init=False, default="")
     run_id: str = field(init=False, default_factory=lambda: secrets.token_hex(3))
@@ -270,6 +271,7 @@ class Harness:
                     mode=self.topo.clock.mode,
                     strategy=self.strategy,
                     agents=self.agents,
+                    replanning=self.replanning,
                 )
             )
         addrs = {name: child.expect(protocol.Ready, START_TIMEOUT_S).addr for name, child in children.items()}

@@ -78,10 +78,17 @@ def run(
     paths_file: str | Path | None = None,
     on_start: Callable[[Harness], None] | None = None,
     on_step: Callable[[StepRecord, MissionOutcome], None] | None = None,
+    replanning: str = constants.DEFAULT_REPLANNING,
 ) -> dict[str, Any]:
-    """Run one mission; return the results (also written to ``out/results.json``)."""
+    """Run one mission; return the results (also written to ``out/results.json``).
+
+    ``replanning``: how the UAVs' agents replan (constants.REPLANNING): alone and silent, or
+    telling the UAVs in contact their plans, or also planning jointly in contact.
+    """
     if strategy not in STRATEGIES:
         raise InputError(f"--strategy {strategy!r}: expected one of {', '.join(STRATEGIES)}")
+    if replanning not in constants.REPLANNING:
+        raise InputError(f"--replanning {replanning!r}: expected one of {', '.join(constants.REPLANNING)}")
     if isolation not in ISOLATIONS:
         raise InputError(f"--isolation {isolation!r}: expected one of {', '.join(ISOLATIONS)}")
     topo = topology.load(topology_file)
@@ -91,7 +98,7 @@ def run(
     started = time.time()
     outcome = MissionOutcome()  # filled in place by run_mission: partial results survive a RunError
     error: str | None = None
-    harness = Harness(topo, Path(topology_file), out, strategy, isolation, agents=paths is None)
+    harness = Harness(topo, Path(topology_file), out, strategy, isolation, agents=paths is None, replanning=replanning)
     with harness as h:
         if on_start is not None:
             on_start(h)
@@ -135,6 +142,7 @@ def _results(
     return {
         "scenario": topo.name,
         "strategy": strategy,
+        "replanning": h.replanning,
         "isolation": h.isolation_used,
         "isolation_reason": h.isolation_reason,
         "seed": topo.seed,

@@ -28,6 +28,7 @@ class AgentService(Service):
         self.home_received = home_received
         self.pictures = pictures
         self.agent: Any = None
+        self.heard: list[Any] = []  # teammates' plans (agent.teammates.HeardPlan) not yet told to the agent
         self.timings: list[dict[str, Any]] = []
         self._waiting: str | None = None  # what this UAV waits for, logged once
         # (emulated time, radios reachable, UAV positions heard), sampled during data phases
@@ -98,8 +99,9 @@ class AgentService(Service):
             self._wait(why)
             return protocol.Action(step, None, why)
         obs = self.observation(step)
+        heard, self.heard = self.heard, []
         try:
-            move = await asyncio.to_thread(self.agent.decide, obs)
+            move = await asyncio.to_thread(self._decide, heard, obs)
         except Exception as err:  # the agent failing is this UAV hovering, not the run dying
             logger.exception("agent failed")
             self.node.emit("error", message=f"agent failed: {err}")
@@ -109,6 +111,11 @@ class AgentService(Service):
         elif move is not None:
             self._waiting = None
         return protocol.Action(step, (int(move[0]), int(move[1])) if move is not None else None)
+
+    def _decide(self, heard: list[Any], obs: Observation) -> Any:
+        for plan in heard:  # in the order they arrived
+            self.agent.hear(plan)
+        return self.agent.decide(obs)
 
     def _wait(self, why: str) -> None:
         """A UAV that hovers for a reason says so once (again only if the reason changes)."""

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
+from testbed import constants
 from testbed.emu import protocol
 from testbed.emu.control import AsyncControl, ControlClosed
 from testbed.emu.eventlog import EventLog
@@ -50,6 +51,7 @@ class NodeConfig:
     mode: str
     strategy: str
     agents: bool  # False: UAVs are moved along given paths, no reasoning
+    replanning: str = constants.DEFAULT_REPLANNING  # isolated | share | joint (constants.REPLANNING)
 
     @classmethod
     def from_message(cls, msg: protocol.NodeConfig) -> "NodeConfig":
@@ -64,6 +66,7 @@ class NodeConfig:
             mode=msg.mode,
             strategy=msg.strategy,
             agents=msg.agents,
+            replanning=msg.replanning,
         )
 
 

@@ -3,7 +3,8 @@
 A :class:`~testbed.emu.node.service.Service` reacts to the node's events: ``start`` (schedule
 its timers on the node's timeline), ``on_step`` (the harness applied a step), ``on_plan`` (a
 mission plan arrived) and ``report`` (its figures). Every node runs picture sharing, plan
-distribution and background traffic; a UAV also runs its agent.
+distribution and background traffic; a UAV also runs its agent and tells the UAVs in
+contact its plans.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 from testbed.emu import protocol
 from testbed.emu.node.agent_service import AgentService
+from testbed.emu.node.plan_exchange_service import PlanExchangeService
 from testbed.emu.node.plan_service import PlanService
 from testbed.emu.node.service import Service
 from testbed.emu.node.sharing_service import SharingService
@@ -36,6 +38,7 @@ class Services:
                 pictures=lambda: frozenset(self.sharing.targets()),
             )
             self.all.append(self.agent)
+            self.all.append(PlanExchangeService(node, self.agent))
 
     def _on_plan(self, plan: dict[str, Any]) -> None:
         for s in self.all:
