@@ -29,7 +29,7 @@ from agent.diagnosis import Explanation, Timing, explain, monitor, plan_paths
 from agent.errors import NoPlanError, OutOfBudget
 from agent.history import History
 from agent.replan import OwnPlan, compute_plan
-from agent.teammates import HeardPlan, believed_paths, latest
+from agent.teammates import HeardPlan, believed_paths, latest, told_down
 from agent.world import Observation, Pos, World
 from testbed.model.topology import Topology
 
@@ -64,9 +64,11 @@ class Agent:
         plan: MissionPlan,
         log: Callable[..., None] | None = None,
         deterministic: bool = False,
+        replanning: str = "share",
     ) -> None:
         if name not in topo.uav_names:
             raise ValueError(f"{name!r} is not a UAV of {topo.name}")
+        self.joint = replanning == "joint"  # in contact, the smallest name plans for the component
         self.topo, self.name, self.mission = topo, name, plan
         self.deterministic = deterministic
         self.history = History(topo, name)
@@ -84,6 +86,10 @@ class Agent:
         self._mode = 0  # index into FALLBACKS: how little the replans rely on the others
         self._idle = 0  # consecutive stalled steps (see STALL_STEPS)
         self._home_count = 0  # how many pictures home was seen to hold, when _idle last reset
+        self._heard_change = False  # a teammate told a plan this UAV did not give it (joint)
+        self._assigned: dict[str, tuple[int, tuple[Pos, ...]]] = {}  # the last joint plan, per member
+        self._offer: HeardPlan | None = None  # a joint plan that gives this UAV a part
+        self._reachable: frozenset[str] = frozenset()  # the radios seen at the newest step
 
     @property
     def goal_achieved(self) -> bool:
@@ -101,6 +107,13 @@ class Agent:
         if last and (last[-1].start, last[-1].path) == (plan.start, plan.path):
             return False
         self.history.heard.append(plan)
+        given = self._assigned.get(plan.sender)
+        if given is None or (plan.start > given[0] and (plan.start, plan.path) != given):
+            # News to a leader: not its own joint plan echoed, nor one made no later than it
+            # (which the joint plan supersedes once its member adopts it).
+            self._heard_change = True
+        if plan.joint and self.name in dict(plan.joint) and plan.sender < self.name:
+            self._offer = plan
         self._log("plan_heard", **{"from": plan.sender}, plan_step=plan.start, steps=len(plan.path) - 1,
                   plan=plan.atoms(), path=[list(p) for p in plan.path], explanation=list(plan.explanation))
         return True
@@ -110,20 +123,49 @@ class Agent:
         if self.plan is self._mission_own:
             return None
         exo = tuple(self.explanation.exogenous) if self.explanation is not None else ()
-        return HeardPlan(self.name, self.plan.start, tuple(self.plan.path), exo)
+        return HeardPlan(self.name, self.plan.start, tuple(self.plan.path), exo, self.plan.joint)
+
+    def _members(self, obs: Observation) -> frozenset[str]:
+        """The teammates in contact when this UAV leads a joint plan (it has the smallest name)."""
+        if not self.joint or self._mode:
+            return frozenset()
+        team = (obs.reachable & set(self.topo.uav_names)) - {self.name}
+        return frozenset(team) if team and self.name < min(team) else frozenset()
+
+    def _adopt(self, step: int, pos: Pos) -> None:
+        """Fly the part a joint plan gives this UAV, if it stands where that plan has it now."""
+        offer, self._offer = self._offer, None
+        if offer is None or not step - 1 <= offer.start <= step:
+            return  # made for a step long past (it was heard late): its leader has moved on
+        mine = dict(offer.joint)[self.name]
+        if mine[min(step - offer.start, len(mine) - 1)] != pos:
+            return  # it moved otherwise meanwhile: the leader plans again once it hears so
+        for u, path in offer.joint:  # the other members' parts are what they will fly
+            if u not in (self.name, offer.sender):
+                self.history.heard.append(HeardPlan(u, offer.start, path))
+        self.plan = OwnPlan(self.name, offer.start, mine, {}, False, Timing(0.0, 0.0))
+        self._log("plan", plan=self.plan.atoms(), seconds=0.0, optimal=False, joint=offer.sender)
 
     # -- one iteration -----------------------------------------------------------------------
     def decide(self, obs: Observation) -> Pos | None:
         """Record the observations of ``obs.step`` and choose the move for that step."""
         self._latest = self.history.record_observation(obs)  # New_Observations
+        self._reachable = obs.reachable
         self._log("obs", obs=self._latest)
         check = monitor(self.topo, self.name, self._paths, self.history, self.deterministic)
         self._solver("monitor", check.timing)
         goal = check.goal_achieved and not check.unexpected
         self._home_seen = obs.home_received
+        members = self._members(obs)
         if check.unexpected:
             self._log("unexpected", atoms=list(check.unexpected))
-            goal = self._explain_and_replan(obs.step)
+            goal = self._explain_and_replan(obs.step, members)
+        elif members and self._heard_change:
+            # A teammate in contact flies a plan this UAV did not give it: plan for them all.
+            goal = self._explain_and_replan(obs.step, members)
+        self._heard_change = False
+        if self._offer is not None:
+            self._adopt(obs.step, obs.pos)
         if not set(self.topo.target_positions) <= self.history.home_known:
             # Home's own list (the last one this UAV heard, pictures once home stay) says a
             # picture is missing: the model's word that it is home is not enough.
@@ -166,8 +208,11 @@ class Agent:
         return self._idle >= STALL_STEPS
 
     # -- the reasoning calls -----------------------------------------------------------------
-    def _explain_and_replan(self, step: int) -> bool:
-        """H := Explain_Observations(H); P := Compute_Plan(G, H, P). Returns Goal_Achieved."""
+    def _explain_and_replan(self, step: int, members: frozenset[str] = frozenset()) -> bool:
+        """H := Explain_Observations(H); P := Compute_Plan(G, H, P). Returns Goal_Achieved.
+
+        ``members``: teammates in contact to plan for as well (a joint plan, this UAV leading).
+        """
         try:
             e, discarded, since = self._explain(step)
         except OutOfBudget as err:
@@ -208,6 +253,11 @@ class Agent:
             has = dict(state.has)
             has[self.topo.home.name] = frozenset(home)
             state = replace(state, has=has)
+        told = told_down(tuple(self.history.heard)) - self._reachable - {self.name}
+        if told - state.down:
+            # What the teammates found broken (and this UAV does not see working) is down for
+            # the plan too: their explanations rest on observations this UAV did not make.
+            state = replace(state, down=state.down | told)
         if self.topo.home.name in state.down:
             # No picture reaches a home that stays down: plan for the one world in which the
             # mission can still succeed, home working again, rather than hover for want of a plan.
@@ -218,7 +268,7 @@ class Agent:
                 previous=self._mission_own, mode=FALLBACKS[self._mode],
                 resuming=frozenset(F.name_of(clingo.parse_term(a).arguments[0].arguments[0])
                                    for a in e.exogenous if a.startswith("hpd(unpredictable(")),
-                paths=believed_paths(self._paths, tuple(self.history.heard), self.name),
+                paths=believed_paths(self._paths, tuple(self.history.heard), self.name), members=members,
             )
         except NoPlanError as err:
             if getattr(err, "timed_out", False):
@@ -232,6 +282,12 @@ class Agent:
             return False
         self._solver("replan", p.timing)
         self.plan = p
+        if p.joint:
+            self._assigned = {u: (p.start, path) for u, path in p.joint}
+            # The members fly their parts (they adopt them on hearing): that is the model of them now.
+            self.history.heard.extend(HeardPlan(u, p.start, path) for u, path in p.joint if u != self.name)
+            self._log("joint_plan", members=[u for u, _ in p.joint], plan=sorted(
+                a for u, path in p.joint for a in HeardPlan(u, p.start, path).atoms()))
         fields = {"bound": p.bound} if p.bound is not None else {}
         self._log("plan", plan=p.atoms(), seconds=round(p.timing.seconds, 4), optimal=p.optimal, **fields)
         return False

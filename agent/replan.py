@@ -56,6 +56,7 @@ class OwnPlan:
     optimal: bool
     timing: Timing
     bound: str | None = None  # the budget that cut the search short (the best plan so far), if any
+    joint: tuple[tuple[str, tuple[Pos, ...]], ...] = ()  # a joint plan: every member's path, from start
 
     def next_waypoint(self, step: int) -> Pos | None:
         """Next_Action: the waypoint to move to at ``step`` (None: stay)."""
@@ -122,6 +123,7 @@ def compute_plan(
     resuming: frozenset[str] = frozenset(),
     mode: str = "normal",
     paths: Paths | None = None,
+    members: frozenset[str] = frozenset(),
 ) -> OwnPlan:
     """The best own plan from ``state`` at step ``now``; raise NoPlanError if there is none.
 
@@ -141,18 +143,23 @@ def compute_plan(
     if mode != "normal":
         state = _alone(topo, me, state)
         paths = tuple((u, p) for u, p in paths if u == me)
+        members = frozenset()
         if mode == "carry":
             strategy = "unaware"
+    members = frozenset(m for m in members if m != me and m in state.positions and m not in off_plan)
     left = max(1, int(plan.mission_length) - now)
     ground_s = solve_s = 0.0
     for k in sorted({min(remaining, 2 * left + 4), remaining}):
-        facts = _facts(topo, me, paths, state, now, off_plan, k, resuming, strategy) + _previous(previous, now, k)
+        facts = _facts(topo, me, paths, state, now, off_plan, k, resuming, strategy, members) + _previous(previous, now, k)
         solver = Solver(encodings(strategy), facts, deterministic=deterministic)
         out = solver.solve(budget=Budget.of(time_limit_s, deterministic))
         ground_s += solver.ground_seconds
         solve_s += out.solve_seconds
         if out.has_model:
             plan = _own_plan(me, now, state.positions[me], out, out.status == "optimal", Timing(ground_s, solve_s))
+            if members:
+                plan = replace(plan, joint=tuple(
+                    (u, _path_of(u, now, state.positions[u], out, paths)) for u in sorted(members | {me})))
             return replace(plan, bound=out.bound) if out.status != "optimal" else plan
         if out.status == "unknown":
             err = NoPlanError(f"{me}: no plan found within {time_limit_s} s")
@@ -174,14 +181,19 @@ def _alone(topo: Topology, me: str, state: State) -> State:
 
 def _facts(
     topo: Topology, me: str, paths: Paths, state: State, now: int, off_plan: frozenset[str], k: int,
-    resuming: frozenset[str] = frozenset(), strategy: str = "aware",
+    resuming: frozenset[str] = frozenset(), strategy: str = "aware", members: frozenset[str] = frozenset(),
 ) -> list[str]:
+    planned = _shifted_plan(me, paths, now, off_plan, state, resuming)
+    # A member's moves are chosen from relative step 1 on; of its planned moves only step 0's stay.
+    keep = [a for a in planned if not any(a.startswith(f"planned(move({F.term(m)},") for m in members)
+            or a.endswith(",0)")]
     dynamic = [
         *F.step_facts(k),
         f"me({F.term(me)})",
+        *(f"member({F.term(m)})" for m in sorted(members)),
         *_init_facts(topo, state),
-        *F.reach_facts(topo, k, {me: state.positions[me]}),
-        *_shifted_plan(me, paths, now, off_plan, state, resuming),
+        *F.reach_facts(topo, k, {u: state.positions[u] for u in {me} | members}),
+        *keep,
     ]
     return [*_static(topo, "geometry" if strategy not in _BASELINES else "none"), *sorted(dynamic)]
 
@@ -202,11 +214,26 @@ def _static(topo: Topology, network: str = "geometry") -> tuple[str, ...]:
     return tuple(F.static_facts(topo, network=network))
 
 
+def _path_of(u: str, now: int, pos: Pos, out: Outcome, paths: Paths) -> tuple[Pos, ...]:
+    """A member's path in a joint plan, from ``now``: its planned move of step 0, then the chosen ones."""
+    moves: dict[int, Pos] = {}
+    for s in out.symbols:
+        if s.name == "o" and F.name_of(s.arguments[0].arguments[0]) == u:
+            moves[s.arguments[1].number] = F.pos_of(s.arguments[0].arguments[1])
+    given = dict(paths).get(u, ())
+    if 0 not in moves and now + 1 < len(given) and given[now + 1] != given[now] and given[now] == pos:
+        moves[0] = given[now + 1]
+    path = [pos]
+    for i in range(max(moves, default=-1) + 1):
+        path.append(moves.get(i, path[-1]))
+    return tuple(path)
+
+
 def _own_plan(me: str, now: int, pos: Pos, out: Outcome, optimal: bool, timing: Timing) -> OwnPlan:
     moves: dict[int, Pos] = {}
     received: dict[str, int] = {}
     for s in out.symbols:
-        if s.name == "o":
+        if s.name == "o" and F.name_of(s.arguments[0].arguments[0]) == me:
             moves[s.arguments[1].number] = F.pos_of(s.arguments[0].arguments[1])
         elif s.name == "received_step" and s.arguments[1].number > 0:
             received[F.name_of(s.arguments[0])] = now + s.arguments[1].number

@@ -135,7 +135,7 @@ def simulate(
 
     The run ends when home holds every picture or at ``clock.max_steps``. ``replanning``:
     ``isolated`` (every agent replans alone and tells nobody), ``share`` (UAVs in contact
-    exchange their plans).
+    exchange their plans), ``joint`` (moreover, in contact the smallest name plans for all).
     """
     if replanning not in REPLANNING:
         raise ValueError(f"replanning must be one of {REPLANNING}, got {replanning!r}")
@@ -148,7 +148,8 @@ def simulate(
     sim = Simulation(topo)
     logs = _Logs(sim)
     agents = {
-        u: Agent(topo, u, plan, log=logs.for_uav(u), deterministic=deterministic) for u in topo.uav_names
+        u: Agent(topo, u, plan, log=logs.for_uav(u), deterministic=deterministic, replanning=replanning)
+        for u in topo.uav_names
     }
     limit = topo.clock.max_steps if max_steps is None else max_steps
     while not sim.complete() and sim.step < limit:

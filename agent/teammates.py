@@ -32,6 +32,7 @@ class HeardPlan:
     start: int
     path: tuple[Pos, ...]
     explanation: tuple[str, ...] = ()
+    joint: tuple[tuple[str, tuple[Pos, ...]], ...] = ()  # a joint plan: each member's path from start
 
     def position(self, step: int) -> Pos:
         """Where the plan puts its UAV at ``step`` (>= start): it stays once the path ends."""
@@ -48,8 +49,11 @@ class HeardPlan:
                 for i in range(len(self.path) - 1) if self.path[i + 1] != self.path[i]]
 
     def to_json(self) -> dict:
-        return {"from": self.sender, "plan_step": self.start, "path": [list(p) for p in self.path],
-                "explanation": list(self.explanation)}
+        out = {"from": self.sender, "plan_step": self.start, "path": [list(p) for p in self.path],
+               "explanation": list(self.explanation)}
+        if self.joint:
+            out["joint"] = {u: [list(p) for p in path] for u, path in self.joint}
+        return out
 
     @classmethod
     def from_json(cls, data: Mapping) -> "HeardPlan":
@@ -58,11 +62,15 @@ class HeardPlan:
             sender, start = data["from"], data["plan_step"]
             path = tuple((int(p[0]), int(p[1])) for p in data["path"])
             explanation = tuple(str(a) for a in data.get("explanation", ()))
-        except (KeyError, TypeError, IndexError, ValueError) as err:
+            joint = tuple(sorted((str(u), tuple((int(p[0]), int(p[1])) for p in ps))
+                                 for u, ps in dict(data.get("joint", {})).items()))
+        except (KeyError, TypeError, IndexError, ValueError, AttributeError) as err:
             raise ValueError(f"not a plan: {err}") from None
         if not isinstance(sender, str) or not isinstance(start, int) or start < 0 or not path:
             raise ValueError("not a plan: bad sender, step or path")
-        return cls(sender, start, path, explanation)
+        if any(not ps for _, ps in joint):
+            raise ValueError("not a plan: a joint plan with an empty path")
+        return cls(sender, start, path, explanation, joint)
 
 
 Heard = tuple[HeardPlan, ...]  # every plan an agent heard, in the order heard (hashable)
@@ -101,6 +109,23 @@ def planned_facts(me: str, paths: Paths, heard: Heard) -> list[str]:
         for p in mine:
             out += [f"plan_from({t},{p.start})", f"obs(at({t},{F.loc(p.path[0])}),true,{p.start})"]
     return sorted(out)
+
+
+def told_down(heard: Heard) -> frozenset[str]:
+    """The radios the teammates' latest explanations say are down (broken, not repaired since)."""
+    import re
+
+    down: set[str] = set()
+    for plans in latest(heard).values():
+        last: dict[str, tuple[int, str]] = {}
+        for atom in plans[-1].explanation:
+            m = re.fullmatch(r'hpd\((break|repair)\((?:"([^"]*)"|([a-z][a-z0-9_]*))\),(\d+)\)', atom)
+            if m:
+                radio, step = m.group(2) or m.group(3), int(m.group(4))
+                if radio not in last or last[radio][0] <= step:
+                    last[radio] = (step, m.group(1))
+        down |= {r for r, (_, kind) in last.items() if kind == "break"}
+    return frozenset(down)
 
 
 def believed_paths(paths: Paths, heard: Heard, me: str | None = None) -> Paths:

@@ -112,3 +112,32 @@ def test_the_heard_plan_is_the_model_no_unpredictable_for_it(exp4_runs):
     step13 = [d for d in _events(share, "u1", "diagnosis") if d["step"] == 13]
     assert step13 and not any("unpredictable(u2)" in a for a in step13[0]["explanation"])
     assert audit(topo, share.logs, share.paths).unpredictable_followed == ()
+
+
+# --- joint replanning in contact --------------------------------------------------------------
+@pytest.fixture(scope="module")
+def outage_runs():
+    topo = topology.load(TOPOLOGIES / "heldout" / "home-outage.yaml")
+    return topo, {mode: simulate(topo, replanning=mode) for mode in ("share", "joint")}
+
+
+def test_the_smallest_name_plans_jointly_and_the_other_adopts_its_part(outage_runs):
+    topo, runs = outage_runs
+    r = runs["joint"]
+    assert not r.failed
+    joint = _events(r, "u1", "joint_plan")
+    assert joint and all(e["members"] == ["u1", "u2"] for e in joint)
+    assert not _events(r, "u2", "joint_plan")  # u2 is never the leader while in contact with u1
+    adopted = [e for e in _events(r, "u2", "plan") if e.get("joint") == "u1"]
+    assert adopted
+    for e in adopted:
+        made = [j for j in joint if j["step"] == e["step"] - 1]  # made one step before, heard now
+        assert made, e
+        assert set(e["plan"]) <= set(made[0]["plan"])  # u2's part of that joint plan
+    assert not any(_events(runs["share"], u, "joint_plan") for u in topo.uav_names)
+    assert audit(topo, r.logs, r.paths).wrong == ()
+
+
+def test_a_joint_plan_survives_the_wire():
+    plan = HeardPlan("u1", 4, ((0, 0), (0, 2)), ("hpd(break(base),3)",), (("u1", ((0, 0), (0, 2))), ("u2", ((2, 2),))))
+    assert wire.decode(wire.encode(7, plan)) == (7, plan)

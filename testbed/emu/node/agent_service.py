@@ -41,7 +41,8 @@ class AgentService(Service):
         from agent.planner import MissionPlan
 
         plan = MissionPlan.from_json(plan_json)
-        self.agent = Agent(self.node.topo, self.node.name, plan, log=self._log, deterministic=True)
+        self.agent = Agent(self.node.topo, self.node.name, plan, log=self._log, deterministic=True,
+                           replanning=self.node.config.replanning)
 
     def _log(self, event: str, **fields: Any) -> None:
         if event == "solver":
