@@ -15,6 +15,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
+from testbed import constants
 from testbed.commands import whole_number
 from testbed.report import summary
 from testbed.run import batch
@@ -28,6 +29,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="runs per scenario and strategy, all with the scenario's seed (default 1)")
     p.add_argument("--workers", type=whole_number(1), default=1, metavar="N", help="missions run in parallel processes (default 1)")
     p.add_argument("--out", required=True, metavar="DIR", help="batch directory: must not exist or be empty")
+    p.add_argument("--replanning", default=constants.DEFAULT_REPLANNING, metavar="MODES",
+                   help=f"comma-separated replanning modes among {', '.join(constants.REPLANNING)}, run side by side "
+                        f"(default {constants.DEFAULT_REPLANNING})")
     p.add_argument("--isolation", default="auto", choices=batch.ISOLATIONS,
                    help="netns, process or auto, as for `testbed up` (default auto)")
 
@@ -36,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
     console = Console() if sys.stdout.isatty() else Console(width=160)  # a log file gets the whole table
     err = Console(stderr=True)
     # Everything is validated before a single run starts (and before DIR is created).
-    specs = batch.plan_runs(args.topologies, args.strategies, args.repeat, args.out, args.isolation)
+    specs = batch.plan_runs(args.topologies, args.strategies, args.repeat, args.out, args.isolation, args.replanning)
     batch.check_out(args.out)
     progress = Progress(
         TextColumn("[bold]batch"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[last]}"),
@@ -50,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
 
     with progress:
         result = batch.run_batch(args.topologies, args.strategies, args.repeat, args.workers, args.out,
-                                 args.isolation, on_result=on_result)
+                                 args.isolation, on_result=on_result, replanning=args.replanning)
     console.print(summary_table(result.rows))
     console.print(f"results: {result.out / 'results.csv'}, {result.out / 'results.json'}, {result.out / 'performance.png'}")
     if result.failed:

@@ -25,8 +25,11 @@ def summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """One entry per (scenario, strategy), in the order they first appear: runs, failed,
     and Stat (mean/min/max over completed runs) of each metric, or None when none completed."""
     groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    modes = {row.get("replanning") for row in rows}
     for row in rows:
-        groups.setdefault((row["scenario"], row["strategy"]), []).append(row)
+        # Several replanning modes side by side: each is a strategy of its own ("aware/joint").
+        strategy = row["strategy"] if len(modes) < 2 else f"{row['strategy']}/{row.get('replanning')}"
+        groups.setdefault((row["scenario"], strategy), []).append(row)
     summary = []
     for (scenario, strategy), rs in groups.items():
         ok = [r for r in rs if not r["failed"]]

@@ -44,6 +44,7 @@ ISOLATIONS = constants.ISOLATIONS
 COLUMNS = (
     "scenario",
     "strategy",
+    "replanning",
     "seed",
     "repeat",
     "failed",
@@ -61,11 +62,12 @@ TEARDOWN_GRACE_S = 4.0  # after SIGTERM, how long a worker may take to tear its 
 Runner = Callable[[str, str, str, str], dict]
 
 
-def mission_runner(topology_file: str, strategy: str, isolation: str, out: str) -> dict:
+def mission_runner(topology_file: str, strategy: str, isolation: str, out: str,
+                   replanning: str = constants.DEFAULT_REPLANNING) -> dict:
     """The real runner: one mission in the emulator (imported lazily, in the worker)."""
     from testbed.run import mission
 
-    return mission.run(topology_file, strategy, isolation, out)
+    return mission.run(topology_file, strategy, isolation, out, replanning=replanning)
 
 
 DEFAULT_RUNNER: Runner = mission_runner
@@ -82,6 +84,7 @@ class RunSpec:
     seed: int
     run_dir: str
     isolation: str = "auto"
+    replanning: str = constants.DEFAULT_REPLANNING
 
 
 @dataclass
@@ -110,6 +113,21 @@ def parse_strategies(text: str | Sequence[str]) -> list[str]:
     return names
 
 
+def parse_replanning(text: str | Sequence[str]) -> list[str]:
+    """``"isolated,joint"`` -> ["isolated", "joint"]; InputError on an unknown or repeated mode."""
+    names = [s.strip() for s in text.split(",")] if isinstance(text, str) else [s.strip() for s in text]
+    modes = ", ".join(constants.REPLANNING)
+    if not names or any(not n for n in names):
+        raise InputError(f"--replanning {_joined(text)!r}: expected a comma-separated list of {modes}")
+    for n in names:
+        if n not in constants.REPLANNING:
+            raise InputError(f"--replanning: unknown mode {n!r}, expected one of {modes}")
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise InputError(f"--replanning: {dup[0]!r} given twice")
+    return names
+
+
 def _joined(text: str | Sequence[str]) -> str:
     return text if isinstance(text, str) else ",".join(text)
 
@@ -120,11 +138,17 @@ def plan_runs(
     repeat: int,
     out: str | Path,
     isolation: str = "auto",
+    replanning: str | Sequence[str] = (constants.DEFAULT_REPLANNING,),
 ) -> list[RunSpec]:
-    """Validate every input and name every run, before anything runs or is written."""
+    """Validate every input and name every run, before anything runs or is written.
+
+    A run directory is ``<scenario>-<strategy>-r<k>``, with ``-<mode>`` before ``-r<k>`` for a
+    replanning mode other than the default.
+    """
     if not topologies:
         raise InputError("no topology given")
     names = parse_strategies(strategies)
+    modes = parse_replanning(replanning)
     if isolation not in ISOLATIONS:
         raise InputError(f"--isolation {isolation!r}: expected one of {', '.join(ISOLATIONS)}")
     if isinstance(repeat, bool) or not isinstance(repeat, int) or repeat < 1:
@@ -141,18 +165,21 @@ def plan_runs(
     runs = []
     for file, topo in loaded:
         for strategy in names:
-            for k in range(1, repeat + 1):
-                runs.append(
-                    RunSpec(
-                        topology_file=str(Path(file).resolve()),
-                        scenario=topo.name,
-                        strategy=strategy,
-                        repeat=k,
-                        seed=topo.seed,
-                        run_dir=str(out / f"{topo.name}-{strategy}-r{k}"),
-                        isolation=isolation,
+            for mode in modes:
+                tag = "" if mode == constants.DEFAULT_REPLANNING else f"-{mode}"
+                for k in range(1, repeat + 1):
+                    runs.append(
+                        RunSpec(
+                            topology_file=str(Path(file).resolve()),
+                            scenario=topo.name,
+                            strategy=strategy,
+                            repeat=k,
+                            seed=topo.seed,
+                            run_dir=str(out / f"{topo.name}-{strategy}{tag}-r{k}"),
+                            isolation=isolation,
+                            replanning=mode,
+                        )
                     )
-                )
     return runs
 
 
@@ -199,7 +226,11 @@ def execute(spec: RunSpec, runner: Runner) -> dict[str, Any]:
     error: str | None = None
     results: dict[str, Any] | None = None
     try:
-        results = runner(spec.topology_file, spec.strategy, spec.isolation, spec.run_dir)
+        if spec.replanning == constants.DEFAULT_REPLANNING:  # a runner of the older signature works too
+            results = runner(spec.topology_file, spec.strategy, spec.isolation, spec.run_dir)
+        else:
+            results = runner(spec.topology_file, spec.strategy, spec.isolation, spec.run_dir,
+                             replanning=spec.replanning)  # type: ignore[call-arg]
     except RunError as err:
         error = str(err)
     except KeyboardInterrupt:  # this worker was told to stop (SIGTERM): the run has torn down
@@ -228,6 +259,7 @@ def make_row(spec: RunSpec, results: dict[str, Any], error: str | None, wall: fl
     return {
         "scenario": spec.scenario,
         "strategy": spec.strategy,
+        "replanning": spec.replanning,
         "seed": results.get("seed", spec.seed),
         "repeat": spec.repeat,
         "failed": failed,
@@ -256,6 +288,7 @@ def run_batch(
     out: str | Path = "batch",
     isolation: str = "auto",
     runner: Runner | None = None,
+    replanning: str | Sequence[str] = (constants.DEFAULT_REPLANNING,),
     on_result: Callable[[dict[str, Any], int, int], None] | None = None,
     plots: bool = True,
 ) -> BatchResult:
@@ -269,7 +302,7 @@ def run_batch(
     """
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 0:
         raise InputError(f"--workers {workers!r}: expected a whole number >= 1")
-    specs = plan_runs(topologies, strategies, repeat, out, isolation)
+    specs = plan_runs(topologies, strategies, repeat, out, isolation, replanning)
     out = check_out(out)
     try:
         out.mkdir(parents=True, exist_ok=True)
