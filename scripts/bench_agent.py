@@ -11,6 +11,8 @@ even when nothing is unexpected so that every step yields a measurement:
 * ``cycle``: monitor + diagnosis + Compute_Plan from the explained state, i.e. the full
   observe-explain-replan cycle (goal <= 1 s). Steps at which the goal is already achieved
   have no replanning and are left out of the cycle figures.
+* ``joint``: the same cycle with a joint plan for every UAV (``--replanning joint``, the
+  leader's cycle when the whole team is in contact), for the smallest-named UAV.
 
 Times are wall-clock seconds around each call (fact building, grounding and solving), on a
 single solver thread, as the agents run in tests. Figures: median, 95th percentile, max.
@@ -37,7 +39,7 @@ from agent.replan import compute_plan
 from agent.simulator import scripted_history
 from testbed.model.topology import load
 
-GOALS_MS = {"diagnosis": 50.0, "cycle": 1000.0}
+GOALS_MS = {"diagnosis": 50.0, "cycle": 1000.0, "joint": 1000.0}
 
 
 def _stats(values: list[float]) -> dict[str, float | int]:
@@ -58,8 +60,10 @@ def bench_topology(path: Path) -> dict:
     plan = plan_mission(topo, deterministic=True)
     paths = plan_paths(plan)
     flown = {u: list(p) for u, p in plan.paths.items()}
-    times: dict[str, list[float]] = {k: [] for k in ("monitor", "diagnosis", "cycle")}
-    cpu: dict[str, list[float]] = {k: [] for k in ("monitor", "diagnosis", "cycle")}
+    kinds = ("monitor", "diagnosis", "cycle", "joint")
+    times: dict[str, list[float]] = {k: [] for k in kinds}
+    cpu: dict[str, list[float]] = {k: [] for k in kinds}
+    leader = min(topo.uav_names)
     explained = unexpected_steps = 0
     for uav in topo.uav_names:
         for step in range(plan.mission_length + 1):
@@ -81,8 +85,18 @@ def bench_topology(path: Path) -> dict:
                 compute_plan(topo, uav, plan, e.state, step, e.off_plan, deterministic=True)
             except NoPlanError:
                 continue
-            times["cycle"].append(time.perf_counter() - t0)
-            cpu["cycle"].append(time.process_time() - c0)
+            t3, c3 = time.perf_counter(), time.process_time()
+            times["cycle"].append(t3 - t0)
+            cpu["cycle"].append(c3 - c0)
+            if uav != leader or len(topo.uav_names) < 2:
+                continue
+            try:
+                compute_plan(topo, uav, plan, e.state, step, e.off_plan, deterministic=True,
+                             members=frozenset(topo.uav_names) - {uav})
+            except NoPlanError:
+                continue
+            times["joint"].append(t2 - t0 + time.perf_counter() - t3)
+            cpu["joint"].append(c2 - c0 + time.process_time() - c3)
     out = {k: _stats(v) for k, v in times.items()}
     out.update({f"{k}_cpu": _stats(v) for k, v in cpu.items()})
     out["unexpected_steps"] = unexpected_steps
@@ -104,19 +118,22 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(json.dumps({"agent": results}, indent=2))
         return 0
-    head = f"{'topology':<22}{'calls':>6}{'monitor med/max':>18}{'diagnosis med/p95/max':>24}{'cycle med/p95/max':>22}"
+    head = (f"{'topology':<22}{'calls':>6}{'monitor med/max':>18}{'diagnosis med/p95/max':>24}{'cycle med/p95/max':>22}"
+            f"{'joint med/p95/max':>22}")
     print(head)
     print("-" * len(head))
     for name, r in results.items():
         for suffix in ("", "_cpu"):
-            m, d, c = r["monitor" + suffix], r["diagnosis" + suffix], r["cycle" + suffix]
+            m, d, c, j = r["monitor" + suffix], r["diagnosis" + suffix], r["cycle" + suffix], r["joint" + suffix]
             print(
                 f"{name + (' (cpu)' if suffix else ''):<22}{d['calls']:>6}"
                 f"{m['median_ms']:>9.1f}/{m['max_ms']:<8.1f}"
                 f"{d['median_ms']:>10.1f}/{d['p95_ms']:.1f}/{d['max_ms']:<8.1f}"
                 f"{c.get('median_ms', 0):>9.1f}/{c.get('p95_ms', 0):.1f}/{c.get('max_ms', 0):<8.1f}"
+                f"{j.get('median_ms', 0):>9.1f}/{j.get('p95_ms', 0):.1f}/{j.get('max_ms', 0):<8.1f}"
             )
-    print("milliseconds per call, wall clock and (cpu) process time; goals: diagnosis <= 50 ms, full cycle <= 1000 ms")
+    print("milliseconds per call, wall clock and (cpu) process time; goals: diagnosis <= 50 ms, full cycle"
+          " (alone or joint) <= 1000 ms")
     return 0
 
 

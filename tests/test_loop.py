@@ -53,7 +53,8 @@ def test_every_event_is_documented_and_every_reasoning_call_is_timed():
         kinds = [e["call"] for e in calls]
         assert kinds.count("monitor") == sum(e["event"] == "obs" for e in log)
         assert kinds.count("diagnosis") == len([e for e in log if e["event"] == "diagnosis"])
-        assert kinds.count("replan") == len([e for e in log if e["event"] == "plan"])
+        # A member adopting its part of a joint plan made no reasoning call of its own.
+        assert kinds.count("replan") == len([e for e in log if e["event"] == "plan" and "joint" not in e])
         for e in log:
             if e["event"] == "obs":
                 assert all(a.startswith("obs(") for a in e["obs"])

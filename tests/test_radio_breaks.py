@@ -31,7 +31,9 @@ def exogenous(result, uav) -> set[str]:
 
 def test_a_home_outage_that_recovers_is_a_break_of_home_and_its_repair():
     topo = topology.load(HELDOUT / "home-outage.yaml")
-    r = simulate(topo)
+    # share: u2 observes step 13, when home is back (in joint mode the mission ends, at 14,
+    # before anyone has reason to look again; the emulator's test sees the repair then).
+    r = simulate(topo, replanning="share")
     assert not r.failed
     for u in topo.uav_names:
         assert exogenous(r, u) >= {"hpd(break(base),9)"}, u  # fails at 10: broke during step 9
