@@ -25,7 +25,7 @@ validated (pickled on its stdin), and every node gets that frozen model: no node
 needs the YAML parser.
 
 Priorities (realtime runs only; a lockstep run's results do not depend on them): nodes run
-at niceness +``NODE_NICE``, the broker at ``BROKER_NICE`` where the process may lower it
+at niceness +``procutil.NODE_NICE``, the broker at ``procutil.BROKER_NICE`` where the process may lower it
 (root), so that when a run has more work than CPU the air keeps up and frames wait in the
 nodes' own paced, counted queues rather than overflow the broker's socket unseen.
 
@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import argparse
 import array
+import contextlib
 import ctypes
 import gc
 import json
@@ -52,6 +53,7 @@ import subprocess
 import sys
 from typing import Any
 
+from testbed.emu import confine
 from testbed.emu.procutil import die_with_parent
 
 
@@ -124,8 +126,6 @@ class Zygote:
 # -- zygote side -------------------------------------------------------------------------
 BASE = "base"
 REASONING = "reasoning"
-NODE_NICE = 10  # added to a node's niceness (realtime)
-BROKER_NICE = -10  # added to the broker's, where the process may (root; realtime)
 _TOPOLOGY: "tuple[str, Any] | None" = None  # (absolute path, the loaded Topology)
 
 
@@ -210,8 +210,10 @@ def _reap(*_: Any) -> None:
             return
 
 
-def _child(control: socket.socket, fd: int, module: str, netns: str | None, stderr: str) -> int:
-    """Runs in the forked child: become the broker or a node."""
+def _child(control: socket.socket, fd: int, module: str, netns: str | None, stderr: str,
+           pid_namespace: bool = False) -> int:
+    """Runs in the forked child: become the broker or a node (a node confined: see
+    :mod:`testbed.emu.confine`; it drops its privileges once its sockets are open)."""
     control.close()
     signal.signal(signal.SIGCHLD, signal.SIG_DFL)
     die_with_parent()
@@ -226,6 +228,10 @@ def _child(control: socket.socket, fd: int, module: str, netns: str | None, stde
         from testbed.emu import kernel  # pyroute2 stays unimported: kernel imports it lazily
 
         kernel.enter_namespace(netns)
+    mount_namespace = False
+    if module == "node":
+        mount_namespace = confine.private_mounts()
+        confine.close_other_fds([fd])  # a zygote may hold another child's channel
     if module == "zygote":
         _preload(REASONING)
         return serve(fd)
@@ -242,15 +248,8 @@ def _child(control: socket.socket, fd: int, module: str, netns: str | None, stde
         return 0
     from testbed.emu.node.__main__ import run_node
 
-    return run_node(fd, preloaded=_TOPOLOGY)
-
-
-def realtime_priority(broker: bool) -> None:
-    """Realtime runs: the air before the nodes (see the module docstring)."""
-    try:
-        os.nice(BROKER_NICE if broker else NODE_NICE)
-    except PermissionError:  # not root: the nodes' own niceness still favours the air
-        pass
+    return run_node(fd, preloaded=_TOPOLOGY,
+                    confinement={"pid_namespace": pid_namespace, "mount_namespace": mount_namespace})
 
 
 def serve(fd: int) -> int:
@@ -276,15 +275,19 @@ def serve(fd: int) -> int:
             if child_fd < 0:
                 control.sendall(json.dumps({"op": "error", "message": "no socket passed"}).encode() + b"\n")
                 continue
-            pid = os.fork()
-            if pid == 0:
-                status = 1
-                try:
-                    status = _child(control, child_fd, msg["module"], msg.get("netns"), msg["stderr"])
-                except BaseException as err:  # noqa: BLE001 - the child must never return into the zygote loop
-                    print(f"{msg.get('name')}: {type(err).__name__}: {err}", file=sys.stderr)
-                finally:
-                    os._exit(status)
+            # A node is born pid 1 of a PID namespace of its own: it sees no other process.
+            isolate = confine.new_pid_namespace() if msg["module"] == "node" else contextlib.nullcontext(False)
+            with isolate as pid_namespace:
+                pid = os.fork()
+                if pid == 0:  # never leaves this block: only the zygote steps back out of the namespace
+                    status = 1
+                    try:
+                        status = _child(control, child_fd, msg["module"], msg.get("netns"), msg["stderr"],
+                                        pid_namespace)
+                    except BaseException as err:  # noqa: BLE001 - the child must never return into the zygote loop
+                        print(f"{msg.get('name')}: {type(err).__name__}: {err}", file=sys.stderr)
+                    finally:
+                        os._exit(status)
             os.close(child_fd)
             control.sendall(json.dumps({"op": "spawned", "pid": pid}).encode() + b"\n")
 

@@ -52,12 +52,15 @@ COLUMNS = (
     "total_staleness",
     "planned_mission_length",
     "planned_total_staleness",
+    "plan_optimal",
+    "plan_bound_length",
+    "plan_bound_staleness",
+    "plan_gap_pct",
     "run_dir",
     "wall_seconds",
     "error",
     "group",
     "isolation",
-    "plan_optimal",
 )
 
 TEARDOWN_GRACE_S = 4.0  # after SIGTERM, how long a worker may take to tear its run down
@@ -241,12 +244,15 @@ def make_row(spec: RunSpec, results: dict[str, Any], error: str | None, wall: fl
         "total_staleness": None if failed else results.get("total_staleness"),
         "planned_mission_length": results.get("planned_mission_length"),
         "planned_total_staleness": results.get("planned_total_staleness"),
+        "plan_optimal": results.get("plan_optimal"),
+        "plan_bound_length": (results.get("plan_lower_bound") or {}).get("mission_length"),
+        "plan_bound_staleness": (results.get("plan_lower_bound") or {}).get("total_staleness"),
+        "plan_gap_pct": results.get("plan_gap_pct"),
         "run_dir": spec.run_dir,
         "wall_seconds": round(float(results.get("wall_seconds") or wall), 3),
         "error": error or results.get("error"),
         "group": spec.group or spec.scenario,
         "isolation": results.get("isolation"),  # what the run used: netns, or process where netns was not allowed
-        "plan_optimal": results.get("plan_optimal"),
     }
 
 
