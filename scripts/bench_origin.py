@@ -3,10 +3,10 @@
 
 Figures (issue 14):
 
-* ``crypto``: in this process, microseconds to seal (Ed25519 sign) and to verify one full
-  packet's body, to recognise a TC's flood copy, and the frame MAC alone for comparison;
-  the frames per second one core can seal or verify; the 76 bytes a seal adds to a packet or
-  a TC, as a share of a full frame and of the mean frame of the scale run.
+* ``crypto``: in this process, microseconds to sign (Ed25519) and verify a full message as
+  a TC is, to recognise a TC's flood copy, to tag and open a full packet (the pairwise
+  key's BLAKE2b), and the frame MAC alone for comparison; what one core can sign or verify
+  per second; the bytes each adds (76 per TC, 28 per packet) as a share of a full frame.
 * ``scale``: the same 100-radio run (``scripts/bench_clock.py``'s mesh: home, relays in a
   grid, 2 UAVs, no agents; lockstep phases of one emulated second for ``--emulated-s``
   seconds, in ``process`` isolation), once with the code of ``--old`` (a source tree of
@@ -44,8 +44,9 @@ def crypto(n: int = 2000) -> dict:
     sys.path.insert(0, str(ROOT))
     from testbed.net import frames, origin, packets
 
-    seed, pk = origin.new_keypair()
-    a, b = origin.Sealer(1, seed, {1: pk}), origin.Sealer(2, origin.new_keypair()[0], {1: pk})
+    (seed, pk), (seed2, pk2) = origin.new_keypair(), origin.new_keypair()
+    keys = {1: pk, 2: pk2}
+    a, b = origin.Sealer(1, seed, keys), origin.Sealer(2, seed2, keys)
     body = bytes(packets.MAX_BODY)
     ctx = packets.context(1, 2, 1, 1)
     sealed = [a.seal(ctx, body, 2, float(i)) for i in range(n)]
@@ -62,6 +63,11 @@ def crypto(n: int = 2000) -> dict:
 
     seal_us = best(lambda: [a.seal(ctx, body, 2, 0.0) for _ in range(n)])
     verify_us = best(lambda: [b.verify("k", ctx, 1, s) for s in sealed])
+    tagged = [a.seal_to(2, ctx, body, "p", float(i)) for i in range(5 * n)]
+    tag_us = best(lambda: [a.seal_to(2, ctx, body, 2, 0.0) for _ in range(n)])
+    it = iter(tagged)
+    fresh = origin.Freshness(None, window=1 << 16)
+    open_us = best(lambda: [b.open_from("p", ctx, 1, next(it), fresh, 1, 0.0) for _ in range(n)])
     b.verify("tc", b"T", 1, tc := a.seal(b"T", bytes(600), "tc", 0.0), flood=True)
     copy_us = best(lambda: [b.verify("tc", b"T", 1, tc, flood=True) for _ in range(n)])
     data = frames.encode(frame, key)
@@ -69,12 +75,16 @@ def crypto(n: int = 2000) -> dict:
     return {
         "seal_us": round(seal_us, 1),
         "verify_us": round(verify_us, 1),
+        "packet_tag_us": round(tag_us, 2),
+        "packet_open_us": round(open_us, 2),
+        "bytes_per_packet": origin.PAIR_OVERHEAD,
         "flood_copy_us": round(copy_us, 2),
         "frame_mac_check_us": round(mac_us, 2),
         "seals_per_s_one_core": round(1e6 / seal_us),
         "verifies_per_s_one_core": round(1e6 / verify_us),
-        "bytes_per_sealed_message": origin.OVERHEAD,
-        "share_of_a_full_frame_pct": round(100 * origin.OVERHEAD / frames.MAX_FRAME, 1),
+        "bytes_per_tc": origin.OVERHEAD,
+        "share_of_a_full_frame_pct": {"packet": round(100 * origin.PAIR_OVERHEAD / frames.MAX_FRAME, 1),
+                                      "tc": round(100 * origin.OVERHEAD / frames.MAX_FRAME, 1)},
     }
 
 
@@ -204,10 +214,11 @@ def _measure(args: argparse.Namespace) -> int:
         return 0
     if "crypto" in out:
         c = out["crypto"]
-        print(f"seal {c['seal_us']} us, verify {c['verify_us']} us, flood copy {c['flood_copy_us']} us, "
-              f"frame MAC {c['frame_mac_check_us']} us; one core: {c['seals_per_s_one_core']} seals/s, "
-              f"{c['verifies_per_s_one_core']} verifies/s; +{c['bytes_per_sealed_message']} bytes per sealed "
-              f"message ({c['share_of_a_full_frame_pct']} % of a full frame)")
+        print(f"TC: sign {c['seal_us']} us, verify {c['verify_us']} us, flood copy {c['flood_copy_us']} us "
+              f"(one core: {c['seals_per_s_one_core']} signs/s, {c['verifies_per_s_one_core']} verifies/s), "
+              f"+{c['bytes_per_tc']} bytes; packet: tag {c['packet_tag_us']} us, open {c['packet_open_us']} us, "
+              f"+{c['bytes_per_packet']} bytes; frame MAC {c['frame_mac_check_us']} us; share of a full frame "
+              f"{c['share_of_a_full_frame_pct']} %")
     if "scale" in out:
         s = out["scale"]
         print(f"{s['radios']} radios, {s['emulated_s']} emulated s, median of {s['repeat']} (old: {s['old_tree']})")

@@ -13,7 +13,8 @@ def test_the_crypto_figures_come_out_as_json() -> None:
                           text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     c = json.loads(proc.stdout)["crypto"]
-    assert c["bytes_per_sealed_message"] == 76
+    assert c["bytes_per_tc"] == 76 and c["bytes_per_packet"] == 28
+    assert c["packet_open_us"] > 0 and c["packet_tag_us"] > 0
     assert c["seal_us"] > 0 and c["verify_us"] > 0 and c["seals_per_s_one_core"] > 0
     assert c["flood_copy_us"] < c["verify_us"]  # a flood's copy is not verified again
 

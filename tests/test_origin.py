@@ -110,7 +110,7 @@ def test_a_sealed_packet_fills_exactly_one_frame() -> None:
     from testbed.net import frames, routing, transfer
 
     assert packets.MAX_BODY + packets.OVERHEAD == frames.MAX_PAYLOAD
-    assert transfer.MAX_MESSAGE == packets.MAX_BODY
+    assert transfer.MAX_MESSAGE <= packets.MAX_BODY
     assert routing.SEAL_ROOM == origin.OVERHEAD  # a sealed TC fits a frame too
 
 
@@ -162,3 +162,30 @@ def test_a_counter_is_new_once_then_copies_until_the_hold_time_then_refused(even
         else:
             with pytest.raises(AuthError):
                 fresh.admit_copy("o", counter, 0.0, now, hold_s=6.0)
+
+
+def test_a_packet_tag_opens_only_at_its_destination_and_only_from_its_origin() -> None:
+    """seal_to: a key only origin and destination can derive; a third node (a relay that
+    holds its own key and every public key) can neither check nor forge it."""
+    a, b = sealers()
+    c = Sealer(3, C[0], KEYS)
+    assert a.pair_key(2) == b.pair_key(1) != c.pair_key(1)
+    sealed = a.seal_to(2, b"ctx", b"plan", stream=2, t=1.0)
+    assert len(sealed) == 4 + origin.PAIR_OVERHEAD == 4 + 28
+    fresh = Freshness(30.0)
+    assert b.open_from("plan", b"ctx", 1, sealed, fresh, 1, now=1.5).body == b"plan"
+    with pytest.raises(AuthError, match="replay"):
+        b.open_from("plan", b"ctx", 1, sealed, fresh, 1, now=1.5)
+    forged = c.seal_to(2, b"ctx", b"plan", stream=2, t=1.0)  # C in A's name, with the key it has with B
+    for wrong in (forged, sealed[:-1] + bytes([sealed[-1] ^ 1]), b"plan" + sealed[4:-16] + bytes(16)):
+        with pytest.raises(AuthError, match="signature"):
+            b.open_from("plan", b"ctx", 1, wrong, Freshness(30.0), 1, now=1.5)
+    with pytest.raises(AuthError, match="signature"):  # another context (moved, or reflected back)
+        b.open_from("plan", b"other", 1, sealed, Freshness(30.0), 1, now=1.5)
+    with pytest.raises(AuthError, match="signature"):  # C cannot open what A sent B
+        c.open_from("plan", b"ctx", 1, sealed, Freshness(30.0), 1, now=1.5)
+    with pytest.raises(AuthError, match="unknown_origin"):
+        b.open_from("plan", b"ctx", 99, sealed, Freshness(30.0), 1, now=1.5)
+    with pytest.raises(AuthError, match="short"):
+        b.open_from("plan", b"ctx", 1, sealed[:20], Freshness(30.0), 1, now=1.5)
+    assert b.rejected[("plan", "signature")] == 4 and b.accepted["plan"] == 1

@@ -35,8 +35,8 @@ def test_round_trip(msg):
 
 
 def test_a_full_chunk_fills_but_never_exceeds_the_message_budget():
-    assert len(T.encode(T.Chunk(PID, 2**32 - 1, b"x" * T.CHUNK_SIZE))) == T.MAX_MESSAGE == 1280
-    assert T.MAX_MESSAGE == packets.MAX_BODY  # a message fills one sealed packet of one frame
+    assert len(T.encode(T.Chunk(PID, 2**32 - 1, b"x" * T.CHUNK_SIZE))) == T.MAX_MESSAGE == 1300
+    assert T.MAX_MESSAGE <= packets.MAX_BODY  # a message fits one sealed packet of one frame
     with pytest.raises(ValueError):
         T.encode(T.Chunk(PID, 0, b"x" * (T.CHUNK_SIZE + 1)))
 

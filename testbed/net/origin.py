@@ -24,12 +24,20 @@ bounds how long a relay can hold one back.
 Nothing here decides anything from a signature's bytes (they differ with each run's random
 keys); a lockstep run stays a function of its scenario, strategy and seed.
 
+A message for one destination (a routed packet) needs no signature that everybody can
+check: :meth:`Sealer.seal_to` puts a 16-byte keyed BLAKE2b in its place, under a key that
+only its origin and its destination can derive (X25519 of one's secret and the other's
+public key, both converted from their Ed25519 keys). Home's public key is still what a UAV
+checks home's plan against, no relay can compute the key, and a packet costs 28 bytes
+instead of 76 (which let Exp-3's four pictures cross three hops within their step again).
+
 A new message kind gets all of this by choosing a context and a stream: see
 :class:`Sealer`, the one object a node holds.
 """
 
 from __future__ import annotations
 
+import hmac
 import math
 import struct
 from collections import Counter, OrderedDict
@@ -46,7 +54,9 @@ PUBLIC_LEN = 32
 SIG_LEN = 64
 _TRAILER = struct.Struct(">Id")
 TRAILER_LEN = _TRAILER.size  # 12
-OVERHEAD = TRAILER_LEN + SIG_LEN  # 76 bytes per sealed message
+OVERHEAD = TRAILER_LEN + SIG_LEN  # 76 bytes per signed message (a TC)
+TAG_LEN = 16
+PAIR_OVERHEAD = TRAILER_LEN + TAG_LEN  # 28 bytes per message for one destination (a packet)
 WINDOW = 4096  # counters per stream that may arrive out of order
 REASONS = ("short", "unknown_origin", "signature", "stale", "future", "replay")
 _MAX_COUNTER = 0xFFFFFFFF
@@ -83,11 +93,12 @@ class Opened:
     t: float
 
 
-def split(sealed: bytes) -> tuple[bytes, int, float, bytes]:
-    """``(body, counter, t, signature)``; AuthError ``short`` if it cannot be a sealed message."""
-    if len(sealed) < OVERHEAD:
-        raise AuthError("short", f"{len(sealed)} bytes, a seal alone is {OVERHEAD}")
-    end = len(sealed) - OVERHEAD
+def split(sealed: bytes, overhead: int = OVERHEAD) -> tuple[bytes, int, float, bytes]:
+    """``(body, counter, t, signature or tag)``; AuthError ``short`` if it cannot be a
+    sealed message (``overhead``: :data:`OVERHEAD` signed, :data:`PAIR_OVERHEAD` tagged)."""
+    if len(sealed) < overhead:
+        raise AuthError("short", f"{len(sealed)} bytes, a seal alone is {overhead}")
+    end = len(sealed) - overhead
     counter, t = _TRAILER.unpack_from(sealed, end)
     return sealed[:end], counter, t, sealed[end + TRAILER_LEN :]
 
@@ -184,20 +195,64 @@ class Sealer:
         if self.keys.get(me) not in (None, pk):
             raise ValueError(f"the public key given for origin {me} is not this seed's")
         self.keys[me] = pk
+        self._xsk = _sodium.crypto_sign_ed25519_sk_to_curve25519(self._sk)
+        self._pair_keys: dict[int, bytes] = {}  # peer -> the key only it and this node can derive
         self._counters: dict[Hashable, int] = {}
         self._recent: OrderedDict[bytes, bytes] = OrderedDict()  # signature -> digest of what it signed
         self.rejected: Counter[tuple[str, str]] = Counter()
         self.accepted: Counter[str] = Counter()
 
-    def seal(self, context: bytes, body: bytes, stream: Hashable, t: float) -> bytes:
-        """``body`` sealed by this node, numbered within ``stream``, stamped ``t``."""
+    def _trailer(self, stream: Hashable, t: float) -> bytes:
         counter = self._counters.get(stream, 0) + 1
         if counter > _MAX_COUNTER:
             raise OverflowError(f"stream {stream!r} ran out of counters")
         self._counters[stream] = counter
-        trailer = _TRAILER.pack(counter, t)
+        return _TRAILER.pack(counter, t)
+
+    def seal(self, context: bytes, body: bytes, stream: Hashable, t: float) -> bytes:
+        """``body`` signed by this node for every receiver, numbered within ``stream``, stamped ``t``."""
+        trailer = self._trailer(stream, t)
         sig = _sodium.crypto_sign(DOMAIN + context + body + trailer, self._sk)[:SIG_LEN]
         return body + trailer + sig
+
+    def pair_key(self, peer: int) -> bytes:
+        """The key this node shares with ``peer`` alone (AuthError ``unknown_origin``)."""
+        key = self._pair_keys.get(peer)
+        if key is None:
+            pk = self.keys.get(peer)
+            if pk is None:
+                raise AuthError("unknown_origin", f"origin {peer}")
+            try:
+                shared = _sodium.crypto_scalarmult(self._xsk, _sodium.crypto_sign_ed25519_pk_to_curve25519(pk))
+            except Exception:  # noqa: BLE001 - libsodium refuses a point of low order: no key
+                raise AuthError("unknown_origin", f"origin {peer}: unusable public key") from None
+            lo, hi = sorted((self.me, peer))
+            key = self._pair_keys[peer] = blake2b(DOMAIN + b"/pair" + shared + struct.pack(">II", lo, hi),
+                                                  digest_size=32).digest()
+        return key
+
+    def seal_to(self, dst: int, context: bytes, body: bytes, stream: Hashable, t: float) -> bytes:
+        """``body`` for ``dst`` alone: tagged under the key only it and this node can derive."""
+        trailer = self._trailer(stream, t)
+        tag = blake2b(context + body + trailer, key=self.pair_key(dst), digest_size=TAG_LEN).digest()
+        return body + trailer + tag
+
+    def open_from(self, kind: str, context: bytes, origin: int, sealed: bytes, fresh: Freshness,
+                  stream: Hashable, now: float) -> Opened:
+        """The message :meth:`seal_to` made at ``origin`` for this node, if it is exactly that
+        and fresh (raises AuthError, counted in :attr:`rejected`)."""
+        try:
+            body, counter, t, tag = split(sealed, PAIR_OVERHEAD)
+            key = self.pair_key(origin)
+            signed = sealed[: len(sealed) - TAG_LEN]
+            if not hmac.compare_digest(blake2b(context + signed, key=key, digest_size=TAG_LEN).digest(), tag):
+                raise AuthError("signature", f"origin {origin}")
+            fresh.admit(stream, counter, t, now)
+        except AuthError as err:
+            self.rejected[(kind, err.reason)] += 1
+            raise
+        self.accepted[kind] += 1
+        return Opened(body, counter, t)
 
     def verify(self, kind: str, context: bytes, origin: int, sealed: bytes, flood: bool = False) -> Opened:
         """The message, if ``origin`` sealed exactly it (signature only: no freshness).

@@ -1,12 +1,13 @@
 """The routed network layer carried inside DATA frames (pure).
 
 A DATA frame's payload is a packet: origin id u16, final destination id u16, ttl u8, traffic
-class u8, protocol u8, then the body, sealed by its origin (:mod:`testbed.net.origin`: body,
-counter, emulated time, Ed25519 signature). Each hop looks up the next hop for the destination
+class u8, protocol u8, then the body, sealed by its origin for its destination
+(:mod:`testbed.net.origin`, :meth:`~testbed.net.origin.Sealer.seal_to`: body, counter,
+emulated time, a tag under the key only the two can derive). Each hop looks up the next hop for the destination
 in its own routing table and forwards the packet unchanged but for its TTL; the broker never
 routes. The seal covers :func:`context` (origin, destination, class, protocol: everything in
-the header but the TTL, which every hop changes), so only the destination, which checks it,
-needs the origin's public key, and no relay can alter, forge or replay a packet unseen.
+the header but the TTL, which every hop changes); the destination checks it, and no relay
+can alter, forge or replay a packet unseen.
 """
 
 from __future__ import annotations
@@ -21,8 +22,8 @@ from testbed.net.middleware import TrafficClass
 HEADER = struct.Struct("!HHBBB")
 _CONTEXT = struct.Struct("!cHHBB")
 DEFAULT_TTL = 32
-OVERHEAD = HEADER.size + origin.OVERHEAD  # 83 bytes: header and seal
-MAX_BODY = frames.MAX_PAYLOAD - OVERHEAD  # 1280: what a protocol may put in one packet
+OVERHEAD = HEADER.size + origin.PAIR_OVERHEAD  # 35 bytes: header and the origin's tag
+MAX_BODY = frames.MAX_PAYLOAD - OVERHEAD  # 1328: what a protocol may put in one packet
 
 
 class Proto(IntEnum):

@@ -23,7 +23,7 @@ logger = logging.getLogger(__name__)
 MAGIC, VERSION = 0xCB, 1
 _TAIL = struct.Struct(">Id")
 DEFAULT_PACKET_BYTES = 1000
-MAX_PACKET_BYTES = 1280  # packets.MAX_BODY
+MAX_PACKET_BYTES = 1300  # within packets.MAX_BODY
 
 
 class PacketError(ValueError):

@@ -61,7 +61,7 @@ from testbed.model.topology import is_valid_name
 
 logger = logging.getLogger(__name__)
 
-MAX_MESSAGE = 1280  # bytes: packets.MAX_BODY, a frame of 1400 minus frame header and MAC, packet header and seal
+MAX_MESSAGE = 1300  # bytes: within packets.MAX_BODY (1328), a frame's payload less the packet header and tag
 MAGIC = 0xB7
 VERSION = 1
 INVENTORY, OFFER, CHUNK, ACK, DONE = 1, 2, 3, 4, 5
@@ -70,10 +70,10 @@ FLAG_HOME = 1
 FLAG_SOLICIT = 2
 NO_ECHO = 0xFFFFFFFF
 CHUNK_HEADER = 2 + 1 + 8 + 4 + 4  # magic, kind, flags, pid, index, crc
-CHUNK_SIZE = MAX_MESSAGE - CHUNK_HEADER  # 1261 data bytes: a CHUNK message of exactly 1280
+CHUNK_SIZE = MAX_MESSAGE - CHUNK_HEADER  # 1281 data bytes: a CHUNK message of exactly 1300
 MIN_CHUNK_SIZE = 16
 MAX_PICTURE_BYTES = 1 << 28  # 256 MiB: more than any topology's images.size_kb allows
-MAX_INVENTORY = (MAX_MESSAGE - 2 - 3 - 4) // 8  # 158 pictures per INVENTORY message
+MAX_INVENTORY = (MAX_MESSAGE - 2 - 3 - 4) // 8  # 161 pictures per INVENTORY message
 MAX_ACK_BITS = 8 * 1200
 PID_BYTES = 8
 

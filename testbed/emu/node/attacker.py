@@ -223,10 +223,10 @@ class Attacker(Service):
         n = self.attempts[kind] % 4
         tclass = TrafficClass.MISSION
         if n == 0:  # home's name, our own key
-            sealed = self.node.sealer.seal(context(self.home_id, nbr, tclass, proto), body, ("forged", nbr), now)
+            sealed = self.node.sealer.seal_to(nbr, context(self.home_id, nbr, tclass, proto), body, ("forged", nbr), now)
             variant, src = "own_key", self.home_id
         elif n == 1:  # home's name, a random signature
-            sealed = body + struct.pack(">Id", self.rng.randrange(1, 1 << 31), now) + self.rng.randbytes(origin.SIG_LEN)
+            sealed = body + struct.pack(">Id", self.rng.randrange(1, 1 << 31), now) + self.rng.randbytes(origin.TAG_LEN)
             variant, src = "random_signature", self.home_id
         elif n == 2 and int(proto) in self.genuine:  # a real one of home's, altered
             p = decode(self.genuine[int(proto)])
@@ -235,10 +235,10 @@ class Attacker(Service):
             sealed, variant, src = bytes(raw), "altered", self.home_id
             nbr_ctx = p.dst  # sent as it was addressed, to the neighbour now
             if nbr_ctx != nbr:
-                sealed = self.node.sealer.seal(context(self.home_id, nbr, tclass, proto), body, ("forged", nbr), now)
+                sealed = self.node.sealer.seal_to(nbr, context(self.home_id, nbr, tclass, proto), body, ("forged", nbr), now)
                 variant = "own_key"
         else:  # our own name, properly sealed: the plan and status are home's to give
-            sealed = self.node.sealer.seal(context(self.node.id, nbr, tclass, proto), body, nbr, now)
+            sealed = self.node.sealer.seal_to(nbr, context(self.node.id, nbr, tclass, proto), body, nbr, now)
             variant, src = "own_name", self.node.id
         packet = Packet(src, nbr, DEFAULT_TTL, tclass, proto, sealed).encode()
         self._count(kind, variant, self._send(frames.Kind.DATA, nbr, packet, tclass))
@@ -276,19 +276,19 @@ class Attacker(Service):
         tclass, proto = TrafficClass.MISSION, Proto.SHARING
         if n == 0:
             body = T.encode(T.Inventory((pid,), home=True))
-            sealed = self.node.sealer.seal(context(self.home_id, nbr, tclass, proto), body, ("forged", nbr), now)
+            sealed = self.node.sealer.seal_to(nbr, context(self.home_id, nbr, tclass, proto), body, ("forged", nbr), now)
             variant, src = "home_inventory_own_key", self.home_id
         elif n == 1:
             body = T.encode(T.Ack(pid, 0, 1 << 20))
-            sealed = body + struct.pack(">Id", self.rng.randrange(1, 1 << 31), now) + self.rng.randbytes(origin.SIG_LEN)
+            sealed = body + struct.pack(">Id", self.rng.randrange(1, 1 << 31), now) + self.rng.randbytes(origin.TAG_LEN)
             variant, src = "ack_random_signature", self.home_id
         elif n == 2:
             body = T.encode(T.Done(sha))
-            sealed = self.node.sealer.seal(context(self.home_id, nbr, tclass, proto), body, ("forged", nbr), now)
+            sealed = self.node.sealer.seal_to(nbr, context(self.home_id, nbr, tclass, proto), body, ("forged", nbr), now)
             variant, src = "done_own_key", self.home_id
         else:
             body = T.encode(T.Inventory((pid,), home=True))
-            sealed = self.node.sealer.seal(context(self.node.id, nbr, tclass, proto), body, nbr, now)
+            sealed = self.node.sealer.seal_to(nbr, context(self.node.id, nbr, tclass, proto), body, nbr, now)
             variant, src = "home_inventory_own_name", self.node.id
         packet = Packet(src, nbr, DEFAULT_TTL, tclass, proto, sealed).encode()
         self._count("forged_transfer", variant, self._send(frames.Kind.DATA, nbr, packet, tclass))

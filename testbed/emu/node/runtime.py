@@ -189,7 +189,7 @@ class Node:
             self.counters["no_route"] += 1
             return False
         dst_id = self.ids[dst]
-        sealed = self.sealer.seal(context(self.id, dst_id, tclass, proto), body, dst_id, self.timeline.now)
+        sealed = self.sealer.seal_to(dst_id, context(self.id, dst_id, tclass, proto), body, dst_id, self.timeline.now)
         packet = Packet(self.id, dst_id, DEFAULT_TTL, tclass, proto, sealed)
         return self.radio.send(frames.Kind.DATA, self.ids[nxt], packet.encode(), tclass, flow=flow)
 
@@ -256,8 +256,8 @@ class Node:
             kind = packet.proto.name.lower()
             ctx = context(packet.origin, packet.dst, packet.tclass, packet.proto)
             try:
-                opened = self.sealer.open(kind, ctx, packet.origin, packet.body, self.packet_freshness,
-                                          packet.origin, self.timeline.now)
+                opened = self.sealer.open_from(kind, ctx, packet.origin, packet.body, self.packet_freshness,
+                                               packet.origin, self.timeline.now)
             except origin.AuthError:
                 return  # counted by the sealer
             handler = self.handlers.get(packet.proto)
