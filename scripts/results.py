@@ -65,6 +65,15 @@ SECTIONS: dict[str, Section] = {
         "Seconds to a proven optimum on the paper's scenarios, beside a deliberately naive encoding, "
         "and a scaling table (one thread, deterministic).",
     ),
+    "planner-scale": Section(
+        "The mission planner at scale",
+        ("scripts/bench_planner.py", "--scale"),
+        "Generated scenarios (2-8 UAVs, 3-16 targets, 49-225 waypoints, relays, 5 % blocked cells), a wall-clock "
+        "budget of 10 s each: the default planner (auto) beside today's search (exact) in the same run; found, "
+        "proven, the proven lower bound, gap_pct on mission length, whether the plan is valid. Wall-clock "
+        "budgets: these figures depend on the machine and its load (printed).",
+        1800.0,
+    ),
     "agent": Section(
         "The agent's control loop",
         ("scripts/bench_agent.py",),
@@ -131,7 +140,7 @@ def measure(name: str, section: Section) -> str:
              + ("" if status == 0 else f", **exit status {status}**"), ""]
     if output:
         lines += [output if _is_markdown(output) else f"```\n{output}\n```", ""]
-    if status not in (0, 1):  # 1: a script's own verdict (a goal not met, a mission failed), shown in its output
+    if status != 0 and (status != 1 or not output or "Traceback" in errors):  # 1 with output: the script's verdict
         tail = "\n".join(errors.strip().splitlines()[-15:])
         lines += ["Error output (last lines):", "", f"```\n{tail}\n```", ""]
     lines.append(_END.format(name))
