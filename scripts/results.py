@@ -16,8 +16,10 @@ import argparse
 import os
 import platform
 import re
+import shutil
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -96,6 +98,21 @@ SECTIONS: dict[str, Section] = {
         "A mission picture across a saturated 5-hop relay chain: plan-unaware FIFO, class priority alone, "
         "and the plan's window.",
     ),
+    "replanning": Section(
+        "Replanning modes side by side",
+        ("scripts/replanning_evidence.py", "--emulator"),
+        "The experiments, the fault scenarios of the tests and the held-out scenarios of "
+        "`topologies/heldout/`, each under `--replanning isolated|share|joint`, in the emulator: "
+        "length, staleness and wrong diagnoses (explanations naming a fault the scenario did not inject).",
+        7200.0,
+    ),
+    "sweep": Section(
+        "The paper's claim on 200 generated scenarios",
+        ("scripts/sweep.py", "--per-class", "40", "--workers", "2", "--out", "{tmp}/sweep"),
+        "Five size classes of generated scenarios, aware against unaware, paired gains with 95 % "
+        "bootstrap intervals and exact sign tests (`testbed/report/statistics.py`).",
+        4 * 3600.0,
+    ),
     "attack": Section(
         "A hostile node",
         ("scripts/attack.py",),
@@ -124,19 +141,25 @@ def _machine() -> str:
 
 def measure(name: str, section: Section) -> str:
     """Run one section's script and return its markdown."""
-    command = " ".join(("python", *section.argv))
+    command = " ".join(("python", *(a.replace("{tmp}/", "") for a in section.argv)))
     print(f"results: {name}: {command}", file=sys.stderr, flush=True)
+    load = os.getloadavg()[0]
     started = time.monotonic()
+    scratch = tempfile.mkdtemp(prefix="tb-results-")  # for scripts that want an output directory
+    argv = [a.replace("{tmp}", scratch) for a in section.argv]
     try:
-        done = subprocess.run([sys.executable, *section.argv], cwd=REPO, capture_output=True, text=True,
+        done = subprocess.run([sys.executable, *argv], cwd=REPO, capture_output=True, text=True,
                               timeout=section.timeout_s)
         output, status, errors = done.stdout.rstrip(), done.returncode, done.stderr
     except subprocess.TimeoutExpired as err:
         output = (err.stdout or b"").decode(errors="replace") if isinstance(err.stdout, bytes) else (err.stdout or "")
         status, errors = None, f"timed out after {section.timeout_s:.0f} s"
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
     took = time.monotonic() - started
     lines = [_BEGIN.format(name), f"## {section.title}", "", section.about, "",
-             f"`{command}` — measured {time.strftime('%Y-%m-%d')} on {_machine()}, took {took:.0f} s"
+             f"`{command}` — measured {time.strftime('%Y-%m-%d')} on {_machine()}, load average {load:.1f} "
+             f"at the start, took {took:.0f} s"
              + ("" if status == 0 else f", **exit status {status}**"), ""]
     if output:
         lines += [output if _is_markdown(output) else f"```\n{output}\n```", ""]
