@@ -226,9 +226,9 @@ def unpack(archive: bytes, run_dir: Path, out: Path) -> None:
 
 
 def _failed(spec: Any, error: str) -> dict[str, Any]:
-    from testbed.run import batch
+    from testbed.run import runs
 
-    return batch.make_row(spec, {}, error, 0.0)
+    return runs.make_row(spec, {}, error, 0.0)
 
 
 def _read(path: str) -> bytes:

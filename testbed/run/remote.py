@@ -1,13 +1,13 @@
 """One batch run on a cluster worker: scratch directory, a fresh interpreter, an archive back.
 
 :func:`run_task` is what :mod:`testbed.run.cluster` submits to Dask. On the worker it writes
-the scenario file into a scratch directory, runs :func:`testbed.run.batch.execute` in a new
+the scenario file into a scratch directory, runs :func:`testbed.run.runs.execute` in a new
 interpreter (``python -m testbed.run.remote DIR``: a Dask worker's threads, event loop and
 daemonic process are no place for a mission's namespaces and node processes), packs the run
 directory as a gzipped tar with its SHA-256 and returns it with the row, paths rewritten to
 the submitter's. The scratch directory is removed in every case.
 
-The interpreter stops its run (SIGTERM, which :func:`testbed.run.batch._worker_init` turns
+The interpreter stops its run (SIGTERM, which :func:`testbed.run.runs._worker_init` turns
 into a clean teardown) when the worker process that started it is gone, and the task stops
 it when the batch's stop event is set. This module imports nothing of Dask at load time.
 """
@@ -59,7 +59,7 @@ def sha256(data: bytes) -> str:
 
 
 def run_task(spec: Any, topology_text: bytes, runner: Any, batch_id: str, attempt: int) -> dict[str, Any]:
-    """Run ``spec`` (a :class:`~testbed.run.batch.RunSpec` whose paths are the submitter's)
+    """Run ``spec`` (a :class:`~testbed.run.runs.RunSpec` whose paths are the submitter's)
     here; return ``{"row", "archive", "sha256", "worker", "host", "seconds"}``."""
     from distributed import Event, Queue, get_worker  # only ever called inside a Dask worker
 
@@ -129,16 +129,16 @@ def _watch_parent(parent: int) -> None:
 
 
 def main(scratch: str) -> int:
-    from testbed.run import batch
+    from testbed.run import runs
 
     # sys.path first: the runner may live in a module that only the worker's path reaches.
     for entry in reversed(json.loads((Path(scratch) / "path.json").read_text())):
         if entry not in sys.path:
             sys.path.insert(0, entry)
     task = pickle.loads((Path(scratch) / "task.pkl").read_bytes())
-    batch._worker_init()
+    runs._worker_init()
     threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True).start()
-    row = batch.execute(task["spec"], task["runner"])
+    row = runs.execute(task["spec"], task["runner"])
     files.write_json(Path(scratch) / "row.json", row)
     return 0
 
