@@ -124,6 +124,11 @@ def _scale_child(n_radios: int, emulated_s: float) -> dict:
                     if all(len(r["routes"]) == len(radios) - 1 for r in reports):
                         converged = t
             memory = bench_clock._memory([c.proc.pid for c in hs.nodes.values()])
+            reasoning = {topo.home.name, *topo.uav_names}  # forked from the zygote with clingo and Pillow
+            memory["by_role"] = {
+                "relays": bench_clock._memory([c.proc.pid for n, c in hs.nodes.items() if n not in reasoning]),
+                "home and UAVs": bench_clock._memory([c.proc.pid for n, c in hs.nodes.items() if n in reasoning]),
+            }
             final = [c.ask(protocol.GetReport(t), protocol.Report, 120).report for c in hs.nodes.values()]
             # An honest run refuses nothing (the old code has no seals: none there either).
             refused = sum(n for r in final for k, n in r.get("origin_auth", {}).items() if not k.endswith("_accepted"))
