@@ -16,7 +16,7 @@ nothing of the network at all.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 from typing import TYPE_CHECKING
 
@@ -59,6 +59,8 @@ class OwnPlan:
     received: dict[str, int]  # predicted received steps (absolute) of pictures still missing
     optimal: bool
     timing: Timing
+    bound: str | None = None  # the budget that cut the search short (the best plan so far), if any
+    joint: tuple[tuple[str, tuple[Pos, ...]], ...] = ()  # a joint plan: every member's path, from start
 
     def next_waypoint(self, step: int) -> Pos | None:
         """Next_Action: the waypoint to move to at ``step`` (None: stay)."""
@@ -124,6 +126,8 @@ def compute_plan(
     previous: OwnPlan | None = None,
     resuming: frozenset[str] = frozenset(),
     mode: str = "normal",
+    paths: Paths | None = None,
+    members: frozenset[str] = frozenset(),
 ) -> OwnPlan:
     """The best own plan from ``state`` at step ``now``; raise NoPlanError if there is none.
 
@@ -138,18 +142,20 @@ def compute_plan(
     remaining = (topo.horizon if horizon is None else horizon) - now
     if remaining < 1:
         raise NoPlanError(f"{me}: no steps left at step {now} (horizon {topo.horizon})")
-    paths = plan_paths(plan)
+    paths = plan_paths(plan) if paths is None else paths  # the others' expected paths (default M)
     strategy = plan.strategy
     if mode != "normal":
         state = _alone(topo, me, state)
         paths = tuple((u, p) for u, p in paths if u == me)
+        members = frozenset()
         if mode == "carry":
             strategy = "unaware"
+    members = frozenset(m for m in members if m != me and m in state.positions and m not in off_plan)
     left = max(1, int(plan.mission_length) - now)
     ground_s = solve_s = 0.0
     for k in sorted({min(remaining, 2 * left + 4), remaining}):
-        facts = _facts(topo, me, paths, state, now, off_plan, k, resuming, strategy) + _previous(previous, now, k)
-        large = predicted_rules(topo, k, [me]) > LARGE_RULES
+        facts = _facts(topo, me, paths, state, now, off_plan, k, resuming, strategy, members) + _previous(previous, now, k)
+        large = predicted_rules(topo, k, [me, *sorted(members)]) > LARGE_RULES
         extra = ("replan_hint.lp",) if large and previous is not None else ()
         solver = Solver((*encodings(strategy), *extra), facts, deterministic=deterministic,
                         args=["--heuristic=Domain"] if extra else ())
@@ -157,10 +163,15 @@ def compute_plan(
         ground_s += solver.ground_seconds
         solve_s += out.solve_seconds
         if out.has_model:
-            return _own_plan(me, now, state.positions[me], out, out.status == "optimal", Timing(ground_s, solve_s))
+            plan = _own_plan(me, now, state.positions[me], out, out.status == "optimal", Timing(ground_s, solve_s))
+            if members:
+                plan = replace(plan, joint=tuple(
+                    (u, _path_of(u, now, state.positions[u], out, paths)) for u in sorted(members | {me})))
+            return replace(plan, bound=out.bound) if out.status != "optimal" else plan
         if out.status == "unknown":
             err = NoPlanError(f"{me}: no plan found within {time_limit_s} s")
             err.timed_out = True
+            err.bound = out.bound
             raise err
     raise NoPlanError(f"{me}: no plan delivers every picture by step {now + remaining}")
 
@@ -188,14 +199,19 @@ def _alone(topo: Topology, me: str, state: State) -> State:
 
 def _facts(
     topo: Topology, me: str, paths: Paths, state: State, now: int, off_plan: frozenset[str], k: int,
-    resuming: frozenset[str] = frozenset(), strategy: str = "aware",
+    resuming: frozenset[str] = frozenset(), strategy: str = "aware", members: frozenset[str] = frozenset(),
 ) -> list[str]:
+    planned = _shifted_plan(me, paths, now, off_plan, state, resuming)
+    # A member's moves are chosen from relative step 1 on; of its planned moves only step 0's stay.
+    keep = [a for a in planned if not any(a.startswith(f"planned(move({F.term(m)},") for m in members)
+            or a.endswith(",0)")]
     dynamic = [
         *F.step_facts(k),
         f"me({F.term(me)})",
+        *(f"member({F.term(m)})" for m in sorted(members)),
         *_init_facts(topo, state),
-        *F.reach_facts(topo, k, {me: state.positions[me]}),
-        *_shifted_plan(me, paths, now, off_plan, state, resuming),
+        *F.reach_facts(topo, k, {u: state.positions[u] for u in {me} | members}),
+        *keep,
     ]
     return [*_static(topo, "geometry" if strategy not in _BASELINES else "none"), *sorted(dynamic)]
 
@@ -216,11 +232,26 @@ def _static(topo: Topology, network: str = "geometry") -> tuple[str, ...]:
     return tuple(F.static_facts(topo, network=network))
 
 
+def _path_of(u: str, now: int, pos: Pos, out: Outcome, paths: Paths) -> tuple[Pos, ...]:
+    """A member's path in a joint plan, from ``now``: its planned move of step 0, then the chosen ones."""
+    moves: dict[int, Pos] = {}
+    for s in out.symbols:
+        if s.name == "o" and F.name_of(s.arguments[0].arguments[0]) == u:
+            moves[s.arguments[1].number] = F.pos_of(s.arguments[0].arguments[1])
+    given = dict(paths).get(u, ())
+    if 0 not in moves and now + 1 < len(given) and given[now + 1] != given[now] and given[now] == pos:
+        moves[0] = given[now + 1]
+    path = [pos]
+    for i in range(max(moves, default=-1) + 1):
+        path.append(moves.get(i, path[-1]))
+    return tuple(path)
+
+
 def _own_plan(me: str, now: int, pos: Pos, out: Outcome, optimal: bool, timing: Timing) -> OwnPlan:
     moves: dict[int, Pos] = {}
     received: dict[str, int] = {}
     for s in out.symbols:
-        if s.name == "o":
+        if s.name == "o" and F.name_of(s.arguments[0].arguments[0]) == me:
             moves[s.arguments[1].number] = F.pos_of(s.arguments[0].arguments[1])
         elif s.name == "received_step" and s.arguments[1].number > 0:
             received[F.name_of(s.arguments[0])] = now + s.arguments[1].number

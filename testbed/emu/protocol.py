@@ -28,6 +28,8 @@ from typing import Any, Literal, Union
 
 import msgspec
 
+from testbed import constants
+
 Mode = Literal["lockstep", "realtime"]
 Addr = tuple[str, int]
 
@@ -106,6 +108,7 @@ class NodeConfig(Message, tag="node_config"):
     mode: Mode = "lockstep"
     strategy: str = "aware"
     agents: bool = True
+    replanning: str = constants.DEFAULT_REPLANNING  # constants.REPLANNING
     seal_seed: str = ""  # hex; empty: this node seals with a key of its own, nobody can verify it
     public_keys: dict[str, str] = {}  # node name -> hex Ed25519 public key
     uid: int | None = None  # the unprivileged user the node becomes once its sockets are open

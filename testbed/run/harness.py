@@ -99,6 +99,7 @@ class Harness:
     strategy: str = "aware"
     isolation: str = "auto"  # auto | netns | process
     agents: bool = True
+    replanning: str = constants.DEFAULT_REPLANNING  # isolated | share | joint
     attack: dict[str, Any] | None = None  # scripts/attack.py: {"node": relay, ...} runs its attacker code
     isolation_used: str = field(init=False, default="")
     isolation_reason: str = field(init=False, default="")
@@ -285,6 +286,7 @@ class Harness:
                     mode=self.topo.clock.mode,
                     strategy=self.strategy,
                     agents=self.agents,
+                    replanning=self.replanning,
                     seal_seed=self.seal_keys[name][0].hex(),
                     public_keys=public,
                     uid=confine.node_uid(self.run_id, self.ids[name]),

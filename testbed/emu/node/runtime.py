@@ -21,6 +21,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable
 
+from testbed import constants
 from testbed.emu import confine, protocol
 from testbed.emu.control import AsyncControl, ControlClosed
 from testbed.emu.eventlog import EventLog
@@ -55,6 +56,7 @@ class NodeConfig:
     mode: str
     strategy: str
     agents: bool  # False: UAVs are moved along given paths, no reasoning
+    replanning: str = constants.DEFAULT_REPLANNING  # isolated | share | joint (constants.REPLANNING)
     seal_seed: bytes = b""  # this node's Ed25519 seed (empty: a fresh one nobody can verify)
     public_keys: dict[str, bytes] = field(default_factory=dict)
     uid: int | None = None
@@ -73,6 +75,7 @@ class NodeConfig:
             mode=msg.mode,
             strategy=msg.strategy,
             agents=msg.agents,
+            replanning=msg.replanning,
             seal_seed=bytes.fromhex(msg.seal_seed),
             public_keys={n: bytes.fromhex(k) for n, k in msg.public_keys.items()},
             uid=msg.uid,
