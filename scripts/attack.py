@@ -27,6 +27,7 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from testbed.emu.node.attacker import KINDS  # noqa: E402
+from testbed.net.packets import Proto  # noqa: E402
 from testbed.run import mission  # noqa: E402
 
 ATTACKER = "r1"
@@ -53,7 +54,7 @@ clock: {step_seconds: 3.0, max_steps: 20}
 """
 FORGED = ("signature", "unknown_origin", "short", "future")  # a seal that is not the origin's
 REPLAYED = ("replay", "stale")  # an origin's real seal, seen before or too old
-PROTOS = ("sharing", "plan", "plan_ack", "home_status", "traffic")
+PROTOS = tuple(p.name.lower() for p in Proto)  # every routed protocol (team plans among them)
 
 
 def run(out: Path, isolation: str = "auto", max_per_kind: int = 400, flood_steps: tuple[int, ...] = (2,)) -> dict:
