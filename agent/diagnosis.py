@@ -32,7 +32,7 @@ logger = logging.getLogger(__name__)
 
 Paths = tuple[tuple[str, tuple[Pos, ...]], ...]  # a mission plan's paths, hashable
 
-WORLD = ("domain.lp", "observable.lp", "behaviour.lp", "goal.lp")
+WORLD = ("domain.lp", "capacity.lp", "observable.lp", "behaviour.lp", "goal.lp")
 MONITOR = (*WORLD, "monitor.lp")
 DIAGNOSIS = (*WORLD, "reality_check.lp", "diagnosis.lp")
 DIAGNOSIS_OPTIONS = ("--opt-strategy=usc",)

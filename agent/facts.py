@@ -19,7 +19,7 @@ from collections.abc import Iterable, Mapping
 
 import clingo
 
-from testbed.model import geometry
+from testbed.model import capacity, geometry
 from testbed.model.topology import Pos, Topology
 
 logger = logging.getLogger(__name__)
@@ -55,8 +55,9 @@ def range2(topo: Topology) -> int:
 
 
 # --- static facts --------------------------------------------------------------------------
-def static_facts(topo: Topology, network: str = "geometry") -> list[str]:
-    """Nodes, targets, the move graph and, per ``network``, the radio geometry.
+def static_facts(topo: Topology, network: str = "geometry", model: str | None = None) -> list[str]:
+    """Nodes, targets, the move graph, per ``network`` the radio geometry, and per ``model``
+    (default the scenario's ``planner.network``) the capacity facts (:func:`capacity_facts`).
 
     ``geometry``: near_offset/2, from which asp/domain.lp derives fixed_link/2, covers/2 and
     near/2 once per grounding (the efficient domain); ``none``: no radio geometry (the
@@ -84,7 +85,20 @@ def static_facts(topo: Topology, network: str = "geometry") -> list[str]:
     elif network == "naive":
         points = sorted(set(wps) | set(fixed.values()))
         facts += [f"dist2({loc(a)},{loc(b)},{geometry.dist2(a, b)})" for a in points for b in points]
+    if network != "naive":  # the naive domain is the benchmark's instant model
+        facts += capacity_facts(topo, model)
     return sorted(facts)
+
+
+def capacity_facts(topo: Topology, model: str | None = None) -> list[str]:
+    """units/1, slots/1 (and slots_unbounded/0) for asp/capacity.lp; none for ``instant``."""
+    if (topo.planner.network if model is None else model) != "capacity":
+        return []
+    cap = capacity.of(topo)
+    out = [f"units({cap.units})", f"slots({cap.slots})"]
+    if cap.slots >= len(topo.targets):
+        out.append("slots_unbounded")  # no sender ever holds more: no counting needed
+    return out
 
 
 def _geometry(topo: Topology) -> list[str]:

@@ -41,9 +41,9 @@ logger = logging.getLogger(__name__)
 
 STRATEGIES = ("aware", "unaware", "optimistic")
 _ENCODINGS = {
-    "aware": (("domain.lp", "planner.lp"), "geometry"),
-    "unaware": (("domain.lp", "unaware.lp", "planner.lp"), "none"),
-    "optimistic": (("domain.lp", "optimistic.lp", "planner.lp"), "none"),
+    "aware": (("domain.lp", "capacity.lp", "planner.lp"), "geometry"),
+    "unaware": (("domain.lp", "capacity.lp", "unaware.lp", "planner.lp"), "none"),
+    "optimistic": (("domain.lp", "capacity.lp", "optimistic.lp", "planner.lp"), "none"),
     # the benchmark's deliberately naive encoding of the aware model
     "naive": (("naive_domain.lp", "planner.lp"), "naive"),
 }

@@ -33,7 +33,7 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
-ENCODINGS = ("domain.lp", "behaviour.lp", "replan.lp")
+ENCODINGS = ("domain.lp", "capacity.lp", "behaviour.lp", "replan.lp")
 # A baseline's agents replan with the baseline's own model of the network, as its planner
 # did (otherwise an "unaware" team would repair its plans with network-aware reasoning).
 _BASELINES = {"unaware": "unaware.lp", "optimistic": "optimistic.lp"}
@@ -42,7 +42,7 @@ MODES = ("normal", "alone", "carry")
 
 def encodings(strategy: str) -> tuple[str, ...]:
     extra = _BASELINES.get(strategy)
-    return ENCODINGS if extra is None else ("domain.lp", extra, "behaviour.lp", "replan.lp")
+    return ENCODINGS if extra is None else ("domain.lp", "capacity.lp", extra, "behaviour.lp", "replan.lp")
 
 
 @dataclass(frozen=True)

@@ -2,9 +2,11 @@
 % domain.lp -- the UAV domain: how the world evolves from step to step.
 %
 % Semantics: shared/topology-format.md ("Semantics that every part shares"). Step 0 is the
-% initial state; o(A,S) happens during step S and its effects hold at S+1. Pictures are
-% shared instantly, within a step, between radio nodes joined by links (relays store and
-% forward too), and persist.
+% initial state; o(A,S) happens during step S and its effects hold at S+1. Pictures persist.
+% How they cross links is the network model's: without the capacity facts (the paper's
+% model, planner.network instant) they are shared instantly, within a step, between radio
+% nodes joined by links (relays store and forward too); with them, asp/capacity.lp says how
+% many a sender moves in a step and how many steps one needs.
 %
 % Expects (static, from agent.facts; all sorted, one grounding per call):
 %   step(S)            the steps 0..H of this grounding
@@ -34,6 +36,7 @@
 %   h(in_contact(X,R),S) -h(..)  a path of links joins source X and R  (defined, recursive;
 %                             closed world); only for contact_source(X), never all pairs
 %   h(has(N,T),S)            radio node N holds the picture of T  (inertial)
+%   shot(U,T,S)              U is at T's waypoint at S and takes (or holds) its picture
 %   h(taken(T),S)            the picture of T has been taken
 %   moved(U,S)               U performed a move during step S
 %   adjacent(U,L,S)          L is a neighbour of U's waypoint at step S
@@ -45,6 +48,7 @@
 #defined fixed_at/2.
 #defined near_offset/2.
 #defined contact_source/1.
+#defined capacity/0.
 
 h(F,0) :- init(F).
 
@@ -83,7 +87,8 @@ h(in_contact(X,R2),S) :- h(in_contact(X,R1),S), h(linked(R1,R2),S), R2 != X.
                          not h(in_contact(X,R),S).
 
 % --- pictures: taken at the target, then flooded along the links of each step -------------
-h(has(U,T),S) :- h(at(U,L),S), target_at(T,L), uav(U).
-h(has(N2,T),S) :- h(has(N1,T),S), h(linked(N1,N2),S).
+shot(U,T,S) :- h(at(U,L),S), target_at(T,L), uav(U).
+h(has(U,T),S) :- shot(U,T,S).
+h(has(N2,T),S) :- h(has(N1,T),S), h(linked(N1,N2),S), not capacity.  % instant: contact is delivery
 h(has(N,T),S+1) :- h(has(N,T),S), step(S+1).
 h(taken(T),S) :- h(has(N,T),S), radio(N), target(T).

@@ -85,3 +85,46 @@ def test_three_interchangeable_uavs():
     plan = plan_mission(topo, "aware", deterministic=True)
     assert plan.optimal
     assert (plan.mission_length, plan.total_staleness) == optimum(topo, "aware", 6)
+
+
+def _slow(topo, kbps: float, size_kb: float = 48.0):
+    """``topo`` on slow radios (capacity model): a step carries fewer pictures, or a picture
+    needs several steps of contact."""
+    return replace(topo, radio=replace(topo.radio, bandwidth_kbps=kbps), images=replace(topo.images, size_kb=size_kb),
+                   planner=replace(topo.planner, horizon=HORIZON, network="capacity"))
+
+
+# (bandwidth_kbps, size_kb): one picture per sender and step; two steps per picture; three.
+RATES = {"one-per-step": (128, 48.0), "two-steps": (64, 48.0), "three-steps": (64, 96.0)}
+CAPACITY_CASES = [(n, r, "aware") for n in sorted(INSTANCES) for r in RATES]
+CAPACITY_CASES += [(n, "two-steps", s) for n in ("corridor", "bridge", "random1") for s in ("unaware", "optimistic")]
+
+
+@pytest.mark.parametrize("name,rate,strategy", CAPACITY_CASES)
+def test_capacity_planner_equals_brute_force(name, rate, strategy):
+    from testbed.model import capacity
+
+    topo = _slow(INSTANCES[name], *RATES[rate])
+    cap = capacity.of(topo)
+    assert (cap.slots, cap.units) == {"one-per-step": (1, 1), "two-steps": (1, 2), "three-steps": (1, 3)}[rate]
+    expected = optimum(topo, strategy, HORIZON, network="capacity")
+    if expected is None:
+        with pytest.raises(NoPlanError):
+            plan_mission(topo, strategy, deterministic=True)
+        return
+    plan = plan_mission(topo, strategy, deterministic=True)
+    assert plan.optimal
+    assert (plan.mission_length, plan.total_staleness) == expected
+    seen = replay(topo, strategy, plan.paths, network="capacity")
+    assert (seen["mission_length"], seen["total_staleness"]) == expected
+    assert {t: p.received_step for t, p in plan.targets.items()} == seen["received"]
+    assert plan.stats["world_replay"] == list(expected)  # testbed/model/world.py agrees
+
+
+def test_capacity_costs_time_where_instant_does_not():
+    """On slow radios a picture that a bridge would carry home in the step it is taken needs
+    more steps of contact; the instant model does not see it."""
+    topo = _slow(INSTANCES["corridor"], 64)
+    instant = optimum(replace(topo, planner=replace(topo.planner, network="instant")), "aware", HORIZON)
+    slow = optimum(topo, "aware", HORIZON, network="capacity")
+    assert instant is not None and slow is not None and slow > instant

@@ -176,9 +176,26 @@ def test_nothing_is_sent_before_the_peer_inventory_is_known(pics):
     out = a.poll(0.0, {"r1": PeerInfo(1, None)})
     assert [type(T.decode(m)) for _, m in out] == [T.Inventory]
     a.on_message("r1", T.encode(T.Inventory(())), 0.01)
-    out = a.poll(0.02, {"r1": PeerInfo(1, None)})
+    # No route to home yet and the contact just began: home may be behind r1 (routes to it
+    # come a TC round later), so nothing starts towards r1 for route_wait seconds.
+    assert a.poll(0.02, {"r1": PeerInfo(1, None)}) == []
+    out = a.poll(a.route_wait, {"r1": PeerInfo(1, None)})
     kinds = [type(T.decode(m)) for _, m in out]
     assert kinds[0] is T.Offer and T.Chunk in kinds
+
+
+def test_a_new_contact_waits_for_the_route_home_rather_than_feed_a_relay(pics):
+    a = Sharing("u1")
+    a.add_picture(pics[0], 0.0)
+    a.poll(0.0, {"r1": PeerInfo(1, None)})
+    a.on_message("r1", T.encode(T.Inventory(())), 0.01)
+    assert a.poll(0.4, {"r1": PeerInfo(1, None)}) == []
+    peers = {"r1": PeerInfo(1, 1), "base": PeerInfo(2, 0)}  # the route to home arrived
+    a.poll(0.6, peers)
+    a.on_message("base", T.encode(T.Inventory((), home=True)), 0.65)
+    out = a.poll(0.7, peers)
+    offers = [peer for peer, m in out if isinstance(T.decode(m), T.Offer)]
+    assert offers == ["base"]  # straight home, end to end, not to r1 first
 
 
 def test_home_does_not_forward_and_malformed_messages_are_counted(pics):

@@ -134,6 +134,9 @@ class MiddlewareSpec(_Model, kw_only=True):
 class PlannerSpec(_Model, kw_only=True):
     horizon: Annotated[int, Meta(ge=1, le=MAX_STEPS)] | None = None
     time_limit_s: Annotated[float, Meta(gt=0, le=86_400)] = 30.0
+    # capacity: a picture takes time on a link (testbed.model.capacity); instant: the paper's
+    # model, contact is delivery
+    network: Literal["capacity", "instant"] = "capacity"
 
 
 class Topology(_Model, kw_only=True):

@@ -8,10 +8,14 @@ come from :func:`metrics`, and the planner checks its plans with :func:`replay`.
 
 The semantics are ``topology-format.md``'s. A step's links join two working radios within
 ``radio.range`` (:func:`testbed.model.links.link_graph`); a UAV at a target's position
-takes its picture in that step; pictures are shared instantly among radio nodes in contact
-(relays store and forward). The baselines' models: ``sharing="home"`` (unaware: no link
-counts; a picture reaches home when a UAV holding it is at home's waypoint) and
-``sharing="everywhere"`` (optimistic: every working radio is in contact with every other).
+takes its picture in that step. How pictures cross the links is the network model
+(``planner.network``): ``instant`` (the paper's) shares them at once among radio nodes in
+contact (relays store and forward); ``capacity`` (asp/capacity.lp, the same rule) lets a
+sender work on at most ``slots`` pictures a step, oldest first, a picture needing ``units``
+steps of that work (:mod:`testbed.model.capacity`), end to end over the step's links, the
+receiver keeping what it got, and nothing sent once home holds it. The baselines' links:
+``sharing="home"`` (unaware: only a UAV at home's waypoint is linked, with home) and
+``sharing="everywhere"`` (optimistic: every working radio is linked with every other).
 Events apply at the start of their step: ``fail``/``recover`` switch radios off and on,
 ``abort`` makes a UAV hover from that step on, ``divert`` makes it fly a shortest lattice
 path to a point, and hover there.
@@ -19,18 +23,25 @@ path to a point, and hover there.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import networkx as nx
 
-from testbed.model import geometry
+from testbed.model import capacity, geometry
 from testbed.model.links import LinkParams, link_graph
 from testbed.model.topology import AbortEvent, DivertEvent, FailEvent, Pos, RecoverEvent, Topology
 
 SHARING = ("network", "home", "everywhere")
 STRATEGY_SHARING = {"aware": "network", "unaware": "home", "optimistic": "everywhere"}
+NETWORKS = ("capacity", "instant")
+
+
+def asp_order(name: str) -> tuple[int, str]:
+    """The order clingo gives names as ASP terms (asp/capacity.lp breaks ties with it):
+    constants, by name, before quoted strings (names with '-')."""
+    return (0 if "-" not in name else 1, name)
 
 
 # -- moves ---------------------------------------------------------------------------------
@@ -156,10 +167,16 @@ def metrics(target_names: Iterable[str], taken: Mapping[str, Mapping[str, Any]],
 class World:
     """Positions, working radios and pictures at step ``step``; :meth:`advance` goes on."""
 
-    def __init__(self, topo: Topology, sharing: str = "network") -> None:
+    def __init__(self, topo: Topology, sharing: str = "network", network: str | None = None,
+                 forced_down: Callable[[int], Iterable[str]] | None = None) -> None:
         if sharing not in SHARING:
             raise ValueError(f"sharing must be one of {SHARING}, got {sharing!r}")
-        self.topo, self.sharing = topo, sharing
+        network = topo.planner.network if network is None else network
+        if network not in NETWORKS:
+            raise ValueError(f"network must be one of {NETWORKS}, got {network!r}")
+        self.topo, self.sharing, self.network = topo, sharing, network
+        self.capacity = capacity.of(topo)
+        self._forced_down = forced_down  # step -> radios down besides the events (transfer_steps)
         self.step = 0
         self.faults = Faults(topo)
         self.pos: dict[str, Pos] = {n: (int(p[0]), int(p[1])) for n, p in topo.fixed_positions.items()}
@@ -168,19 +185,40 @@ class World:
         self.taken: dict[str, tuple[int, str]] = {}  # target -> (step, by)
         self.received: dict[str, int] = {}  # target -> step home first held it
         self.paths: dict[str, list[Pos]] = {u: [self.pos[u]] for u in topo.uav_names}
+        self.progress: dict[str, dict[str, int]] = {r: {} for r in topo.radios}  # units held (capacity)
+        self.into_home: dict[str, set[str]] = {}  # this step: picture -> who sent home work on it
         self._graph: nx.Graph | None = None
         self.faults.apply(0)
         self._settle()
 
     @property
     def up(self) -> dict[str, bool]:
-        return self.faults.up
+        if self._forced_down is None:
+            return self.faults.up
+        dead = set(self._forced_down(self.step))
+        return {n: v and n not in dead for n, v in self.faults.up.items()}
 
     def graph(self) -> nx.Graph:
         """This step's links (cached until the step changes)."""
         if self._graph is None:
             self._graph = links(self.topo, self.pos, self.up)
         return self._graph
+
+    def share_graph(self) -> nx.Graph:
+        """The links pictures cross in this step: the radio links, or the baseline's."""
+        if self.sharing == "network":
+            return self.graph()
+        up = self.up
+        g = nx.Graph()
+        g.add_nodes_from(self.topo.radios)
+        live = [r for r in self.topo.radios if up[r]]
+        if self.sharing == "everywhere":
+            g.add_edges_from((a, b) for i, a in enumerate(live) for b in live[i + 1:])
+        else:
+            home = self.topo.home.name
+            if up[home]:
+                g.add_edges_from((home, u) for u in self.topo.uav_names if up[u] and self.pos[u] == self.pos[home])
+        return g
 
     def linked(self, a: str, b: str) -> bool:
         return a != b and self.graph().has_edge(a, b)
@@ -232,16 +270,23 @@ class World:
 
     def _settle(self) -> None:
         """Pictures of this step: taken at targets, then shared as the model says."""
+        before = {n: set(h) for n, h in self.has.items()}  # whole copies at the previous step
+        shot: dict[str, set[str]] = {}
         for u in self.topo.uav_names:
             for t, p in self.topo.target_positions.items():
                 if self.pos[u] == (int(p[0]), int(p[1])):
                     self.has[u].add(t)
+                    shot.setdefault(t, set()).add(u)
                     self.taken.setdefault(t, (self.step, u))
         home = self.topo.home.name
-        if self.sharing == "home":
+        self.into_home = {}
+        if self.network == "capacity":
+            self._share_capacity(before, shot)
+        elif self.sharing == "home":
             if self.up[home]:
                 for u in self.topo.uav_names:
                     if self.up[u] and self.pos[u] == self.pos[home]:
+                        self._into_home(home, self.has[u] - self.has[home], {u})
                         self.has[home] |= self.has[u]
         else:
             done: set[str] = set()
@@ -250,20 +295,72 @@ class World:
                     continue
                 comp = self.component(r)
                 union = set().union(*(self.has[n] for n in comp))
+                if home in comp:
+                    for t in union - self.has[home]:
+                        self._into_home(home, {t}, {n for n in comp if t in before[n] or t in shot.get(n, ())})
                 for n in comp:
                     self.has[n] |= union
                 done |= comp
         for t in self.has[home]:
             self.received.setdefault(t, self.step)
 
+    def _into_home(self, home: str, pictures: Iterable[str], senders: set[str]) -> None:
+        for t in pictures:
+            self.into_home.setdefault(t, set()).update(senders)
+
+    def _share_capacity(self, before: Mapping[str, set[str]], shot: Mapping[str, set[str]]) -> None:
+        """asp/capacity.lp's rule, step by step (the two must agree; tests hold them together)."""
+        home, cap = self.topo.home.name, self.capacity
+        g = self.share_graph()
+        comps: dict[str, set[str]] = {}
+
+        def comp(n: str) -> set[str]:
+            if n not in comps:
+                for m in (c := nx.node_connected_component(g, n)):
+                    comps[m] = c
+            return comps[n]
+
+        avail: dict[str, set[str]] = {}
+        for t in self.taken:
+            if t in before[home]:
+                continue  # home holds it: nobody sends it any more
+            holders = {n for n, h in before.items() if t in h} | set(shot.get(t, ()))
+            if holders:
+                avail[t] = holders
+        lacks: dict[str, set[str]] = {}
+        for t, holders in avail.items():
+            reach = set().union(*(comp(a) for a in holders))
+            if reach - holders:
+                lacks[t] = reach - holders
+        if cap.slots >= len(self.topo.targets):
+            gain = lacks
+            senders = {t: avail[t] for t in lacks}
+        else:
+            order = sorted(lacks, key=lambda t: (self.taken[t][0], asp_order(t)))
+            chosen: dict[str, set[str]] = {}
+            for a in sorted({a for t in lacks for a in avail[t]}):
+                for t in [t for t in order if a in avail[t]][:cap.slots]:
+                    chosen.setdefault(t, set()).add(a)
+            gain = {t: set().union(*(comp(a) for a in chosen[t])) & lacks[t] for t in chosen}
+            senders = chosen
+        for t, nodes in gain.items():
+            if home in nodes:
+                self._into_home(home, {t}, senders[t] & comp(home))
+            for n in nodes:
+                got = self.progress[n].get(t, 0) + 1
+                self.progress[n][t] = got
+                if got >= cap.units:
+                    self.has[n].add(t)
+
 
 def replay(topo: Topology, tracks: Mapping[str, Sequence[Pos]], sharing: str = "network",
-           events: bool = True) -> Metrics:
+           events: bool = True, network: str | None = None) -> Metrics:
     """The metrics of UAVs flying ``tracks`` (each UAV's position at steps 0, 1, ...; the last
-    one holds afterwards), under the scenario's events unless ``events`` is False."""
+    one holds afterwards), under the scenario's events unless ``events`` is False, in the
+    network model ``network`` (default the scenario's ``planner.network``)."""
     import msgspec
 
-    world = World(topo if events else msgspec.structs.replace(topo, events=()), sharing)
+    world = World(topo if events else msgspec.structs.replace(topo, events=()), sharing, network)
     for u, track in tracks.items():
         if track and tuple(track[0]) != world.pos[u]:
             raise ValueError(f"{u}'s track starts at {list(track[0])}, not at its start {list(world.pos[u])}")
@@ -275,48 +372,44 @@ def replay(topo: Topology, tracks: Mapping[str, Sequence[Pos]], sharing: str = "
 
 
 def transfer_steps(topo: Topology, paths: Mapping[str, Sequence[Sequence[int]]], node: str, *, linger: int = 0,
-                   down: Mapping[int, Iterable[str]] | None = None) -> set[int]:
+                   down: Mapping[int, Iterable[str]] | None = None, network: str | None = None) -> set[int]:
     """The steps in which the plan moves a picture towards home across ``node``.
 
     ``paths`` maps each UAV to its planned position at steps 0, 1, ... (the last one holds
-    afterwards). In the first step at which home is in contact with a holder of a picture
-    (the instant model), every node on a shortest path (in that step's link graph) from the
-    nearest holder to home is on the transfer. Approximate by design: failures are ignored
-    unless given in ``down`` (step -> radios down), and only home-bound transfers count.
-    ``linger`` extends each window by that many following steps (execution lags the plan
-    when the network is slow).
+    afterwards). In every step in which home gets work on a picture in the world model
+    (``network``, default the scenario's: with ``capacity`` a picture may take several steps,
+    with ``instant`` only the step it arrives), every node on a shortest path (in that step's
+    link graph) from the nearest sender to home is on the transfer. Approximate by design:
+    failures are ignored unless given in ``down`` (step -> radios down), and only home-bound
+    transfers count. ``linger`` extends each window by that many following steps (execution
+    lags the plan when the network is slower than the model).
     """
+    import msgspec
+
     paths = {u: [(int(p[0]), int(p[1])) for p in path] for u, path in paths.items() if len(path)}
     if not paths:
         return set()
     home = topo.home.name
     horizon = max(len(p) for p in paths.values())
-    holders: dict[str, set[str]] = {}  # target -> radios holding its picture (plan model)
-    delivered: set[str] = set()
+    plain = msgspec.structs.replace(topo, events=())
+    w = World(plain, "network", network, forced_down=(lambda s: down.get(s, ())) if down else None)
     steps: set[int] = set()
-    pos: dict[str, Pos] = dict(topo.fixed_positions)
     for s in range(horizon):
-        for u, path in paths.items():
-            pos[u] = path[min(s, len(path) - 1)]
-        dead = set(down.get(s, ())) if down else set()
-        g = links(topo, pos, {n: n not in dead for n in pos})
-        g.remove_nodes_from(dead)
-        for u in sorted(paths):
-            for t, tpos in sorted(topo.target_positions.items()):
-                if t not in holders and pos[u] == (int(tpos[0]), int(tpos[1])):
-                    holders[t] = {u}
-        for t in sorted(holders):
-            have = {h for h in holders[t] if h in g}
+        if s:
+            w.place({u: path[min(s, len(path) - 1)] if u in paths else w.pos[u] for u, path in
+                     ((u, paths.get(u, [])) for u in topo.uav_names)})
+        if not w.into_home:
+            continue
+        g = w.graph().copy()
+        g.remove_nodes_from([n for n, ok in w.up.items() if not ok])
+        if home not in g:
+            continue
+        lengths, routes = nx.single_source_dijkstra(g, home)
+        for t in sorted(w.into_home):
+            have = [h for h in w.into_home[t] if h in lengths]
             if not have:
                 continue
-            reach: set[str] = set()
-            for h in have:
-                reach |= nx.node_connected_component(g, h)
-            if t not in delivered and home in reach:
-                delivered.add(t)
-                lengths, routes = nx.single_source_dijkstra(g, home)
-                src = min(have, key=lambda h: (lengths.get(h, float("inf")), h))
-                if node in routes.get(src, ()):
-                    steps.update(range(s, s + linger + 1))
-            holders[t] |= reach
+            src = min(have, key=lambda h: (lengths[h], h))
+            if node in routes.get(src, ()):
+                steps.update(range(s, s + linger + 1))
     return steps

@@ -13,7 +13,10 @@ routing says who is reachable, at how many hops, and each peer's distance to hom
 2. sends each peer the pictures it lacks (:class:`testbed.net.transfer.Sender`), at most
    ``max_active`` transfers at a time, nearest-to-home peer first (home itself first of all),
    oldest picture first (waiting up to ``inventory_wait`` seconds for the inventory of a
-   peer nearer home that just came in reach, before serving farther ones); a picture that
+   peer nearer home that just came in reach, before serving farther ones, and, with no
+   route to home yet, ``route_wait`` seconds after a contact begins before serving anyone:
+   routes to home arrive a TC round or two after the first link, and a picture started
+   towards a relay would cross that hop twice); a picture that
    a peer nearer home also holds is left to that peer to send home; a transfer whose peer is out of reach, or which a higher-priority
    one displaces, is paused and later resumes from the chunks the receiver kept;
 3. receives pictures through a :class:`testbed.net.transfer.Inbox` (partial state by sha256,
@@ -104,6 +107,7 @@ class Sharing:
         inventory_interval: float = 2.0,
         inventory_gap: float = 0.1,
         inventory_wait: float = 1.0,
+        route_wait: float = 1.0,
         inventory_retry: float = 0.25,
         max_active: int = 1,
         skip_delivered: bool = True,
@@ -113,6 +117,7 @@ class Sharing:
         self.node, self.home = node, home
         self.inventory_interval, self.inventory_gap = inventory_interval, inventory_gap
         self.inventory_wait, self.inventory_retry = inventory_wait, inventory_retry
+        self.route_wait = route_wait
         self.inventory_hold = 3 * inventory_interval + 1.0
         self.max_active, self.skip_delivered, self.log_chunks = max_active, skip_delivered, log_chunks
         self.sender_options = dict(sender_options or {})
@@ -339,6 +344,10 @@ class Sharing:
         wanted: list[tuple[str, bytes]] = []
         home_peers = [p for p in self._peers if self._priority(p)[0] == 0]
         mine = min((self._peers[p].hops for p in home_peers), default=None)
+        newest = max((self._contact_since.get(p, now) for p in self._peers), default=None)
+        if (not home_peers and newest is not None and now - newest < self.route_wait
+                and all(key in self._paused for key in self._senders)):
+            return wanted  # a contact just began: home may be behind it (multi-hop routes come later)
         for peer in sorted(self._peers, key=self._priority):
             if not self._knows(peer, now):
                 # We do not know what it has yet. If it only just came in reach, wait a
