@@ -10,7 +10,7 @@ scenarios' events (exp4's relay failure); ``--all`` takes every topologies/*.yam
 that fails (a picture missing at ``clock.max_steps``) shows as failed, never as a number.
 
     python scripts/bandwidth_sweep.py [--rates 32,64,128,512,2048] [--models capacity,instant]
-                                      [--fault-free] [--all] [--json]
+                                      [--fault-free] [--all] [--json] [TOPOLOGY ...]
 """
 
 from __future__ import annotations
@@ -84,6 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--models", default=",".join(MODELS), help="network models, comma separated")
     ap.add_argument("--fault-free", action="store_true", help="drop every scenario's events")
     ap.add_argument("--all", action="store_true", help="every topologies/*.yaml, not only exp*")
+    ap.add_argument("topologies", nargs="*", type=Path, help="scenario files (default: topologies/exp*.yaml)")
     ap.add_argument("--isolation", choices=("auto", "netns", "process"), default="auto")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
@@ -96,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bandwidth_sweep: --rates wants positive numbers and --models some of {','.join(MODELS)}",
               file=sys.stderr)
         return 2
-    files = sorted((ROOT / "topologies").glob("*.yaml" if args.all else "exp*.yaml"))
+    files = args.topologies or sorted((ROOT / "topologies").glob("*.yaml" if args.all else "exp*.yaml"))
     rows = []
     started = time.monotonic()
     with tempfile.TemporaryDirectory(prefix="tb-sweep-") as tmp:
@@ -110,8 +111,7 @@ def main(argv: list[str] | None = None) -> int:
                            "slots": cap.slots, "units": cap.units, **run_one(v, Path(tmp), args.isolation)}
                     row["within_1_and_2"] = within(row)
                     rows.append(row)
-                    if not args.json:
-                        print(_line(row), flush=True)
+                    print(_line(row), file=sys.stderr if args.json else sys.stdout, flush=True)
     out = {"date": time.strftime("%Y-%m-%d %H:%M"), "fault_free": args.fault_free, "rows": rows,
            "wall_s": round(time.monotonic() - started, 1)}
     if args.json:

@@ -1,11 +1,15 @@
 """Benchmark of the mission planner: every scenario in topologies/, then a scaling table.
 
-    python scripts/bench_planner.py [--time-limit S] [--quick] [--json]
+    python scripts/bench_planner.py [--time-limit S] [--quick] [--json] [--old PATH]
 
 For each scenario: grounding time (all groundings of the call), time to the first plan
 and its cost, time to the proven optimum ("proof s", or the end of the budget when the
 status is "best so far") and the total including the move-tidying step; for the efficient
-encoding (asp/domain.lp) and, side by side in the same run, two baselines:
+encoding (asp/domain.lp) with the scenario's network model (``planner.network``, by default
+``capacity``, asp/capacity.lp), the same with ``instant`` (``efficient-instant``, the
+paper's model), ``--old PATH``: the planner of another checkout (e.g. /tmp/wt-old) on the
+same scenarios in a subprocess, and, side by side in the same run, two baselines of the
+instant model:
 ``naive-domain`` (asp/naive_domain.lp: per-step all-pairs closure and distance checks, in
 the same search pipeline) and ``naive-all`` (the naive domain in one
 shot at the greedy plan's horizon, without the reachability bound or symmetry breaking).
@@ -21,7 +25,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import random
+import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -56,6 +62,10 @@ def measure(topo: Topology, variant: str, limit: float) -> Row:
     try:
         if variant == "naive-all":
             return _naive_all(topo, limit)
+        if variant == "efficient-instant":
+            from msgspec.structs import replace
+
+            topo = replace(topo, planner=replace(topo.planner, network="instant"))
         plan = plan_mission(topo, "naive" if variant == "naive-domain" else "aware", limit, deterministic=True)
     except NoPlanError as err:
         return {"variant": variant, "status": "no plan", "error": str(err), "total_s": _r(time.perf_counter() - t0)}
@@ -110,13 +120,47 @@ def _r(x: float) -> float:
 
 
 # --- scenarios -------------------------------------------------------------------------
-def scenario_rows(limit: float, variants: list[str]) -> list[Row]:
+def scenario_rows(limit: float, variants: list[str], old: Path | None = None) -> list[Row]:
     rows = []
-    for path in sorted((ROOT / "topologies").glob("*.yaml")):
+    paths = sorted((ROOT / "topologies").glob("*.yaml"))
+    before = old_rows(old, limit, paths) if old is not None else {}
+    for path in paths:
         topo = topology.load(path)
         for variant in variants:
             rows.append({"scenario": topo.name, **measure(topo, variant, limit)})
+        if path.name in before:
+            rows.append({"scenario": topo.name, **before[path.name]})
     return rows
+
+
+_OLD = """
+import json, sys, time
+try:
+    from testbed.model import topology
+except ImportError:
+    from testbed import topology
+from agent.planner import plan_mission
+out = {}
+for path in sys.argv[2:]:
+    t0 = time.perf_counter()
+    p = plan_mission(topology.load(path), "aware", float(sys.argv[1]), deterministic=True)
+    trace = p.stats.get("trace") or []
+    out[path.rsplit("/", 1)[-1]] = {"status": "optimal" if p.optimal else "best so far",
+        "mission_length": p.mission_length, "total_staleness": p.total_staleness,
+        "ground_s": round(p.ground_seconds, 3), "first_s": trace[0][0] if trace else None,
+        "first_cost": trace[0][1][:2] if trace else None, "proof_s": p.stats.get("search_seconds"),
+        "total_s": round(time.perf_counter() - t0, 3), "rules": int(p.stats.get("rules", 0))}
+print(json.dumps(out))
+"""
+
+
+def old_rows(old: Path, limit: float, paths: list[Path]) -> dict[str, Row]:
+    """The planner of the checkout at ``old`` on ``paths`` (its own code, in a subprocess)."""
+    env = {**os.environ, "PYTHONPATH": str(old)}
+    done = subprocess.run([sys.executable, "-c", _OLD, str(limit), *map(str, paths)], env=env, cwd=old,
+                          capture_output=True, text=True, check=True)
+    rows = json.loads(done.stdout)
+    return {name: {"variant": f"old ({old})", **row} for name, row in rows.items()}
 
 
 def generated(uavs: int, targets: int, seed: int = 1, size: int = 18) -> Topology:
@@ -180,15 +224,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="scaling table with 2 UAVs only")
     ap.add_argument("--no-naive", action="store_true", help="leave out the naive baselines")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--old", type=Path, help="another checkout whose planner runs beside (e.g. /tmp/wt-old)")
+    ap.add_argument("--scenarios-only", action="store_true", help="only the topologies/ table")
     args = ap.parse_args(argv)
-    variants = ["efficient"] if args.no_naive else ["efficient", "naive-domain", "naive-all"]
+    variants = ["efficient", "efficient-instant"]
+    if not args.no_naive:
+        variants += ["naive-domain", "naive-all"]
     started = time.perf_counter()
-    sections = [
-        ("planner on topologies/ (deterministic, -t1)", scenario_rows(args.time_limit, variants)),
-        (f"scaling, generated scenarios on exp2's 18 x 18 map, budget {args.time_limit:g} s",
-         scaling_rows(args.time_limit, variants, args.quick)),
-    ]
-    if not args.quick:
+    sections = [("planner on topologies/ (deterministic, -t1)", scenario_rows(args.time_limit, variants, args.old))]
+    if not args.scenarios_only:
+        sections.append((f"scaling, generated scenarios on exp2's 18 x 18 map, budget {args.time_limit:g} s",
+                         scaling_rows(args.time_limit, variants, args.quick)))
+    if not args.quick and not args.scenarios_only:
         sections.append((f"scaling on a 24 x 24 map (81 waypoints), budget {args.time_limit:g} s",
                          scaling_rows(args.time_limit, variants, False, size=24)))
     sections += [fn(args.time_limit) for fn in _SECTIONS]

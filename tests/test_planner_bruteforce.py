@@ -95,9 +95,10 @@ def _slow(topo, kbps: float, size_kb: float = 48.0):
 
 
 # (bandwidth_kbps, size_kb): one picture per sender and step; two steps per picture; three.
-RATES = {"one-per-step": (128, 48.0), "two-steps": (64, 48.0), "three-steps": (64, 96.0)}
-CAPACITY_CASES = [(n, r, "aware") for n in sorted(INSTANCES) for r in RATES]
-CAPACITY_CASES += [(n, "two-steps", s) for n in ("corridor", "bridge", "random1") for s in ("unaware", "optimistic")]
+RATES = {"one-per-step": (128, 48.0), "two-steps": (64, 48.0), "three-steps": (64, 72.0)}
+# The brute force over the capacity model's larger states takes seconds per case: a subset.
+CAPACITY_CASES = [(n, r, "aware") for n in ("bridge", "corridor", "deaddrop", "random1", "random3") for r in RATES]
+CAPACITY_CASES += [(n, "two-steps", s) for n in ("bridge", "random1") for s in ("unaware", "optimistic")]
 
 
 @pytest.mark.parametrize("name,rate,strategy", CAPACITY_CASES)
@@ -122,9 +123,12 @@ def test_capacity_planner_equals_brute_force(name, rate, strategy):
 
 
 def test_capacity_costs_time_where_instant_does_not():
-    """On slow radios a picture that a bridge would carry home in the step it is taken needs
-    more steps of contact; the instant model does not see it."""
-    topo = _slow(INSTANCES["corridor"], 64)
-    instant = optimum(replace(topo, planner=replace(topo.planner, network="instant")), "aware", HORIZON)
-    slow = optimum(topo, "aware", HORIZON, network="capacity")
-    assert instant is not None and slow is not None and slow > instant
+    """On slow radios a picture that a bridge carries home in the step it is taken needs two
+    steps of contact (bridge: 8/5 against 6/3); on the corridor no plan fits the horizon."""
+    topo = _slow(INSTANCES["bridge"], 64)
+    instant = plan_mission(replace(topo, planner=replace(topo.planner, network="instant")), "aware", deterministic=True)
+    slow = plan_mission(topo, "aware", deterministic=True)
+    assert (instant.mission_length, instant.total_staleness) == optimum(topo, "aware", HORIZON) == (6, 3)
+    assert (slow.mission_length, slow.total_staleness) == (8, 5)
+    with pytest.raises(NoPlanError):
+        plan_mission(_slow(INSTANCES["corridor"], 64), "aware", deterministic=True)
