@@ -34,7 +34,7 @@ from agent import facts
 from agent.budget import Budget
 from agent.errors import NoPlanError
 from agent.solver import Outcome, Solver
-from testbed.model import geometry, world
+from testbed.model import capacity, geometry, world
 from testbed.model.topology import Pos, Topology
 
 logger = logging.getLogger(__name__)
@@ -293,9 +293,11 @@ def bounds(topo: Topology, strategy: str = "aware") -> tuple[int, int]:
     """(lower, upper) bounds on the mission length, from lattice distances alone.
 
     lower: the farthest target from its nearest UAV (for ``unaware``, plus the way back
-    home, since its pictures travel only on their UAV). upper: the length of the greedy
-    plan (:func:`greedy_paths`), a plan under every strategy. Raises NoPlanError if a
-    target cannot be reached at all.
+    home, since its pictures travel only on their UAV), plus, in the capacity model, the
+    further steps of work a picture needs after the step it is taken (``units - 1``).
+    upper: the length of the greedy plan (:func:`greedy_paths`), a plan under every
+    strategy, plus in the capacity model the steps home needs to receive every picture from
+    one UAV. Raises NoPlanError if a target cannot be reached at all.
     """
     starts = topo.uav_starts
     dist = {u: facts.lattice_distances(topo, p) for u, p in starts.items()}
@@ -309,6 +311,10 @@ def bounds(topo: Topology, strategy: str = "aware") -> tuple[int, int]:
         lower = max(lower, min(reachable))
     paths = greedy_paths(topo)
     upper = len(next(iter(paths.values()))) - 1 if paths else topo.horizon
+    if topo.planner.network == "capacity":
+        cap = capacity.of(topo)
+        lower += cap.units - 1
+        upper += -(-len(topo.targets) // cap.slots) * cap.units
     return lower, max(lower, upper)
 
 

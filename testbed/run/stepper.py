@@ -21,6 +21,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
+from agent.budget import WALL_SAFETY
 from testbed import constants
 from testbed.emu import protocol
 from testbed.emu.eventlog import EventLog
@@ -97,7 +98,9 @@ def run_mission(
     out.plan = plan
     try:
         if h.agents:
-            timeout = plan_timeout_s if plan_timeout_s is not None else topo.planner.time_limit_s + 60
+            # Home plans in deterministic mode: a conflict budget, with a wall-clock safety net
+            # WALL_SAFETY times the budget (agent/budget.py) that a loaded machine may need.
+            timeout = plan_timeout_s if plan_timeout_s is not None else topo.planner.time_limit_s * WALL_SAFETY + 60
             w0 = time.monotonic()
             planned = home.ask(protocol.MakePlan(h.strategy), protocol.Planned, timeout)
             _spent(out, "plan", w0)

@@ -1,0 +1,118 @@
+"""The capacity network model (docs/capacity.md): its numbers, the world model's rule against
+the independent brute-force model of the tests, the format key, the plan window, and the
+diagnosis that takes a picture early or late for no fault."""
+
+from __future__ import annotations
+
+import random
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from msgspec.structs import replace
+from test_planner_bruteforce import INSTANCES
+from test_planner_model import replay as reference_replay
+
+from agent import facts
+from agent.diagnosis import monitor, plan_paths
+from agent.planner import plan_mission
+from agent.simulator import scripted_history
+from testbed.errors import TopologyError
+from testbed.model import capacity, geometry, topology, world
+
+rates = st.floats(min_value=8.0, max_value=20_000.0, allow_nan=False)
+sizes = st.floats(min_value=4.0, max_value=500.0, allow_nan=False)
+steps = st.floats(min_value=2.0, max_value=60.0, allow_nan=False)
+
+
+@given(rates, sizes, steps)
+def test_one_of_slots_and_units_is_one_and_neither_promises_too_much(kbps, size_kb, step_s):
+    cap = capacity.of_rate(kbps, size_kb, step_s)
+    assert cap.slots >= 1 and cap.units >= 1 and 1 in (cap.slots, cap.units)
+    usable = max(step_s - capacity.SETUP_SECONDS, 0.1 * step_s)
+    if cap.units == 1:
+        assert cap.slots * cap.picture_seconds <= usable + 1e-6  # the step carries them all
+    else:
+        assert cap.units * usable >= cap.picture_seconds - 1e-6  # enough steps of work
+        assert (cap.units - 1) * usable < cap.picture_seconds  # and not one more than needed
+
+
+@given(rates, rates, sizes, steps)
+def test_a_faster_radio_never_carries_less(a, b, size_kb, step_s):
+    lo, hi = sorted((a, b))
+    assert capacity.of_rate(lo, size_kb, step_s).pictures_per_step <= capacity.of_rate(hi, size_kb, step_s).pictures_per_step
+
+
+def test_the_calibration_reproduces_the_measured_transfers():
+    # scripts/bench_transfer.py --emulator, one hop, 48 kB, lockstep: seconds per picture
+    measured = {32: 14.13, 64: 6.68, 128: 3.26, 512: 0.80, 2048: 0.20}
+    for kbps, seconds in measured.items():
+        assert capacity.picture_seconds(kbps, 48) == pytest.approx(seconds, rel=0.02)
+    assert [(capacity.of_rate(k, 48, 5.0).slots, capacity.of_rate(k, 48, 5.0).units) for k in (32, 64, 128, 512)] == [
+        (1, 4), (1, 2), (1, 1), (5, 1)]
+
+
+def _slow(topo, kbps, size_kb=48.0, network="capacity"):
+    return replace(topo, radio=replace(topo.radio, bandwidth_kbps=kbps), images=replace(topo.images, size_kb=size_kb),
+                   planner=replace(topo.planner, network=network))
+
+
+def _walks(topo, rnd: random.Random, length: int) -> dict:
+    nbrs = geometry.neighbours(topo.map)
+    out = {}
+    for u, start in topo.uav_starts.items():
+        path = [tuple(start)]
+        for _ in range(length):
+            path.append(rnd.choice([path[-1], *nbrs[path[-1]]]))
+        out[u] = path
+    return out
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.sampled_from(sorted(INSTANCES)), st.sampled_from([(64, 48.0), (128, 48.0), (64, 72.0), (256, 48.0)]),
+       st.sampled_from(["aware", "unaware", "optimistic"]), st.integers(0, 10**6))
+def test_the_world_model_shares_as_the_reference_model_does(name, rate, strategy, seed):
+    topo = _slow(INSTANCES[name], *rate)
+    tracks = _walks(topo, random.Random(seed), 10)
+    got = world.replay(topo, tracks, world.STRATEGY_SHARING[strategy], events=False)
+    ref = reference_replay(topo, strategy, tracks, network="capacity")
+    assert got.failed == (not ref["complete"])
+    assert {t: r["received_step"] for t, r in got.targets.items() if r["received_step"] is not None} == ref["received"]
+
+
+def test_instant_is_the_papers_model_and_capacity_the_default(tmp_path):
+    topo = topology.load("topologies/exp2-data-mule.yaml")
+    assert topo.planner.network == "capacity"
+    assert facts.capacity_facts(topo) == ["units(1)", "slots(5)", "slots_unbounded"]
+    assert facts.capacity_facts(topo, "instant") == []
+    assert facts.capacity_facts(_slow(topo, 64)) == ["units(2)", "slots(1)"]
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(open("topologies/exp2-data-mule.yaml").read() + "planner: {network: fast}\n")
+    with pytest.raises(TopologyError, match=r"planner\.network: got 'fast', expected 'capacity' or 'instant'"):
+        topology.load(bad)
+
+
+def test_the_plan_window_covers_every_step_a_slow_picture_is_on_its_way():
+    topo = INSTANCES["bridge"]
+    plan = plan_mission(_slow(topo, 64), "aware", deterministic=True)
+    slow = world.transfer_steps(_slow(topo, 64), plan.paths, "base")
+    fast = world.transfer_steps(_slow(topo, 64, network="instant"), plan.paths, "base")
+    assert fast < slow  # instant: only the step of arrival; capacity: both steps of work
+    arrivals = {p.received_step for p in plan.targets.values()}
+    assert arrivals <= slow and {s - 1 for s in arrivals} <= slow
+
+
+def test_a_picture_early_or_within_the_lag_is_no_fault():
+    """The network may beat the model's rounded rate: a history in which pictures arrive as
+    fast as the instant model allows contradicts nothing in the capacity model's monitor."""
+    topo = _slow(INSTANCES["bridge"], 64)
+    plan = plan_mission(topo, "aware", deterministic=True)
+    fast_world = _slow(INSTANCES["bridge"], 64, network="instant")
+    for me in topo.uav_names:
+        h = scripted_history(fast_world, plan.paths, me, plan.mission_length)
+        assert monitor(topo, me, plan_paths(plan), h).unexpected == ()
+        # ... and the instant model's own monitor would see the slow world as a fault
+    slow_history = scripted_history(topo, plan.paths, "u1", plan.mission_length)
+    instant = monitor(fast_world, "u1", plan_paths(plan), slow_history)
+    assert monitor(topo, "u1", plan_paths(plan), slow_history).unexpected == ()
+    assert instant.unexpected or not instant.goal_achieved
