@@ -1,12 +1,12 @@
 % ==========================================================================================
 % domain.lp -- the UAV domain: how the world evolves from step to step.
 %
-% Semantics: shared/topology-format.md ("Semantics that every part shares"). Step 0 is the
+% Semantics: docs/scenario-format.md ("What the keys mean together"). Step 0 is the
 % initial state; o(A,S) happens during step S and its effects hold at S+1. Pictures persist.
 % How they cross links is the network model's: without the capacity facts (the paper's
 % model, planner.network instant) they are shared instantly, within a step, between radio
 % nodes joined by links (relays store and forward too); with them, asp/capacity.lp says how
-% many a sender moves in a step and how many steps one needs.
+% many a sender moves in a step and how many steps one needs (docs/capacity.md).
 %
 % Expects (static, from agent.facts; all sorted, one grounding per call):
 %   step(S)            the steps 0..H of this grounding

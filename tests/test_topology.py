@@ -131,7 +131,7 @@ def test_full_file_round_trips(full):
         {"name": "video", "from": "r3", "to": "base", "kbps": 100.0, "start_step": 3, "stop_step": 40},
         {"name": "telemetry", "from": "u1", "to": "r1", "kbps": 8.0, "start_step": 0, "stop_step": None},
     ]
-    assert msgspec.structs.asdict(full.planner) == {"horizon": 40, "time_limit_s": 12.5}
+    assert msgspec.structs.asdict(full.planner) == {"horizon": 40, "time_limit_s": 12.5, "network": "instant"}
 
 
 def test_derived_views(full):
