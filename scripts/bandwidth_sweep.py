@@ -111,14 +111,38 @@ def main(argv: list[str] | None = None) -> int:
                            "slots": cap.slots, "units": cap.units, **run_one(v, Path(tmp), args.isolation)}
                     row["within_1_and_2"] = within(row)
                     rows.append(row)
-                    print(_line(row), file=sys.stderr if args.json else sys.stdout, flush=True)
+                    print(_line(row), file=sys.stderr, flush=True)
     out = {"date": time.strftime("%Y-%m-%d %H:%M"), "fault_free": args.fault_free, "rows": rows,
            "wall_s": round(time.monotonic() - started, 1)}
     if args.json:
         print(json.dumps(out))
     else:
-        print(f"total wall time {out['wall_s']} s")
+        print(table(rows))
+        print(f"\n{'Fault-free (events dropped). ' if args.fault_free else ''}"
+              f"total wall time {out['wall_s']} s")
     return 0
+
+
+def table(rows: list[dict[str, Any]]) -> str:
+    """Markdown: one line per scenario and rate, the two models side by side."""
+    models = list(dict.fromkeys(r["model"] for r in rows))
+    head = "| scenario | kbit/s | slots / units |" + "".join(
+        f" {m}: planned | {m}: executed | within 1 / 2 |" for m in models)
+    lines = [head, "|" + "---|" * (3 + 3 * len(models))]
+    keys = list(dict.fromkeys((r["scenario"], r["kbps"]) for r in rows))
+    for scenario, kbps in keys:
+        mine = {r["model"]: r for r in rows if (r["scenario"], r["kbps"]) == (scenario, kbps)}
+        first = next(iter(mine.values()))
+        cells = [scenario, str(kbps), f"{first['slots']} / {first['units']}"]
+        for m in models:
+            r = mine.get(m)
+            if r is None or "planned" not in r:
+                cells += ["error" if r else "", (r or {}).get("error", "")[:60], ""]
+                continue
+            star = "" if r["plan_optimal"] else " (not proven)"
+            cells += [_pair(r["planned"]) + star, _pair(r["executed"]), {True: "yes", False: "no", None: ""}[r["within_1_and_2"]]]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 def _pair(p: list[int] | None) -> str:

@@ -59,6 +59,15 @@ SECTIONS: dict[str, Section] = {
         "4 and 8 moves, blocked cells, unusual names), aware, with agents: executed against planned.",
         3600.0,
     ),
+    "bandwidth": Section(
+        "Planned against executed on slow and fast radios",
+        ("scripts/bandwidth_sweep.py", "--fault-free"),
+        "The paper's four experiments (events dropped) at 32, 64, 128, 512 and 2048 kbit/s, in the emulator "
+        "with agents, planned by the capacity network model (the default) and by the paper's instant one: "
+        "planned and executed mission length / total staleness, and whether execution stayed within 1 step "
+        "and 2 staleness of the plan (docs/capacity.md).",
+        7200.0,
+    ),
     "planner": Section(
         "The mission planner",
         ("scripts/bench_planner.py", "--time-limit", "10", "--quick"),
