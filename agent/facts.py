@@ -91,14 +91,12 @@ def static_facts(topo: Topology, network: str = "geometry", model: str | None = 
 
 
 def capacity_facts(topo: Topology, model: str | None = None) -> list[str]:
-    """units/1, slots/1 (and slots_unbounded/0) for asp/capacity.lp; none for ``instant``."""
-    if (topo.planner.network if model is None else model) != "capacity":
+    """units/1 and slots/1 for asp/capacity.lp; none for the instant model, nor where the
+    capacity never binds (:func:`testbed.model.capacity.model`)."""
+    if model == "instant" or capacity.model(topo) == "instant":
         return []
     cap = capacity.of(topo)
-    out = [f"units({cap.units})", f"slots({cap.slots})"]
-    if cap.slots >= len(topo.targets):
-        out.append("slots_unbounded")  # no sender ever holds more: no counting needed
-    return out
+    return [f"units({cap.units})", f"slots({cap.slots})"]
 
 
 def _geometry(topo: Topology) -> list[str]:

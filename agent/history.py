@@ -26,9 +26,10 @@ def obs_atoms(topo: Topology, me: str, o: Observation, home_known: frozenset[str
     directly and where they are, own pictures, and home's list only when home is
     reachable. Never whether a relay works.
 
-    A picture a node holds is certain; one it lacks may still be on its way: the model
-    shares pictures within the step, the network carries them hop by hop during the data
-    phases (and home's published list reaches the agent a little later still). So a
+    A picture a node holds is certain; one it lacks may still be on its way: the network
+    carries pictures during the data phases at its own pace, which the network model
+    (instant, or capacity's rounded rate) only approximates, and home's published list
+    reaches the agent a little later still. So a
     picture missing at step S is recorded as missing at S-PICTURE_LAG, which is certain (a
     picture once held stays), and that much transfer lag contradicts nothing. An own picture that home is
     known to hold (``home_known``) is not recorded missing at all: nodes stop offering such

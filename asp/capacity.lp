@@ -14,9 +14,9 @@
 % hop, and every node on the way that lacks the picture receives it too. Once home holds a
 % picture nobody sends it any more. testbed/model/world.py applies the same rule.
 %
-% Expects: units(Q), slots(M), and slots_unbounded when M is at least the number of targets
-%   (agent.facts.capacity_facts; without them this file derives nothing); domain.lp's h/2,
-%   shot/3; home/1, step/1.
+% Expects: units(Q), slots(M) (agent.facts.capacity_facts; without them this file derives
+%   nothing, and they are left out where the capacity never binds: Q = 1 and M at least the
+%   number of targets is the instant model); domain.lp's h/2, shot/3; home/1, step/1.
 % Defines: capacity (so that domain.lp does not flood), and for picture T at step S:
 %   live(T,S)     taken, and home lacked it at S-1
 %   avail(N,T,S)  N holds a whole copy it can send in S (held at S-1, or taken at S)
@@ -28,7 +28,6 @@
 
 #defined units/1.
 #defined slots/1.
-#defined slots_unbounded/0.
 
 capacity :- units(_).
 
@@ -45,12 +44,11 @@ needy(T,S) :- lacks(_,T,S).
 first(T,S) :- h(taken(T),S), not h(taken(T),S-1), units(_).
 prior(T2,T) :- first(T,S), h(taken(T2),S-1).
 prior(T2,T) :- first(T,S), first(T2,S), T2 < T.
-queued(A,T,S) :- avail(A,T,S), needy(T,S), not slots_unbounded.
+queued(A,T,S) :- avail(A,T,S), needy(T,S).
 sel(A,T,S) :- queued(A,T,S), slots(M), #count { T2 : queued(A,T2,S), prior(T2,T) } < M.
 sent(T,N,S) :- sel(N,T,S).
 sent(T,N2,S) :- sent(T,N1,S), h(linked(N1,N2),S).
 gain(N,T,S) :- sent(T,N,S), lacks(N,T,S).
-gain(N,T,S) :- lacks(N,T,S), slots_unbounded.
 
 % Progress: a step's work on T is one unit; the receiver keeps what it got.
 h(has(N,T),S) :- gain(N,T,S), units(1).

@@ -81,6 +81,7 @@ def measure(topo: Topology, variant: str, limit: float) -> Row:
         "proof_s": plan.stats.get("search_seconds"),
         "total_s": _r(time.perf_counter() - t0),
         "rules": int(plan.stats.get("rules", 0)),
+        "conflicts": plan.stats.get("conflicts_total"),  # the search's work, the same on any machine
     }
 
 
@@ -149,7 +150,8 @@ for path in sys.argv[2:]:
         "mission_length": p.mission_length, "total_staleness": p.total_staleness,
         "ground_s": round(p.ground_seconds, 3), "first_s": trace[0][0] if trace else None,
         "first_cost": trace[0][1][:2] if trace else None, "proof_s": p.stats.get("search_seconds"),
-        "total_s": round(time.perf_counter() - t0, 3), "rules": int(p.stats.get("rules", 0))}
+        "total_s": round(time.perf_counter() - t0, 3), "rules": int(p.stats.get("rules", 0)),
+        "conflicts": p.stats.get("conflicts_total")}
 print(json.dumps(out))
 """
 

@@ -83,9 +83,11 @@ def test_the_world_model_shares_as_the_reference_model_does(name, rate, strategy
 def test_instant_is_the_papers_model_and_capacity_the_default(tmp_path):
     topo = topology.load("topologies/exp2-data-mule.yaml")
     assert topo.planner.network == "capacity"
-    assert facts.capacity_facts(topo) == ["units(1)", "slots(5)", "slots_unbounded"]
-    assert facts.capacity_facts(topo, "instant") == []
+    # 5 pictures a step, 3 targets: the capacity never binds, which is the instant model
+    assert capacity.model(topo) == "instant" and facts.capacity_facts(topo) == []
     assert facts.capacity_facts(_slow(topo, 64)) == ["units(2)", "slots(1)"]
+    assert facts.capacity_facts(_slow(topo, 256)) == ["units(1)", "slots(2)"]  # 2 a step, 3 targets
+    assert facts.capacity_facts(_slow(topo, 64), "instant") == []
     bad = tmp_path / "bad.yaml"
     bad.write_text(open("topologies/exp2-data-mule.yaml").read() + "planner: {network: fast}\n")
     with pytest.raises(TopologyError, match=r"planner\.network: got 'fast', expected 'capacity' or 'instant'"):

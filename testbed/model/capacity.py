@@ -46,6 +46,17 @@ def picture_seconds(bandwidth_kbps: float, size_kb: float) -> float:
     return 8.0 * size_kb / rate
 
 
+def model(topo: Topology) -> str:
+    """The network model the reasoning uses for ``topo``: ``planner.network``, except that a
+    capacity that never binds -- a step carries every picture there is, each within the
+    step -- is the instant model itself (home receives the same pictures at the same steps),
+    which the planner then grounds rather than the capacity rule."""
+    if topo.planner.network == "instant":
+        return "instant"
+    cap = of(topo)
+    return "instant" if cap.units == 1 and cap.slots >= len(topo.targets) else "capacity"
+
+
 def of(topo: Topology) -> Capacity:
     """The capacity of every radio of ``topo`` per step (they all share one rate)."""
     return of_rate(topo.radio.bandwidth_kbps, topo.images.size_kb, topo.clock.step_seconds)

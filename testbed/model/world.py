@@ -171,9 +171,10 @@ class World:
                  forced_down: Callable[[int], Iterable[str]] | None = None) -> None:
         if sharing not in SHARING:
             raise ValueError(f"sharing must be one of {SHARING}, got {sharing!r}")
-        network = topo.planner.network if network is None else network
-        if network not in NETWORKS:
+        if network is not None and network not in NETWORKS:
             raise ValueError(f"network must be one of {NETWORKS}, got {network!r}")
+        # As the reasoning does: a capacity that never binds is the instant model.
+        network = capacity.model(topo) if network in (None, "capacity") else network
         self.topo, self.sharing, self.network = topo, sharing, network
         self.capacity = capacity.of(topo)
         self._forced_down = forced_down  # step -> radios down besides the events (transfer_steps)
@@ -297,7 +298,7 @@ class World:
                 union = set().union(*(self.has[n] for n in comp))
                 if home in comp:
                     for t in union - self.has[home]:
-                        self._into_home(home, {t}, {n for n in comp if t in before[n] or t in shot.get(n, ())})
+                        self._into_home(home, {t}, {n for n in comp if t in before[n] or n in shot.get(t, ())})
                 for n in comp:
                     self.has[n] |= union
                 done |= comp
@@ -332,20 +333,15 @@ class World:
             reach = set().union(*(comp(a) for a in holders))
             if reach - holders:
                 lacks[t] = reach - holders
-        if cap.slots >= len(self.topo.targets):
-            gain = lacks
-            senders = {t: avail[t] for t in lacks}
-        else:
-            order = sorted(lacks, key=lambda t: (self.taken[t][0], asp_order(t)))
-            chosen: dict[str, set[str]] = {}
-            for a in sorted({a for t in lacks for a in avail[t]}):
-                for t in [t for t in order if a in avail[t]][:cap.slots]:
-                    chosen.setdefault(t, set()).add(a)
-            gain = {t: set().union(*(comp(a) for a in chosen[t])) & lacks[t] for t in chosen}
-            senders = chosen
+        order = sorted(lacks, key=lambda t: (self.taken[t][0], asp_order(t)))
+        chosen: dict[str, set[str]] = {}  # picture -> the senders working on it (their oldest)
+        for a in sorted({a for t in lacks for a in avail[t]}):
+            for t in [t for t in order if a in avail[t]][:cap.slots]:
+                chosen.setdefault(t, set()).add(a)
+        gain = {t: set().union(*(comp(a) for a in chosen[t])) & lacks[t] for t in chosen}
         for t, nodes in gain.items():
             if home in nodes:
-                self._into_home(home, {t}, senders[t] & comp(home))
+                self._into_home(home, {t}, chosen[t] & comp(home))
             for n in nodes:
                 got = self.progress[n].get(t, 0) + 1
                 self.progress[n][t] = got
