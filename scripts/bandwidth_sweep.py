@@ -87,7 +87,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("topologies", nargs="*", type=Path, help="scenario files (default: topologies/exp*.yaml)")
     ap.add_argument("--isolation", choices=("auto", "netns", "process"), default="auto")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--table", nargs="+", type=Path, metavar="JSON",
+                    help="only print the table of earlier --json outputs (later rows replace earlier ones)")
     args = ap.parse_args(argv)
+    if args.table:
+        merged: dict[tuple, dict[str, Any]] = {}
+        for path in args.table:
+            for r in json.loads(path.read_text())["rows"]:
+                merged[(r["scenario"], r["kbps"], r["model"])] = r
+        print(table(sorted(merged.values(), key=lambda r: (r["scenario"], r["kbps"], r["model"]))))
+        return 0
     try:
         rates = [float(x) if "." in x else int(x) for x in args.rates.split(",")]
         models = args.models.split(",")
@@ -139,7 +148,7 @@ def table(rows: list[dict[str, Any]]) -> str:
             if r is None or "planned" not in r:
                 cells += ["error" if r else "", (r or {}).get("error", "")[:60], ""]
                 continue
-            star = "" if r["plan_optimal"] else " (not proven)"
+            star = " (not proven)" if r.get("plan_optimal") is False else ""
             cells += [_pair(r["planned"]) + star, _pair(r["executed"]), {True: "yes", False: "no", None: ""}[r["within_1_and_2"]]]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
