@@ -1,10 +1,12 @@
 """Emulator runs on slow radios execute what the capacity model planned (docs/capacity.md).
 
-Exp-1 (a bridge and a photographer, three radio hops to home) at 64 kbit/s, where a picture
-needs two steps of contact, and at 128 kbit/s, one picture per sender and step: with agents,
-fault-free, the executed metrics equal the plan's, every UAV flies its planned path and no
-agent diagnoses anything (testbed.report.compare.deviations). The instant model's plan at
-64 kbit/s is wrong about the same network (its pictures arrive later than it says).
+Exp-1 (a bridge and a photographer, three radio hops to home) with agents, fault-free: at
+128 kbit/s (one picture per sender and step) the executed metrics equal the plan's, every
+UAV flies its planned path and no agent diagnoses anything (testbed.report.compare.deviations);
+at 64 kbit/s, where a picture needs two steps of contact, the same except that execution may
+lag by the issue's tolerance, one step and 2 staleness (three hops cost more than the one-hop
+calibration: docs/capacity.md, known limits). The instant model's plan at 64 kbit/s is wrong
+about the same network (its pictures arrive later than it says).
 """
 
 from __future__ import annotations
@@ -29,12 +31,14 @@ def _exp1(tmp_path: Path, kbps: int, network: str) -> Path:
     return path
 
 
-@pytest.mark.parametrize("kbps", [64, 128])
-def test_slow_radios_execute_the_capacity_plan(tmp_path, kbps):
+@pytest.mark.parametrize("kbps,lag", [(64, (1, 2)), (128, (0, 0))])
+def test_slow_radios_execute_the_capacity_plan(tmp_path, kbps, lag):
     run = tmp_path / "run"
     results = mission.run(_exp1(tmp_path, kbps, "capacity"), "aware", "process", run)
     assert not results["failed"], results["error"]
-    assert deviations(run) == []
+    assert [d for d in deviations(run) if not d.startswith("executed ")] == []  # paths held, no diagnosis
+    assert 0 <= results["mission_length"] - results["planned_mission_length"] <= lag[0]
+    assert 0 <= results["total_staleness"] - results["planned_total_staleness"] <= lag[1]
 
 
 def test_the_instant_plan_is_wrong_about_slow_radios(tmp_path):
