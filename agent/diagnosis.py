@@ -20,8 +20,10 @@ import clingo
 
 from agent import facts as F
 from agent.budget import Budget
+from agent.errors import OutOfBudget
 from agent.history import History
 from agent.solver import Outcome, Solver
+from agent.teammates import Heard, planned_facts
 from agent.world import Pos
 from testbed.model.topology import Topology
 
@@ -80,7 +82,8 @@ class Explanation:
     goal_achieved: bool
     optimal: bool
     timing: Timing
-    off_plan: frozenset[str] = field(default=frozenset())  # UAVs that left the mission plan
+    off_plan: frozenset[str] = field(default=frozenset())  # UAVs that left their expected plan, now
+    bound: str | None = None  # the budget that cut the search short (not proven minimal), if any
 
     @property
     def atoms(self) -> list[str]:
@@ -97,16 +100,9 @@ def _static(topo: Topology, me: str) -> tuple[str, ...]:
 
 
 @lru_cache(maxsize=64)
-def _planned(topo: Topology, me: str, paths: Paths) -> tuple[str, ...]:
-    """M's moves of the other UAVs: planned(move(U,L),S) when U's position changes."""
-    out = []
-    for u, path in paths:
-        if u == me:
-            continue
-        for s in range(len(path) - 1):
-            if path[s + 1] != path[s]:
-                out.append(f"planned(move({F.term(u)},{F.loc(path[s + 1])}),{s})")
-    return tuple(sorted(out))
+def _planned(me: str, paths: Paths, heard: Heard) -> tuple[str, ...]:
+    """The other UAVs' expected moves: M's, replaced from each plan heard from them on."""
+    return tuple(planned_facts(me, paths, heard))
 
 
 def plan_paths(plan: MissionPlan) -> Paths:
@@ -115,7 +111,10 @@ def plan_paths(plan: MissionPlan) -> Paths:
 
 
 def _history_facts(topo: Topology, me: str, paths: Paths, h: History, with_explanation: bool, since: int = 0) -> list[str]:
-    dynamic = [*F.step_facts(h.step), f"now({h.step})", *_planned(topo, me, paths), *h.facts(with_explanation, since)]
+    planned = _planned(me, paths, tuple(h.heard))
+    # The heard positions are observations too: within the steps explained, like the others.
+    planned = tuple(a for a in planned if not a.startswith("obs(") or since <= int(a[a.rindex(",") + 1:-1]) <= h.step)
+    dynamic = [*F.step_facts(h.step), f"now({h.step})", *planned, *h.facts(with_explanation, since)]
     return [*_static(topo, me), *sorted(dynamic)]
 
 
@@ -148,6 +147,10 @@ def explain(
 ) -> Explanation | None:
     """Explain_Observations(H): a minimal explanation of the whole history, or None.
 
+    None means that no course of events explains H. A budget that runs out before any
+    explanation is not that: it raises :class:`~agent.errors.OutOfBudget`; one that runs out
+    after some explanation returns the best so far (``optimal`` False, ``bound`` set).
+
     ``extra``: further rules (without the final dot), e.g. a constraint a test uses to ask
     for the best explanation of another kind. ``since``: explain only the observations of
     steps since then (the loop's fallback when nothing explains the whole history).
@@ -158,6 +161,8 @@ def explain(
     # improves from above (Exp-4, u1 at step 14: 101 ms -> 14 ms of solving).
     solver = Solver(DIAGNOSIS, program, deterministic=deterministic, args=DIAGNOSIS_OPTIONS)
     out = solver.solve(budget=Budget.of(time_limit_s, deterministic), statistics=False)
+    if out.status == "unknown":
+        raise OutOfBudget(f"{me}: diagnosis at step {h.step} found no explanation within its budget", out.bound)
     if not out.has_model:
         return None
     exo, moves, off = [], [], set()
@@ -172,8 +177,8 @@ def explain(
                 moves.append(str(s))
             else:
                 exo.append(str(s))
-                if action.name in ("aborted", "unpredictable"):
-                    off.add(F.name_of(action.arguments[0]))
+        elif s.name == "off_plan":
+            off.add(F.name_of(s.arguments[0]))
         elif s.name == "h":
             fl = s.arguments[0]
             if fl.name == "at":
@@ -193,4 +198,5 @@ def explain(
         out.status == "optimal",
         Timing.of(solver, out),
         frozenset(off),
+        out.bound if out.status != "optimal" else None,
     )

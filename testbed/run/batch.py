@@ -33,8 +33,18 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from testbed import constants, files
-from testbed.errors import InputError, RunError, TestbedError
+from testbed.errors import InputError
 from testbed.model import generate, topology
+from testbed.run.runs import (  # noqa: F401 - re-exported: a batch's rows and runs
+    COLUMNS,
+    Runner,
+    RunSpec,
+    _interrupted_row,
+    _worker_init,
+    execute,
+    make_row,
+    mission_runner,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -42,54 +52,9 @@ logger = logging.getLogger(__name__)
 STRATEGIES = constants.STRATEGIES
 ISOLATIONS = constants.ISOLATIONS
 
-COLUMNS = (
-    "scenario",
-    "strategy",
-    "seed",
-    "repeat",
-    "failed",
-    "mission_length",
-    "total_staleness",
-    "planned_mission_length",
-    "planned_total_staleness",
-    "plan_optimal",
-    "plan_bound_length",
-    "plan_bound_staleness",
-    "plan_gap_pct",
-    "run_dir",
-    "wall_seconds",
-    "error",
-    "group",
-    "isolation",
-)
-
 TEARDOWN_GRACE_S = 4.0  # after SIGTERM, how long a worker may take to tear its run down
 
-Runner = Callable[[str, str, str, str], dict]
-
-
-def mission_runner(topology_file: str, strategy: str, isolation: str, out: str) -> dict:
-    """The real runner: one mission in the emulator (imported lazily, in the worker)."""
-    from testbed.run import mission
-
-    return mission.run(topology_file, strategy, isolation, out)
-
-
 DEFAULT_RUNNER: Runner = mission_runner
-
-
-@dataclass(frozen=True)
-class RunSpec:
-    """One planned run of a batch."""
-
-    topology_file: str
-    scenario: str
-    strategy: str
-    repeat: int
-    seed: int
-    run_dir: str
-    isolation: str = "auto"
-    group: str = ""  # what summaries group by: the generator's size class, else the scenario
 
 
 @dataclass
@@ -118,6 +83,21 @@ def parse_strategies(text: str | Sequence[str]) -> list[str]:
     return names
 
 
+def parse_replanning(text: str | Sequence[str]) -> list[str]:
+    """``"isolated,joint"`` -> ["isolated", "joint"]; InputError on an unknown or repeated mode."""
+    names = [s.strip() for s in text.split(",")] if isinstance(text, str) else [s.strip() for s in text]
+    modes = ", ".join(constants.REPLANNING)
+    if not names or any(not n for n in names):
+        raise InputError(f"--replanning {_joined(text)!r}: expected a comma-separated list of {modes}")
+    for n in names:
+        if n not in constants.REPLANNING:
+            raise InputError(f"--replanning: unknown mode {n!r}, expected one of {modes}")
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise InputError(f"--replanning: {dup[0]!r} given twice")
+    return names
+
+
 def _joined(text: str | Sequence[str]) -> str:
     return text if isinstance(text, str) else ",".join(text)
 
@@ -128,11 +108,17 @@ def plan_runs(
     repeat: int,
     out: str | Path,
     isolation: str = "auto",
+    replanning: str | Sequence[str] = (constants.DEFAULT_REPLANNING,),
 ) -> list[RunSpec]:
-    """Validate every input and name every run, before anything runs or is written."""
+    """Validate every input and name every run, before anything runs or is written.
+
+    A run directory is ``<scenario>-<strategy>-r<k>``, with ``-<mode>`` before ``-r<k>`` for a
+    replanning mode other than the default.
+    """
     if not topologies:
         raise InputError("no topology given")
     names = parse_strategies(strategies)
+    modes = parse_replanning(replanning)
     if isolation not in ISOLATIONS:
         raise InputError(f"--isolation {isolation!r}: expected one of {', '.join(ISOLATIONS)}")
     if isinstance(repeat, bool) or not isinstance(repeat, int) or repeat < 1:
@@ -149,19 +135,22 @@ def plan_runs(
     runs = []
     for file, topo in loaded:
         for strategy in names:
-            for k in range(1, repeat + 1):
-                runs.append(
-                    RunSpec(
-                        topology_file=str(Path(file).resolve()),
-                        scenario=topo.name,
-                        strategy=strategy,
-                        repeat=k,
-                        seed=topo.seed,
-                        run_dir=str(out / f"{topo.name}-{strategy}-r{k}"),
-                        isolation=isolation,
-                        group=generate.class_of(topo.description) or topo.name,
+            for mode in modes:
+                tag = "" if mode == constants.DEFAULT_REPLANNING else f"-{mode}"
+                for k in range(1, repeat + 1):
+                    runs.append(
+                        RunSpec(
+                            topology_file=str(Path(file).resolve()),
+                            scenario=topo.name,
+                            strategy=strategy,
+                            repeat=k,
+                            seed=topo.seed,
+                            run_dir=str(out / f"{topo.name}-{strategy}{tag}-r{k}"),
+                            isolation=isolation,
+                            replanning=mode,
+                            group=generate.class_of(topo.description) or topo.name,
+                        )
                     )
-                )
     return runs
 
 
@@ -173,95 +162,6 @@ def check_out(out: str | Path) -> Path:
     return out
 
 
-# -- one run, in a worker ------------------------------------------------------------------
-def _worker_init() -> None:
-    """Workers leave Ctrl-C to the parent, and turn SIGTERM into KeyboardInterrupt so that
-    the run's context managers tear everything down."""
-    global _worker_pid
-    _worker_pid = os.getpid()
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, _raise_interrupt)
-
-
-_stopping = False  # set in a worker once it was asked to stop: it starts no further run
-_worker_pid: int | None = None
-
-
-def _raise_interrupt(signum: int, frame: Any) -> None:
-    global _stopping
-    if os.getpid() != _worker_pid:
-        # A process forked from the worker without exec (pyroute2 does so to enter a
-        # namespace) inherits this handler: there SIGTERM must keep its default meaning.
-        signal.signal(signal.SIGTERM, signal.SIG_DFL)
-        os.kill(os.getpid(), signal.SIGTERM)
-        return
-    if not _stopping:
-        _stopping = True
-        raise KeyboardInterrupt
-
-
-def execute(spec: RunSpec, runner: Runner) -> dict[str, Any]:
-    """Run one mission and turn its outcome into a row; never raises for a failed run."""
-    if _stopping:  # a run queued to this worker before the batch was interrupted
-        return _interrupted_row(spec)
-    started = time.monotonic()
-    error: str | None = None
-    results: dict[str, Any] | None = None
-    try:
-        results = runner(spec.topology_file, spec.strategy, spec.isolation, spec.run_dir)
-    except RunError as err:
-        error = str(err)
-    except KeyboardInterrupt:  # this worker was told to stop (SIGTERM): the run has torn down
-        error = "interrupted during the run"
-    except TestbedError as err:  # bad input found only once running: still one failed row
-        error = f"{err.__class__.__name__}: {err}"
-    except Exception as err:  # a bug in one run must not lose the whole batch
-        logger.exception("run %s crashed", spec.run_dir)
-        error = f"internal error: {err.__class__.__name__}: {err}"
-    if results is None:
-        results = _partial_results(spec.run_dir)
-    return make_row(spec, results, error, time.monotonic() - started)
-
-
-def _partial_results(run_dir: str) -> dict[str, Any]:
-    """What a run that raised left in its results.json (mission.run writes it in finally)."""
-    try:
-        data = files.read_json(Path(run_dir) / "results.json", "results")
-    except InputError:
-        return {}
-    return data if isinstance(data, dict) else {}
-
-
-def make_row(spec: RunSpec, results: dict[str, Any], error: str | None, wall: float) -> dict[str, Any]:
-    failed = bool(results.get("failed", True)) or error is not None
-    return {
-        "scenario": spec.scenario,
-        "strategy": spec.strategy,
-        "seed": results.get("seed", spec.seed),
-        "repeat": spec.repeat,
-        "failed": failed,
-        "mission_length": None if failed else results.get("mission_length"),
-        "total_staleness": None if failed else results.get("total_staleness"),
-        "planned_mission_length": results.get("planned_mission_length"),
-        "planned_total_staleness": results.get("planned_total_staleness"),
-        "plan_optimal": results.get("plan_optimal"),
-        "plan_bound_length": (results.get("plan_lower_bound") or {}).get("mission_length"),
-        "plan_bound_staleness": (results.get("plan_lower_bound") or {}).get("total_staleness"),
-        "plan_gap_pct": results.get("plan_gap_pct"),
-        "run_dir": spec.run_dir,
-        "wall_seconds": round(float(results.get("wall_seconds") or wall), 3),
-        "error": error or results.get("error"),
-        "group": spec.group or spec.scenario,
-        "isolation": results.get("isolation"),  # what the run used: netns, or process where netns was not allowed
-    }
-
-
-def _interrupted_row(spec: RunSpec) -> dict[str, Any]:
-    row = make_row(spec, {}, "interrupted before it finished", 0.0)
-    row["wall_seconds"] = None
-    return row
-
-
 # -- the batch -------------------------------------------------------------------------------
 def run_batch(
     topologies: Sequence[str | Path],
@@ -271,6 +171,7 @@ def run_batch(
     out: str | Path = "batch",
     isolation: str = "auto",
     runner: Runner | None = None,
+    replanning: str | Sequence[str] = (constants.DEFAULT_REPLANNING,),
     on_result: Callable[[dict[str, Any], int, int], None] | None = None,
     plots: bool = True,
     cluster: str | None = None,
@@ -288,7 +189,7 @@ def run_batch(
     """
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 0:
         raise InputError(f"--workers {workers!r}: expected a whole number >= 1")
-    specs = plan_runs(topologies, strategies, repeat, out, isolation)
+    specs = plan_runs(topologies, strategies, repeat, out, isolation, replanning)
     out = check_out(out)
     with contextlib.ExitStack() as stack:
         remote = None
