@@ -20,7 +20,7 @@ from collections.abc import Iterable, Mapping
 
 import clingo
 
-from testbed.model import geometry
+from testbed.model import capacity, geometry
 from testbed.model.topology import Pos, Topology
 
 logger = logging.getLogger(__name__)
@@ -58,8 +58,9 @@ def range2(topo: Topology) -> int:
 
 
 # --- static facts --------------------------------------------------------------------------
-def static_facts(topo: Topology, network: str = "geometry") -> list[str]:
-    """Nodes, targets, the move graph and, per ``network``, the radio geometry.
+def static_facts(topo: Topology, network: str = "geometry", model: str | None = None) -> list[str]:
+    """Nodes, targets, the move graph, per ``network`` the radio geometry, and per ``model``
+    (default the scenario's ``planner.network``) the capacity facts (:func:`capacity_facts`).
 
     ``geometry``: near_offset/2, from which asp/domain.lp derives fixed_link/2, covers/2 and
     near/2 once per grounding (the efficient domain); ``none``: no radio geometry (the
@@ -87,7 +88,18 @@ def static_facts(topo: Topology, network: str = "geometry") -> list[str]:
     elif network == "naive":
         points = sorted(set(wps) | set(fixed.values()))
         facts += [f"dist2({loc(a)},{loc(b)},{geometry.dist2(a, b)})" for a in points for b in points]
+    if network != "naive":  # the naive domain is the benchmark's instant model
+        facts += capacity_facts(topo, model)
     return sorted(facts)
+
+
+def capacity_facts(topo: Topology, model: str | None = None) -> list[str]:
+    """units/1 and slots/1 for asp/capacity.lp; none for the instant model, nor where the
+    capacity never binds (:func:`testbed.model.capacity.model`)."""
+    if model == "instant" or capacity.model(topo) == "instant":
+        return []
+    cap = capacity.of(topo)
+    return [f"units({cap.units})", f"slots({cap.slots})"]
 
 
 def _geometry(topo: Topology) -> list[str]:

@@ -54,3 +54,4 @@ middleware:
 planner:
   horizon: 40
   time_limit_s: 12.5
+  network: instant
