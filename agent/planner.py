@@ -32,7 +32,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from agent import facts, relaxation
+from agent import facts
 from agent.bound import LowerBound
 from agent.budget import Budget, Effort, ground_seconds
 from agent.errors import NoPlanError
@@ -110,6 +110,8 @@ class _Best:
 def _plan_auto(topo: Topology, strategy: str, limit: float, deterministic: bool) -> MissionPlan:
     effort = Effort(limit, deterministic)
     t0 = effort.t0  # the trace's origin, also in agent.lns
+    from agent import relaxation  # numpy, only where a mission is planned: not in every UAV node
+
     lower, _ = bounds(topo, strategy)
     horizon = topo.horizon
     relaxed = relaxation.lower_bound(topo, strategy)
