@@ -104,8 +104,10 @@ def test_u1_first_explains_u2_s_absence_by_aborted(example2):
     first = [d for d in diagnoses(example2, "u1") if about(d, "u2")][0]
     assert first is diagnoses(example2, "u1")[0]
     assert first["step"] == MEETING
-    assert any(a.startswith("hpd(aborted(u2),") for a in first["explanation"])
-    # the simplest story from where u1 is: u2 aborted, nothing else (no relay is in sight)
+    # the simplest story from where u1 is: one thing happened to u2, it aborted or its radio
+    # broke (every radio may break; both are one exogenous action), nothing else: no relay is
+    # in sight
+    assert any(a.startswith(("hpd(aborted(u2),", "hpd(break(u2),")) for a in first["explanation"])
     assert len(first["explanation"]) == 1 and first["moves"] == []
     unexpected = [e for e in events(example2, "u1", "unexpected") if e["step"] == MEETING][0]["atoms"]
     assert f"obs(linked(u1,u2),false,{MEETING})" in unexpected

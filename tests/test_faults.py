@@ -176,7 +176,7 @@ def test_killed_uav_is_diagnosed_by_the_other_uav(tmp_path):
     # (only "some": on a machine loaded far beyond its cores, late HELLOs can add spurious
     # breaks to an explanation; the crash itself is always explained)
     diagnoses = [(e["step"], e["explanation"]) for e in events(out, "u2", "diagnosis") if e["explanation"]]
-    assert any(a.startswith(("hpd(aborted(u1),", "hpd(unpredictable(u1),")) for step, exp in diagnoses if step >= 2
+    assert any(a.startswith(("hpd(aborted(u1),", "hpd(break(u1),", "hpd(unpredictable(u1),")) for step, exp in diagnoses if step >= 2
                for a in exp), diagnoses
     assert_nothing_left(out)
     assert _children() <= before

@@ -99,7 +99,8 @@ def test_exp4_u1_out_of_reach_first_explains_u2_missing_by_aborted_and_both_repl
     # the plan puts it (tests/test_example2.py tells the whole story).
     first = events(exp4, "u1", "diagnosis")[0]
     assert first["step"] > 6 and len(first["explanation"]) == 1
-    assert first["explanation"][0].startswith("hpd(aborted(u2),")
+    # one thing happened to u2: it aborted or its radio broke (equally simple: any radio may break)
+    assert first["explanation"][0].startswith(("hpd(aborted(u2),", "hpd(break(u2),"))
     for u in ("u1", "u2"):
         plans = events(exp4, u, "plan")
         assert plans and plans[0]["step"] == events(exp4, u, "diagnosis")[0]["step"] and plans[0]["plan"], u
