@@ -58,7 +58,9 @@ def test_a_diagnosis_out_of_budget_keeps_every_observation_and_says_the_budget_b
         logged = [atom for e in a.logs if e["event"] == "obs" for atom in e["obs"]]
         assert a.history.observations == logged  # nothing set aside, nothing deleted
         diagnoses = [e for e in a.logs if e["event"] == "diagnosis"]
-        assert not any("discarded" in e or e["explanation"] is None for e in diagnoses)
+        # no explanation is only ever "the budget bound before the first one" (stale), never
+        # "nothing explains this"
+        assert not any("discarded" in e or (e["explanation"] is None and not e.get("stale")) for e in diagnoses)
         # The same history is explained with the normal budget: the stale one was a budget
         # matter, not a contradiction.
         if any(e.get("stale") for e in diagnoses):
