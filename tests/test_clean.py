@@ -60,7 +60,7 @@ def test_clean_after_sigkill_removes_exactly_what_the_run_recorded(tmp_path, sta
     if not ok:
         pytest.skip(f"network namespaces unavailable: {why}")
     run_id = secrets.token_hex(3)
-    ours = {f"tb-{run_id}-{n}" for n in ("air", "home", "r1", "u1")}
+    ours = {f"tb-{run_id}-{n}" for n in ("@air", "home", "r1", "u1")}
     unrelated_ns = f"tb-unrelated-{secrets.token_hex(4)}"
     unrelated_proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
     harness = subprocess.Popen([sys.executable, "-c", HARNESS, str(tmp_path / "run"), run_id], cwd=REPO,
@@ -86,7 +86,7 @@ def test_clean_after_sigkill_removes_exactly_what_the_run_recorded(tmp_path, sta
 
         assert cli.main(["clean", "--dry-run"]) == 0
         assert ours <= set(kernel.list_namespaces())  # a dry run removes nothing
-        assert f"would delete namespace tb-{run_id}-air" in capsys.readouterr().out
+        assert f"would delete namespace tb-{run_id}-@air" in capsys.readouterr().out
 
         assert cli.main(["clean"]) == 0
         out = capsys.readouterr().out

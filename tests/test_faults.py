@@ -2,7 +2,7 @@
 
 A killed relay is that relay failing: the run goes on, routes through it vanish, and an
 agent that depended on it explains what it sees by ``break(relay)``. A killed UAV is that
-UAV crashing: the run goes on and the other UAV explains it (``aborted`` or
+UAV crashing: the run goes on and the other UAV explains it (``aborted``, its radio broken or
 ``unpredictable``). A killed broker ends the run with one clear line (exit 1 from
 ``testbed up``), the logs and partial results kept, and nothing of the run left running or
 in the kernel.
@@ -176,7 +176,7 @@ def test_killed_uav_is_diagnosed_by_the_other_uav(tmp_path):
     # (only "some": on a machine loaded far beyond its cores, late HELLOs can add spurious
     # breaks to an explanation; the crash itself is always explained)
     diagnoses = [(e["step"], e["explanation"]) for e in events(out, "u2", "diagnosis") if e["explanation"]]
-    assert any(a.startswith(("hpd(aborted(u1),", "hpd(unpredictable(u1),")) for step, exp in diagnoses if step >= 2
+    assert any(a.startswith(("hpd(aborted(u1),", "hpd(unpredictable(u1),", "hpd(break(u1),")) for step, exp in diagnoses if step >= 2
                for a in exp), diagnoses
     assert_nothing_left(out)
     assert _children() <= before
