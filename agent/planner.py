@@ -32,7 +32,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from agent import facts, relaxation
+from agent import facts
 from agent.bound import LowerBound
 from agent.budget import Budget, Effort, ground_seconds
 from agent.errors import NoPlanError
@@ -53,7 +53,7 @@ from agent.program import (
 from agent.routes import Router, equal_length, plan_routes
 from agent.solver import Outcome
 from agent.validate import Replay, Replayer
-from testbed.model import geometry
+from testbed.model import capacity, geometry
 from testbed.model.topology import Pos, Topology
 
 __all__ = ["METHODS", "STRATEGIES", "MissionPlan", "TargetPrediction", "bounds", "greedy_paths", "plan_metrics",
@@ -110,6 +110,8 @@ class _Best:
 def _plan_auto(topo: Topology, strategy: str, limit: float, deterministic: bool) -> MissionPlan:
     effort = Effort(limit, deterministic)
     t0 = effort.t0  # the trace's origin, also in agent.lns
+    from agent import relaxation  # numpy, only where a mission is planned: not in every UAV node
+
     lower, _ = bounds(topo, strategy)
     horizon = topo.horizon
     relaxed = relaxation.lower_bound(topo, strategy)
@@ -394,6 +396,12 @@ def bounds(topo: Topology, strategy: str = "aware") -> tuple[int, int]:
         lower = max(lower, min(reachable))
     paths = greedy_paths(topo)
     upper = len(next(iter(paths.values()))) - 1 if paths else topo.horizon
+    if capacity.model(topo) == "capacity":
+        # a picture needs units-1 more steps after it is taken; home takes every picture
+        # from one UAV at slots a step
+        cap = capacity.of(topo)
+        lower += cap.units - 1
+        upper += -(-len(topo.targets) // cap.slots) * cap.units
     return lower, max(lower, upper)
 
 

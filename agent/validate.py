@@ -1,7 +1,9 @@
 """Plan replay and validation: what a set of paths earns under a strategy, in Python (pure).
 
 The planning semantics of shared/topology-format.md (every radio works, pictures shared
-instantly along links, relays store and forward), written without ASP, for two callers:
+instantly along links, relays store and forward), written without ASP, for two callers
+(with the capacity network model, where it binds, the replay is the world model's:
+testbed.model.world, the same rule as asp/capacity.lp):
 the fast planner's search, which scores candidate paths with a :class:`Replayer`, and
 :func:`problems`, which checks a finished :class:`~agent.planner.MissionPlan`: moves legal,
 every picture taken and received when the plan says, metrics as claimed, bounds consistent.
@@ -13,7 +15,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from testbed.model import geometry
+from testbed.model import capacity, geometry
 from testbed.model.topology import Pos, Topology
 
 if TYPE_CHECKING:
@@ -55,6 +57,7 @@ class Replayer:
         if strategy not in STRATEGIES:
             raise ValueError(f"strategy must be one of {STRATEGIES}, got {strategy!r}")
         self.topo, self.strategy = topo, strategy
+        self.network = capacity.model(topo)  # "capacity" only where it binds
         self.r2 = topo.radio.range ** 2
         fixed = topo.fixed_positions
         names = list(fixed)
@@ -93,6 +96,8 @@ class Replayer:
     def replay(self, paths: Mapping[str, Sequence[Pos]]) -> Replay:
         """Metrics of flying ``paths`` (positions at steps 0, 1, ...; a short path stays at its
         end). Moves are not checked here (:func:`problems` does)."""
+        if self.network == "capacity":
+            return self._capacity_replay(paths)
         uavs = sorted(paths)
         seqs = [[tuple(p) for p in paths[u]] for u in uavs]
         steps = max((len(s) for s in seqs), default=0)
@@ -132,6 +137,22 @@ class Replayer:
             if at_home == self.all_bits:
                 break
         return Replay(taken, received, takers, len(received) == len(names))
+
+    def _capacity_replay(self, paths: Mapping[str, Sequence[Pos]]) -> Replay:
+        """The world model's replay (the capacity rule), as a Replay."""
+        from testbed.model import world
+
+        tracks = {u: [tuple(p) for p in paths.get(u, [])] or [tuple(self.topo.uav_starts[u])]
+                  for u in self.topo.uav_names}
+        sharing = world.STRATEGY_SHARING.get(self.strategy, "network")
+        m = world.replay(self.topo, tracks, sharing, events=False)
+        taken = {t: r["taken_step"] for t, r in m.targets.items() if r["taken_step"] is not None}
+        received = {t: r["received_step"] for t, r in m.targets.items() if r["received_step"] is not None}
+        takers = {}
+        for t, s in taken.items():
+            at = tuple(self.topo.target_positions[t])
+            takers[t] = tuple(u for u in sorted(tracks) if tracks[u][min(s, len(tracks[u]) - 1)] == at)
+        return Replay(taken, received, takers, not m.failed)
 
     def _flood(self, pos: list[Pos], held: list[int]) -> None:
         """Share pictures within each connected group of radios at one step."""
