@@ -2,7 +2,7 @@
 
 A killed relay is that relay failing: the run goes on, routes through it vanish, and an
 agent that depended on it explains what it sees by ``break(relay)``. A killed UAV is that
-UAV crashing: the run goes on and the other UAV explains it (``aborted`` or
+UAV crashing: the run goes on and the other UAV explains it (``aborted``, its radio broken or
 ``unpredictable``). A killed broker ends the run with one clear line (exit 1 from
 ``testbed up``), the logs and partial results kept, and nothing of the run left running or
 in the kernel.
