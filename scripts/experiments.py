@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
         print("experiments: interrupted", file=sys.stderr)
         return 130
     print(markdown(result.rows))
-    print(f"\n{len(result.rows)} runs in {time.monotonic() - started:.0f} s; results in {out}")
+    print(f"{len(result.rows)} runs in {time.monotonic() - started:.0f} s; results in {out}", file=sys.stderr)
     return 1 if result.failed else 0
 
 
