@@ -32,7 +32,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Iterator
+from typing import TYPE_CHECKING, Iterator
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -40,6 +40,10 @@ sys.path.insert(0, str(ROOT / "scripts"))
 
 from testbed.emu import protocol
 from testbed.emu.eventlog import comparable, read
+
+if TYPE_CHECKING:
+    from testbed.model.topology import Topology
+    from testbed.run.harness import Harness
 
 BURN_S = 600  # the burners' own deadline; they are stopped as soon as the run ends
 SCALE_TOPOLOGY = """\
@@ -133,6 +137,25 @@ def _grid(n_radios: int) -> tuple[str, int, int]:
     return text, w, h
 
 
+
+def apply_start_state(hs: Harness, topo: Topology) -> None:
+    """Step 0's state (every radio up, UAVs at their starts) in the broker and every node."""
+    positions = {**topo.fixed_positions, **topo.uav_starts}
+    hs.broker.ask(protocol.AirState(0, positions, {n: True for n in topo.radios}, ack=True), protocol.Stated, 120)
+    for name, child in hs.nodes.items():
+        child.send(protocol.NodeState(0, 0.0, True, topo.uav_starts.get(name), ack=True))
+    for child in hs.nodes.values():
+        child.expect(protocol.Stated, 120)
+
+
+def memory_by_role(hs: Harness, topo: Topology) -> dict[str, dict]:
+    """Memory of the relays apart from home and the UAVs (forked with clingo and Pillow)."""
+    reasoning = {topo.home.name, *topo.uav_names}
+    return {
+        "relays": _memory([c.proc.pid for n, c in hs.nodes.items() if n not in reasoning]),
+        "home and UAVs": _memory([c.proc.pid for n, c in hs.nodes.items() if n in reasoning]),
+    }
+
 def _memory(pids: list[int]) -> dict:
     """Mean and max RSS, USS and PSS in MB over the processes ``pids``."""
     import psutil
@@ -170,12 +193,7 @@ def measure_radios(n_radios: int, isolation: str = "process", max_emulated_s: fl
         with Harness(topo, topo_file, work / "run", isolation=isolation, agents=False) as hs:
             start_s = time.monotonic() - t_start
             assert hs.broker is not None
-            positions = {**topo.fixed_positions, **topo.uav_starts}
-            hs.broker.ask(protocol.AirState(0, positions, {n: True for n in radios}, ack=True), protocol.Stated, 120)
-            for name, child in hs.nodes.items():
-                child.send(protocol.NodeState(0, 0.0, True, topo.uav_starts.get(name), ack=True))
-            for child in hs.nodes.values():
-                child.expect(protocol.Stated, 120)
+            apply_start_state(hs, topo)
             t, phase_wall, converged, full = 0.0, 0.0, None, 0
             while t < max_emulated_s:
                 w0 = time.monotonic()
@@ -189,11 +207,7 @@ def measure_radios(n_radios: int, isolation: str = "process", max_emulated_s: fl
                     converged = t
                     break
             memory = _memory([c.proc.pid for c in hs.nodes.values()])
-            reasoning = {topo.home.name, *topo.uav_names}  # forked from the zygote with clingo and Pillow
-            by_role = {
-                "relays": _memory([c.proc.pid for n, c in hs.nodes.items() if n not in reasoning]),
-                "home and UAVs": _memory([c.proc.pid for n, c in hs.nodes.items() if n in reasoning]),
-            }
+            by_role = memory_by_role(hs, topo)
             stats = hs.broker.ask(protocol.GetStats(), protocol.Stats, 120).stats
             isolation_used = hs.isolation_used
     return {

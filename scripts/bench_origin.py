@@ -105,12 +105,7 @@ def _scale_child(n_radios: int, emulated_s: float) -> dict:
         topo = topology.load(topo_file)
         radios = list(topo.radios)
         with Harness(topo, topo_file, Path(tmp) / "run", isolation="process", agents=False) as hs:
-            positions = {**topo.fixed_positions, **topo.uav_starts}
-            hs.broker.ask(protocol.AirState(0, positions, {n: True for n in radios}, ack=True), protocol.Stated, 120)
-            for name, child in hs.nodes.items():
-                child.send(protocol.NodeState(0, 0.0, True, topo.uav_starts.get(name), ack=True))
-            for child in hs.nodes.values():
-                child.expect(protocol.Stated, 120)
+            bench_clock.apply_start_state(hs, topo)
             t, wall, converged = 0.0, 0.0, None
             while t < emulated_s:
                 w0 = time.monotonic()
@@ -124,11 +119,7 @@ def _scale_child(n_radios: int, emulated_s: float) -> dict:
                     if all(len(r["routes"]) == len(radios) - 1 for r in reports):
                         converged = t
             memory = bench_clock._memory([c.proc.pid for c in hs.nodes.values()])
-            reasoning = {topo.home.name, *topo.uav_names}  # forked from the zygote with clingo and Pillow
-            memory["by_role"] = {
-                "relays": bench_clock._memory([c.proc.pid for n, c in hs.nodes.items() if n not in reasoning]),
-                "home and UAVs": bench_clock._memory([c.proc.pid for n, c in hs.nodes.items() if n in reasoning]),
-            }
+            memory["by_role"] = bench_clock.memory_by_role(hs, topo)
             final = [c.ask(protocol.GetReport(t), protocol.Report, 120).report for c in hs.nodes.values()]
             # An honest run refuses nothing (the old code has no seals: none there either).
             refused = sum(n for r in final for k, n in r.get("origin_auth", {}).items() if not k.endswith("_accepted"))

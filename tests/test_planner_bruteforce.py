@@ -58,11 +58,12 @@ INSTANCES.update({f"random{seed}": _random_instance(seed) for seed in range(6)})
 HORIZON = 8
 
 
-@pytest.mark.parametrize("strategy", ["aware", "unaware", "optimistic"])
-@pytest.mark.parametrize("name", sorted(INSTANCES))
-def test_planner_equals_brute_force(name, strategy):
-    topo = replace(INSTANCES[name], planner=replace(INSTANCES[name].planner, horizon=HORIZON))
-    expected = optimum(topo, strategy, HORIZON)
+
+def _planner_agrees_with_brute_force(topo, strategy: str, network: str) -> None:
+    """The planner proves the brute-force optimum (or finds no plan where there is none), and
+    the plan's own paths, replayed by the reference model and by testbed/model/world.py,
+    give what the plan predicts."""
+    expected = optimum(topo, strategy, HORIZON, network=network)
     if expected is None:
         with pytest.raises(NoPlanError):
             plan_mission(topo, strategy, deterministic=True)
@@ -70,11 +71,17 @@ def test_planner_equals_brute_force(name, strategy):
     plan = plan_mission(topo, strategy, deterministic=True)
     assert plan.optimal
     assert (plan.mission_length, plan.total_staleness) == expected
-    # The plan's own paths, replayed by the reference model, give what the plan predicts.
-    seen = replay(topo, strategy, plan.paths)
+    seen = replay(topo, strategy, plan.paths, network=network)
     assert (seen["mission_length"], seen["total_staleness"]) == expected
     assert {t: p.taken_step for t, p in plan.targets.items()} == seen["taken"]
     assert {t: p.received_step for t, p in plan.targets.items()} == seen["received"]
+    assert plan.stats["world_replay"] == list(expected)
+
+@pytest.mark.parametrize("strategy", ["aware", "unaware", "optimistic"])
+@pytest.mark.parametrize("name", sorted(INSTANCES))
+def test_planner_equals_brute_force(name, strategy):
+    topo = replace(INSTANCES[name], planner=replace(INSTANCES[name].planner, horizon=HORIZON))
+    _planner_agrees_with_brute_force(topo, strategy, "instant")
 
 
 def test_three_interchangeable_uavs():
@@ -108,18 +115,7 @@ def test_capacity_planner_equals_brute_force(name, rate, strategy):
     topo = _slow(INSTANCES[name], *RATES[rate])
     cap = capacity.of(topo)
     assert (cap.slots, cap.units) == {"one-per-step": (1, 1), "two-steps": (1, 2), "three-steps": (1, 3)}[rate]
-    expected = optimum(topo, strategy, HORIZON, network="capacity")
-    if expected is None:
-        with pytest.raises(NoPlanError):
-            plan_mission(topo, strategy, deterministic=True)
-        return
-    plan = plan_mission(topo, strategy, deterministic=True)
-    assert plan.optimal
-    assert (plan.mission_length, plan.total_staleness) == expected
-    seen = replay(topo, strategy, plan.paths, network="capacity")
-    assert (seen["mission_length"], seen["total_staleness"]) == expected
-    assert {t: p.received_step for t, p in plan.targets.items()} == seen["received"]
-    assert plan.stats["world_replay"] == list(expected)  # testbed/model/world.py agrees
+    _planner_agrees_with_brute_force(topo, strategy, "capacity")
 
 
 def test_capacity_costs_time_where_instant_does_not():
