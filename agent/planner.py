@@ -67,6 +67,8 @@ _ENCODINGS = ENCODINGS
 _SEARCH_SHARE = 0.5  # exact: of the budget spent looking for the minimal length before falling back
 EXACT_SHARE = 0.3  # auto: of the budget for the horizon search before the neighbourhood search
 GROUND_MARGIN = 3.0  # auto: a reference grounding must be predicted to take a third of its share at most
+REFUTE_SHARE = 0.45  # auto: of the budget (cumulative) by which refuting lengths on sub-missions stops
+LARGE_RULES = 40_000  # auto: above this many predicted rules at the bound, refute before the reference search
 ROUTE_EVALUATIONS = 20_000  # auto: local-search evaluations of the first plan
 # Work seconds charged for the Python parts in deterministic mode (measured on this machine).
 _ROUTE_SECONDS_PER_EVALUATION = 3e-5
@@ -114,13 +116,14 @@ def _plan_auto(topo: Topology, strategy: str, limit: float, deterministic: bool)
 
     lower, _ = bounds(topo, strategy)
     horizon = topo.horizon
-    relaxed = relaxation.lower_bound(topo, strategy)
+    visiting = relaxation.visiting_bound(topo, strategy)  # where the reference search starts, as before
+    relaxed = relaxation.lower_bound(topo, strategy)  # with delivery (aware): at least as strong
     m = min(len(topo.targets), relaxation.MAX_EXACT_TARGETS)
-    effort.charge((1 << m) * m * m * len(set(topo.uav_starts.values())) * _RELAX_SECONDS_PER_OP)
+    effort.charge(2 * (1 << m) * m * m * len(set(topo.uav_starts.values())) * _RELAX_SECONDS_PER_OP)
     floor = relaxed.total_staleness  # holds at every length (agent.relaxation)
     bound = LowerBound(max(lower, relaxed.mission_length), floor)
     stats: dict[str, Any] = {"method": "auto", "lengths_refuted": [], "distance_bound": lower,
-                             "relaxation_bound": relaxed.mission_length}
+                             "relaxation_bound": relaxed.mission_length, "visiting_bound": visiting}
     trace: list[tuple[float, list[int]]] = []
     if bound.mission_length > horizon:
         raise NoPlanError(f"{topo.name}: a target needs {bound.mission_length} steps to reach, beyond the horizon "
@@ -135,8 +138,16 @@ def _plan_auto(topo: Topology, strategy: str, limit: float, deterministic: bool)
     # The reference search (as method "exact"), from the bound up to the first plan's length,
     # within a share of the budget and only where the grounding fits in it: on the paper's
     # sizes it proves the optimum and gives the very plan "exact" gives.
-    k = bound.mission_length
+    # The reference search starts where it always did (the paper's scenarios keep their very
+    # search); lengths the delivery relaxation rules out stay in the reported bound.
+    k = max(lower, visiting)
     top = horizon if best is None else min(horizon, best.length)
+    refuted = False
+    if best is not None and predicted_rules(topo, k) > LARGE_RULES:
+        # Too large for the reference search to prove anything at the bound: first raise the
+        # bound on sub-missions (agent.refute), then the reference search starts there.
+        best, bound = _refute(topo, strategy, replayer, effort, bound, best, stats, trace)
+        k, refuted = max(k, bound.mission_length), True
     while k <= top and not effort.exhausted(EXACT_SHARE):
         predicted = predicted_rules(topo, k)
         if GROUND_MARGIN * effort.ground_cost(predicted) > effort.left(EXACT_SHARE):
@@ -153,7 +164,7 @@ def _plan_auto(topo: Topology, strategy: str, limit: float, deterministic: bool)
         if out.status == "unsat":
             stats["lengths_refuted"].append(k)
             k += 1
-            bound = LowerBound(k, floor)
+            bound = bound.at_least(LowerBound(k, floor))
             continue
         if not out.has_model:
             break  # the share for the reference search is spent
@@ -177,6 +188,8 @@ def _plan_auto(topo: Topology, strategy: str, limit: float, deterministic: bool)
         best = _anytime(topo, strategy, replayer, effort, horizon, stats)
         if best is None:
             raise NoPlanError(f"{topo.name}: no plan found within the time limit of {limit:g} s")
+    if not refuted and bound.mission_length < best.length:
+        best, bound = _refute(topo, strategy, replayer, effort, bound, best, stats, trace)
     if bound.for_plan(best.length).meets(*best.replay.cost()):  # type: ignore[misc]
         stats.update(trace=trace, search_seconds=round(time.perf_counter() - t0, 4), **_effort_stats(effort))
         return plan_from_replay(topo, strategy, best.paths, best.replay, ground_s, solve_s, optimal=True,
@@ -195,6 +208,25 @@ def _plan_auto(topo: Topology, strategy: str, limit: float, deterministic: bool)
                  search_seconds=round(time.perf_counter() - t0, 4), trace=trace, **_effort_stats(effort))
     return plan_from_replay(topo, strategy, result.paths, result.replay, ground_s, solve_s, optimal=result.proven,
                             bound=bound, stats=stats)
+
+
+def _refute(
+    topo: Topology, strategy: str, replayer: Replayer, effort: Effort, bound: LowerBound, best: _Best,
+    stats: dict[str, Any], trace: list[tuple[float, list[int]]],
+) -> tuple[_Best, LowerBound]:
+    """Raise the bound by refuting lengths on sub-missions (agent.refute) within REFUTE_SHARE;
+    a whole-mission plan found on the way replaces ``best`` if it is better."""
+    from agent import refute
+
+    done = refute.raise_bound(topo, strategy, bound.mission_length, best.length, effort, REFUTE_SHARE, replayer)
+    stats["sub_refuted"] = stats.get("sub_refuted", []) + [list(r) for r in done.refuted]
+    bound = bound.at_least(LowerBound(done.bound, bound.total_staleness))
+    if done.plan is not None:
+        found = _replayed(replayer, done.plan[0])
+        if found is not None and found.replay.cost() < best.replay.cost():  # type: ignore[operator]
+            best = found
+            trace.append((round(effort.wall(), 4), list(found.replay.cost() or ())))
+    return best, bound
 
 
 def _first_plan(topo: Topology, strategy: str, replayer: Replayer, effort: Effort, horizon: int) -> _Best | None:

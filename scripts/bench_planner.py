@@ -1,7 +1,7 @@
 """Benchmark of the mission planner: every scenario in topologies/, then a scaling table.
 
     python scripts/bench_planner.py [--time-limit S] [--quick] [--json] [--old PATH] [--scenarios-only]
-    python scripts/bench_planner.py --scale [--time-limit S] [--seeds N] [--json]
+    python scripts/bench_planner.py --scale [--time-limit S] [--seeds N] [--json] [--old PATH]
 
 For each scenario (variant ``efficient``: the default planner, method ``auto``; ``exact``:
 the reference search alone, as the planner was before its scale methods): grounding time (all groundings of the call), time to the first plan
@@ -25,8 +25,10 @@ planned with a wall-clock budget of ``--time-limit`` seconds (default 10) by the
 planner (method ``auto``: reference search, routed first plan, LNS) and, side by side in
 the same run, by today's search (method ``exact``, the planner before this table). Per
 run: plan found, proven optimal, the proven lower bound and ``gap_pct``, mission length and
-staleness, seconds to the first plan, and whether the plan is valid (agent.validate and
-the world model's replay agree with what it claims).
+staleness, seconds to the first plan, total seconds and how far they overran the budget
+(``over_budget_s``: a grounding cannot be interrupted), and whether the plan is valid
+(agent.validate and the world model's replay agree with what it claims). ``--old PATH``
+adds, per instance right after the others, the default planner of another checkout.
 
 Other benchmarks (diagnosis, control-loop cycles) can add their sections with
 :func:`register_section`.
@@ -279,16 +281,39 @@ def scale_row(topo: Topology, method: str, limit: float) -> Row:
     }
 
 
-def scale_rows(limit: float, seeds: int, methods: tuple[str, ...] = SCALE_METHODS) -> list[Row]:
+_OLD_SCALE = """
+import json, sys
+sys.path[:0] = [sys.argv[1], sys.argv[1] + "/scripts"]
+import bench_planner as b
+u, t, r, side, seed = map(int, sys.argv[3:8])
+print(json.dumps(b.scale_row(b.scale_instance(u, t, r, side, seed), "auto", float(sys.argv[2]))))
+"""
+
+
+def old_scale_row(old: Path, limit: float, size: tuple[int, int, int, int], seed: int) -> Row:
+    """The default planner of the checkout at ``old`` on one scale instance (its own code and
+    its own validation, in a subprocess, so the same instance from the same generator)."""
+    env = {**os.environ, "PYTHONPATH": str(old)}
+    done = subprocess.run([sys.executable, "-c", _OLD_SCALE, str(old), str(limit), *map(str, (*size, seed))],
+                          env=env, cwd=old, capture_output=True, text=True, check=True)
+    return {**json.loads(done.stdout), "method": f"old auto ({old})"}
+
+
+def scale_rows(limit: float, seeds: int, methods: tuple[str, ...] = SCALE_METHODS, old: Path | None = None) -> list[Row]:
+    """Per instance: each of ``methods`` and, with ``old``, the old checkout's default, one
+    after the other (so they share the machine's load of that moment)."""
     rows = []
     for uavs, targets, relays, side in SCALE_SIZES:
         for seed in range(1, seeds + 1):
             topo = scale_instance(uavs, targets, relays, side, seed)
-            waypoints = (side // 3 + 1) ** 2
+            head = {"uavs": uavs, "targets": targets, "waypoints": (side // 3 + 1) ** 2,
+                    "blocked": len(topo.map.blocked), "relays": relays, "seed": seed}
             for method in methods:
-                rows.append({"uavs": uavs, "targets": targets, "waypoints": waypoints,
-                             "blocked": len(topo.map.blocked), "relays": relays, "seed": seed,
-                             **scale_row(topo, method, limit)})
+                rows.append({**head, **scale_row(topo, method, limit)})
+            if old is not None:
+                rows.append({**head, **old_scale_row(old, limit, (uavs, targets, relays, side), seed)})
+    for row in rows:  # a call that overran its wall budget says so (the bench measures, never hides)
+        row["over_budget_s"] = _r(max(0.0, row["total_s"] - limit))
     return rows
 
 
@@ -334,9 +359,9 @@ def _scale_main(args: argparse.Namespace) -> int:
     import os
 
     started = time.perf_counter()
-    rows = scale_rows(args.time_limit, args.seeds)
+    rows = scale_rows(args.time_limit, args.seeds, old=args.old)
     title = (f"planner at scale: generated scenarios, wall-clock budget {args.time_limit:g} s each, auto beside "
-             f"exact (today's search)")
+             f"exact (the reference search alone)" + (f" and {args.old}'s auto" if args.old else ""))
     if args.json:
         print(json.dumps({"time_limit_s": args.time_limit, "load_average": os.getloadavg(),
                           "sections": [{"title": title, "rows": rows}], "wall_s": _r(time.perf_counter() - started)}))
