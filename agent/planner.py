@@ -68,7 +68,7 @@ _SEARCH_SHARE = 0.5  # exact: of the budget spent looking for the minimal length
 EXACT_SHARE = 0.3  # auto: of the budget for the horizon search before the neighbourhood search
 GROUND_MARGIN = 3.0  # auto: a reference grounding must be predicted to take a third of its share at most
 REFUTE_SHARE = 0.45  # auto: of the budget (cumulative) by which refuting lengths on sub-missions stops
-LARGE_RULES = 40_000  # auto: above this many predicted rules at the bound, refute before the reference search
+LARGE_RULES = 40_000  # auto: above this many predicted rules at the bound (exp2-exp4: 16k-17k; 3x5: 24k), refute before the reference search
 ROUTE_EVALUATIONS = 20_000  # auto: local-search evaluations of the first plan
 # Work seconds charged for the Python parts in deterministic mode (measured on this machine).
 _ROUTE_SECONDS_PER_EVALUATION = 3e-5
@@ -117,9 +117,11 @@ def _plan_auto(topo: Topology, strategy: str, limit: float, deterministic: bool)
     lower, _ = bounds(topo, strategy)
     horizon = topo.horizon
     visiting = relaxation.visiting_bound(topo, strategy)  # where the reference search starts, as before
-    relaxed = relaxation.lower_bound(topo, strategy)  # with delivery (aware): at least as strong
+    delays = relaxation.delivery_delays(topo) if strategy == "aware" else None
+    relaxed = relaxation.lower_bound(topo, strategy, delays)  # with delivery (aware): at least as strong
     m = min(len(topo.targets), relaxation.MAX_EXACT_TARGETS)
-    effort.charge(2 * (1 << m) * m * m * len(set(topo.uav_starts.values())) * _RELAX_SECONDS_PER_OP)
+    passes = 1 + relaxation.deadline_rounds(delays)
+    effort.charge(passes * (1 << m) * m * m * len(set(topo.uav_starts.values())) * _RELAX_SECONDS_PER_OP)
     floor = relaxed.total_staleness  # holds at every length (agent.relaxation)
     bound = LowerBound(max(lower, relaxed.mission_length), floor)
     stats: dict[str, Any] = {"method": "auto", "lengths_refuted": [], "distance_bound": lower,
@@ -232,8 +234,13 @@ def _refute(
 def _first_plan(topo: Topology, strategy: str, replayer: Replayer, effort: Effort, horizon: int) -> _Best | None:
     """The better of the routed plan (agent.routes) and the greedy one, if within the horizon."""
     router = Router(topo, strategy, replayer)
+    started = time.perf_counter()
     routes, used = plan_routes(router, ROUTE_EVALUATIONS)
     effort.charge(used * _ROUTE_SECONDS_PER_EVALUATION)
+    # Wall-clock mode: how much slower than the reference rates the machine runs now (this
+    # Python work against its charge), known before the first grounding, which clingo cannot
+    # interrupt: groundings predicted not to fit what is left are skipped.
+    effort.observe(time.perf_counter() - started, used * _ROUTE_SECONDS_PER_EVALUATION)
     candidates = [router.paths(routes)]
     greedy = greedy_paths(topo)
     if greedy is not None:

@@ -40,9 +40,12 @@ MAX_EXACT_TARGETS = 16  # 2**16 subsets x 16 ends: a few MB and well under a sec
 _INF = np.int32(1 << 28)
 
 
-def lower_bound(topo: Topology, strategy: str = "aware") -> LowerBound:
-    """The visiting (and delivering, carrying) relaxation's bound for ``topo`` under ``strategy``."""
-    length = visiting_bound(topo, strategy, delivery_delays(topo) if strategy == "aware" else None)
+def lower_bound(topo: Topology, strategy: str = "aware", delays: dict[Pos, int] | None = None) -> LowerBound:
+    """The visiting (and delivering, carrying) relaxation's bound for ``topo`` under ``strategy``
+    (``delays``: :func:`delivery_delays`, if already computed)."""
+    if strategy == "aware" and delays is None:
+        delays = delivery_delays(topo)
+    length = visiting_bound(topo, strategy, delays if strategy == "aware" else None)
     if strategy == "unaware":
         back = facts.lattice_distances(topo, topo.home.pos)
         return LowerBound(length, sum(back[tuple(p)] for p in topo.target_positions.values()))
@@ -75,7 +78,7 @@ def visiting_bound(topo: Topology, strategy: str = "aware", delays: dict[Pos, in
             hi = mid
         else:
             lo = mid + 1
-    if not delays:
+    if not delays or not any(delays.values()):
         return lo
     delay = np.array([delays[t] for t in targets], dtype=np.int64)
     # At L = lo + max d every deadline is >= lo, so the covering walks of makespan lo meet
@@ -90,6 +93,12 @@ def visiting_bound(topo: Topology, strategy: str = "aware", delays: dict[Pos, in
         else:
             lo = mid + 1
     return lo
+
+
+def deadline_rounds(delays: dict[Pos, int] | None) -> int:
+    """How many deadline Held-Karp passes :func:`visiting_bound` makes (a binary search)."""
+    top = max(delays.values(), default=0) if delays else 0
+    return top.bit_length()
 
 
 def delivery_delays(topo: Topology) -> dict[Pos, int]:

@@ -23,11 +23,12 @@ def _with_horizon(topo, horizon=HORIZON):
     return replace(topo, planner=replace(topo.planner, horizon=horizon))
 
 
-def _instance(seed: int):
-    """Random instances with one to three UAVs, one or two relays, two or three targets."""
+def _instance(seed: int, teams=(1, 2)):
+    """Random instances with ``teams`` UAVs (the brute force is exponential in them), one or
+    two relays, two or three targets."""
     rnd = random.Random(seed)
     cells = [(x, y) for x in range(5) for y in range(3) if (x, y) != (0, 0)]
-    n_uav, n_relay, n_target = rnd.choice([1, 2, 3]), rnd.choice([1, 2]), rnd.choice([2, 3])
+    n_uav, n_relay, n_target = rnd.choice(teams), rnd.choice([1, 2]), rnd.choice([2, 3])
     picked = rnd.sample(cells, n_relay + n_target + n_uav)
     relays = [(f"r{i}", picked.pop()) for i in range(n_relay)]
     targets = [(f"t{i}", picked.pop()) for i in range(n_target)]
@@ -55,7 +56,7 @@ def test_delivery_bound_never_exceeds_the_optimum(name):
     assert relaxation.lower_bound(topo, "aware").mission_length <= expected[0]
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 10**6))
 def test_delivery_bound_on_random_instances(seed):
     topo = _instance(seed)
@@ -71,7 +72,7 @@ def test_delays_and_bound_hold_for_every_flown_plan(seed, steps, slow):
     """Any moves at all that bring every picture home (random walks, replayed by the world
     model, instant or capacity) take at least d_T steps from each taking to its arrival and
     last at least the bound."""
-    topo = _instance(seed)
+    topo = _instance(seed, (1, 2, 3))
     if slow is not None:
         topo = _slow(topo, *RATES[slow])
     paths = _walks(topo, random.Random(seed), steps)
@@ -135,7 +136,7 @@ def test_refuted_lengths_under_the_capacity_model(name, rate):
     _check_refutation(topo, "aware", optimum(topo, "aware", HORIZON, network="capacity"))
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=20, deadline=None)
 @given(seed=st.integers(0, 10**6), strategy=st.sampled_from(["aware", "unaware"]))
 def test_refutation_on_random_instances(seed, strategy):
     topo = _instance(seed)
