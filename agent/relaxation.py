@@ -20,7 +20,8 @@ bound, and it is also at least max_T (nearest start to T + d_T).
 
 *Carrying (unaware).* Without radio, a picture reaches home only when a UAV holding it lands
 there, so its staleness is at least its target's lattice distance to home, at any length.
-*Optimistic*: staleness is 0. For ``aware`` no staleness bound is claimed from here.
+*Optimistic*: staleness is 0. *Aware*: a picture is stale for d_T steps at least, so the
+total staleness is at least the sum of the d_T, at any length.
 """
 
 from __future__ import annotations
@@ -51,7 +52,9 @@ def lower_bound(topo: Topology, strategy: str = "aware", delays: dict[Pos, int] 
         return LowerBound(length, sum(back[tuple(p)] for p in topo.target_positions.values()))
     if strategy == "optimistic":
         return LowerBound(length, 0)
-    return LowerBound(length)
+    # Each picture is stale from its taking to its arrival, d_T steps at least, at any length.
+    stale = sum(delays[tuple(p)] for p in topo.target_positions.values()) if delays else 0  # type: ignore[index]
+    return LowerBound(length, stale or None)
 
 
 def visiting_bound(topo: Topology, strategy: str = "aware", delays: dict[Pos, int] | None = None) -> int:

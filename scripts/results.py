@@ -80,9 +80,9 @@ SECTIONS: dict[str, Section] = {
         "The mission planner at scale",
         ("scripts/bench_planner.py", "--scale"),
         "Generated scenarios (2-8 UAVs, 3-16 targets, 49-225 waypoints, relays, 5 % blocked cells), a wall-clock "
-        "budget of 10 s each: the default planner (auto) beside today's search (exact) in the same run; found, "
-        "proven, the proven lower bound, gap_pct on mission length, whether the plan is valid. Wall-clock "
-        "budgets: these figures depend on the machine and its load (printed).",
+        "budget of 10 s each: the default planner (auto) beside the reference search alone (exact) in the same "
+        "run; found, proven, the proven lower bound, gap_pct on mission length, seconds over the budget, whether "
+        "the plan is valid. Wall-clock budgets: these figures depend on the machine and its load (printed).",
         1800.0,
     ),
     "agent": Section(

@@ -14,6 +14,7 @@ from test_planner_bruteforce import HORIZON, INSTANCES, RATES, _slow, _topo
 from test_planner_model import optimum
 
 from agent import refute, relaxation
+from agent.bound import LowerBound
 from agent.budget import Effort
 from agent.validate import Replayer
 from testbed.model import geometry, topology, world
@@ -53,7 +54,8 @@ def test_delivery_bound_never_exceeds_the_optimum(name):
     expected = optimum(topo, "aware", HORIZON)
     if expected is None:
         return
-    assert relaxation.lower_bound(topo, "aware").mission_length <= expected[0]
+    lb = relaxation.lower_bound(topo, "aware")
+    assert lb.mission_length <= expected[0] and (lb.total_staleness or 0) <= expected[1]
 
 
 @settings(max_examples=30, deadline=None)
@@ -82,7 +84,9 @@ def test_delays_and_bound_hold_for_every_flown_plan(seed, steps, slow):
     delays = relaxation.delivery_delays(topo)
     for t, row in got.targets.items():
         assert row["received_step"] - row["taken_step"] >= delays[tuple(topo.target_positions[t])]
-    assert relaxation.lower_bound(topo, "aware").mission_length <= got.mission_length
+    lb = relaxation.lower_bound(topo, "aware")
+    assert lb.mission_length <= got.mission_length
+    assert (lb.total_staleness or 0) <= got.total_staleness  # claimed at every length
 
 
 def test_delivery_counts_the_radio_hops_of_a_far_target():
@@ -91,7 +95,8 @@ def test_delivery_counts_the_radio_hops_of_a_far_target():
     topo = _with_horizon(_topo("far", 4, 1, 0.5, [], [("u1", None)], [("t1", (4, 0))]), 10)
     assert relaxation.delivery_delays(topo) == {(4, 0): 4}
     assert relaxation.visiting_bound(topo, "aware") == 4
-    assert relaxation.lower_bound(topo, "aware").mission_length == 8 == optimum(topo, "aware", 10)[0]
+    assert relaxation.lower_bound(topo, "aware") == LowerBound(8, 4)
+    assert optimum(topo, "aware", 10) == (8, 4)
 
 
 def test_delivery_bound_on_the_paper_scenarios():
@@ -101,6 +106,7 @@ def test_delivery_bound_on_the_paper_scenarios():
         topo = topology.load(f"topologies/{name}.yaml")
         assert relaxation.visiting_bound(topo, "aware") == 12
         assert relaxation.lower_bound(topo, "aware").mission_length == 13 <= exact
+        assert relaxation.lower_bound(topo, "aware").total_staleness == sum(relaxation.delivery_delays(topo).values())
 
 
 def _raise(topo, strategy="aware", budget=2.0):
