@@ -167,3 +167,17 @@ def test_refutation_on_exp2_proves_its_optimal_length():
     assert done.bound == 14
     assert [k for k, _ in done.refuted] == [13]
     assert done.plan is not None and done.plan[1].mission_length == 14
+
+
+def test_auto_raises_its_bound_on_sub_missions(monkeypatch):
+    """Without the reference search (its share 0), the default planner refutes length 4 on
+    deaddrop with one target (the relaxation says 4) and reports the optimum's length as its
+    bound, the plan meeting it proven optimal."""
+    from agent import planner
+
+    monkeypatch.setattr(planner, "EXACT_SHARE", 0.0)
+    topo = _with_horizon(INSTANCES["deaddrop"])
+    plan = planner.plan_mission(topo, "aware", time_limit_s=0.5, deterministic=True)
+    assert plan.stats["relaxation_bound"] == 4 and plan.stats["sub_refuted"] == [[4, 1]]
+    assert plan.lower_bound.mission_length == 5 == optimum(topo, "aware", HORIZON)[0]
+    assert plan.optimal and (plan.mission_length, plan.total_staleness) == optimum(topo, "aware", HORIZON)
