@@ -31,6 +31,7 @@ from agent.history import History
 from agent.replan import OwnPlan, compute_plan
 from agent.teammates import HeardPlan, believed_paths, latest, told_down
 from agent.world import Observation, Pos, World
+from testbed.model import geometry
 from testbed.model.topology import Topology
 
 if TYPE_CHECKING:
@@ -65,6 +66,7 @@ class Agent:
         log: Callable[..., None] | None = None,
         deterministic: bool = False,
         replanning: str = "share",
+        resume_at: int = 0,
     ) -> None:
         if name not in topo.uav_names:
             raise ValueError(f"{name!r} is not a UAV of {topo.name}")
@@ -90,6 +92,8 @@ class Agent:
         self._assigned: dict[str, tuple[int, tuple[Pos, ...]]] = {}  # the last joint plan, per member
         self._offer: HeardPlan | None = None  # a joint plan that gives this UAV a part
         self._reachable: frozenset[str] = frozenset()  # the radios seen at the newest step
+        # A restarted UAV's agent starts at this step with an empty history (see _resume).
+        self._resume_at: int | None = resume_at if resume_at > 0 else None
 
     @property
     def goal_achieved(self) -> bool:
@@ -149,6 +153,8 @@ class Agent:
     # -- one iteration -----------------------------------------------------------------------
     def decide(self, obs: Observation) -> Pos | None:
         """Record the observations of ``obs.step`` and choose the move for that step."""
+        if self._resume_at is not None:
+            self._resume(obs)
         self._latest = self.history.record_observation(obs)  # New_Observations
         self._reachable = obs.reachable
         self._log("obs", obs=self._latest)
@@ -186,6 +192,32 @@ class Agent:
         self.history.record_action(move, obs.step)  # Record_Execution
         self._log("action", action=self.history.action_atom(obs.step) if move is not None else None)
         return move
+
+    def _resume(self, obs: Observation) -> None:
+        """A restarted agent knows M, the step and where it is, and remembers nothing else.
+
+        Its own moves before this step are not in H, and the domain moves a UAV only by its
+        recorded moves. It takes the simplest past that puts it where it is: its part of M,
+        when M has it here now (it was flying M, as every UAV normally does); otherwise a
+        shortest path from its start, as late as can be. Observations start at this step.
+        """
+        step, self._resume_at = self._resume_at, None
+        if step is None or self.history.step >= 0 or obs.step < step:
+            return
+        here = (int(obs.pos[0]), int(obs.pos[1]))
+        own = self.mission.paths.get(self.name) or []
+        path = [(int(p[0]), int(p[1])) for p in own]
+        at = path[min(obs.step, len(path) - 1)] if path else None
+        if at == here:
+            past, kind = path[: obs.step + 1] + [path[-1]] * max(0, obs.step + 1 - len(path)), "mission plan"
+        else:
+            start = self.topo.uav_starts[self.name]
+            way = [(int(x), int(y)) for x, y in geometry.shortest_path(self.topo.map, start, here)] or [here]
+            past, kind = [way[0]] * max(0, obs.step + 1 - len(way)) + way[-(obs.step + 1):], "shortest path"
+        for s in range(obs.step):
+            if past[s + 1] != past[s]:
+                self.history.moves[s] = past[s + 1]
+        self._log("resumed", pos=list(here), past=kind, moves=len(self.history.moves))
 
     def run(self, world: World) -> None:
         """The whole loop: until the goal is achieved, or the mission's last step."""

@@ -124,6 +124,13 @@ def summary_table(results: dict[str, Any]) -> Table:
     unbriefed = sorted(u for u, ok in (results.get("briefed") or {}).items() if not ok)
     if unbriefed:
         notes.append(f"not briefed before launch: {', '.join(unbriefed)}")
+    for r in results.get("restarts") or []:
+        if r.get("error"):
+            notes.append(f"{r['uav']} could not be restarted at step {r['step']}: {r['error']}")
+        elif r.get("holds_plan") is False or (not r.get("briefed") and results.get("planned_mission_length") is not None):
+            notes.append(f"{r['uav']} restarted at step {r['step']} without its plan")
+        else:
+            notes.append(f"{r['uav']} restarted at step {r['step']}" + (", briefed again" if r.get("briefed") else ""))
     if notes:
         table.caption = "; ".join(notes)
     return table

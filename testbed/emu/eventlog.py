@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any, Iterator
 
 EVENTS: dict[str, str] = {
-    "start": "the process started (field: role; the broker: mode)",
+    "start": "the process started (field: role; the broker: mode; boot: how many times it was started before, for a restarted node)",
     "stop": "the node process is shutting down",
     "link_up": "a neighbour became symmetric (field: neighbour)",
     "link_down": "a neighbour's entry expired (field: neighbour)",
@@ -26,9 +26,10 @@ EVENTS: dict[str, str] = {
     "picture_rejected": "a reassembled picture failed its SHA-256 check (fields: target, peer)",
     "picture_received": "home holds a verified picture (fields: target, received_step)",
     "traffic": "background flow counters for the step (fields: flow, sent, received)",
-    "fault": "a fault was applied to this node (field: kind: fail|recover|abort|divert)",
+    "fault": "a fault was applied to this node (field: kind: fail|recover|abort|divert|restart)",
     "position": "this UAV's position for the step (field: pos)",
-    "plan_received": "this node holds the mission plan (fields: steps, via: briefing before launch | air)",
+    "plan_received": "this node holds the mission plan (fields: steps, via: briefing | air; a UAV briefed after a restart also: boot, pos, pictures: those its storage still held)",
+    "resumed": "a restarted UAV's agent starts at this step with an empty history (fields: pos, past: mission plan | shortest path, the own past it assumes, moves)",
     "waiting": "this UAV hovers and says why, once per reason (field: reason: no plan | plan ended | ...)",
     "mission_window": "steps in which the plan moves pictures home across this node; the mission-aware middleware throttles background flows then (field: steps)",
     "obs": "observations the agent recorded (field: obs, a list of ASP atoms)",

@@ -18,8 +18,9 @@ Who sends what (``->``: answered by):
   :class:`Stopped`.
 * any child may answer :class:`Error` instead.
 
-Mission data never travels here once the mission has started: the briefing before launch
-(:class:`Brief`) is the one exception (``design.md``, "Time").
+Mission data never travels here once the mission has started: the briefing (:class:`Brief`)
+is the one exception, before launch and again for a UAV whose process was restarted
+(``design.md``, "Time").
 """
 
 from __future__ import annotations
@@ -113,12 +114,20 @@ class NodeConfig(Message, tag="node_config"):
     public_keys: dict[str, str] = {}  # node name -> hex Ed25519 public key
     uid: int | None = None  # the unprivileged user the node becomes once its sockets are open
     attack: dict[str, Any] | None = None  # scripts/attack.py only: this node is compromised
+    # A restarted node: the emulated time it starts at (its timeline's origin) and how many
+    # times it was started before (its counters start above every one it used before).
+    start_t: float = 0.0
+    start_step: int = 0
+    boot: int = 0
 
 
 class Brief(Message, tag="brief"):
-    """The mission plan, loaded into a UAV (or any node) before launch."""
+    """The mission plan, loaded into a UAV before launch (``step`` 0), or again into a UAV
+    restarted at ``step`` (then with ``pos``, where it is: a real UAV knows that)."""
 
     plan: dict[str, Any]
+    step: int = 0
+    pos: tuple[int, int] | None = None
 
 
 class MakePlan(Message, tag="make_plan"):

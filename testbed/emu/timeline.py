@@ -112,8 +112,15 @@ class Periodic:
         if not interval > 0:
             raise ValueError(f"interval must be > 0, got {interval!r}")
         self.timeline, self.interval, self.fn, self.first = timeline, float(interval), fn, float(first)
-        self.k = 0
-        self.event: Event | None = timeline.call_at(self.first, self._fire)
+        # A timer started after its first instant (a restarted node's) joins its grid at the
+        # first instant not before now, as if it had run all along; it does not fire the
+        # instants it missed.
+        self.k = 0 if self.first >= timeline.now else math.ceil((timeline.now - self.first) / self.interval)
+        while self.k and self.first + (self.k - 1) * self.interval >= timeline.now:
+            self.k -= 1
+        while self.first + self.k * self.interval < timeline.now:
+            self.k += 1
+        self.event: Event | None = timeline.call_at(self.first + self.k * self.interval, self._fire)
 
     def _fire(self) -> None:
         self.k += 1

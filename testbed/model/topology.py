@@ -109,12 +109,20 @@ class DivertEvent(_Model, kw_only=True):
     to: Pos
 
 
-Event = FailEvent | RecoverEvent | AbortEvent | DivertEvent
+class RestartEvent(_Model, kw_only=True):
+    """The UAV's node process is killed and started again, empty, at the start of ``step``."""
+
+    step: Annotated[int, Meta(ge=1, le=MAX_STEPS)]  # step 0 is the launch: nothing to restart yet
+    restart: Name
+
+
+Event = FailEvent | RecoverEvent | AbortEvent | DivertEvent | RestartEvent
 _EVENT_KINDS: dict[str, type[_Model]] = {
     "fail": FailEvent,
     "recover": RecoverEvent,
     "abort": AbortEvent,
     "divert": DivertEvent,
+    "restart": RestartEvent,
 }
 
 
@@ -282,10 +290,10 @@ def parse(data: object, file: str = "<topology>") -> Topology:
 def _parse_event(file: str, index: int, raw: object) -> Event:
     key = f"events[{index}]"
     if not isinstance(raw, dict):
-        raise TopologyError(file, key, _bounded(raw), "a mapping with step and one of fail/recover/abort/divert")
+        raise TopologyError(file, key, _bounded(raw), "a mapping with step and one of fail/recover/abort/divert/restart")
     kinds = [k for k in _EVENT_KINDS if k in raw]
     if len(kinds) != 1:
-        raise TopologyError(file, key, sorted(map(str, raw)), "exactly one of fail, recover, abort, divert")
+        raise TopologyError(file, key, sorted(map(str, raw)), "exactly one of fail, recover, abort, divert, restart")
     kind = _EVENT_KINDS[kinds[0]]
     try:
         return msgspec.convert(raw, kind)  # type: ignore[return-value]
@@ -476,6 +484,9 @@ def _check_semantics(file: str, topo: Topology) -> None:
             on_lattice(f"{key}.to", ev.to)
             if tuple(ev.to) in blocked:
                 raise TopologyError(file, f"{key}.to", list(ev.to), "a point that is not blocked")
+        elif isinstance(ev, RestartEvent):
+            if ev.restart not in uavs:
+                raise TopologyError(file, f"{key}.restart", ev.restart, "the name of a UAV")
 
     flows: set[str] = set()
     for i, f in enumerate(topo.traffic):

@@ -18,7 +18,8 @@ receiver keeping what it got, and nothing sent once home holds it. The baselines
 ``sharing="everywhere"`` (optimistic: every working radio is linked with every other).
 Events apply at the start of their step: ``fail``/``recover`` switch radios off and on,
 ``abort`` makes a UAV hover from that step on, ``divert`` makes it fly a shortest lattice
-path to a point, and hover there.
+path to a point, and hover there; ``restart`` changes nothing in the world (the UAV's
+process starts again, empty, and is briefed anew: the emulator's part).
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ import networkx as nx
 
 from testbed.model import capacity, geometry
 from testbed.model.links import LinkParams, link_graph
-from testbed.model.topology import AbortEvent, DivertEvent, FailEvent, Pos, RecoverEvent, Topology
+from testbed.model.topology import AbortEvent, DivertEvent, FailEvent, Pos, RecoverEvent, RestartEvent, Topology
 
 SHARING = ("network", "home", "everywhere")
 STRATEGY_SHARING = {"aware": "network", "unaware": "home", "optimistic": "everywhere"}
@@ -98,6 +99,11 @@ class Faults:
                 self.diverted[ev.divert] = (int(ev.to[0]), int(ev.to[1]))
                 self.aborted.discard(ev.divert)
                 applied.append({"kind": "divert", "node": ev.divert, "to": list(ev.to)})
+            elif isinstance(ev, RestartEvent):
+                # The UAV's computer restarts between two steps: where it is, its radio and its
+                # stored pictures stay as they were; only what its process held is lost (the
+                # emulator's concern, not the world's).
+                applied.append({"kind": "restart", "node": ev.restart})
         return applied
 
     def overridden(self, uav: str) -> bool:

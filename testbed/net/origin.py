@@ -60,6 +60,9 @@ PAIR_OVERHEAD = TRAILER_LEN + TAG_LEN  # 28 bytes per message for one destinatio
 WINDOW = 4096  # counters per stream that may arrive out of order
 REASONS = ("short", "unknown_origin", "signature", "stale", "future", "replay")
 _MAX_COUNTER = 0xFFFFFFFF
+# A restarted node starts its counters at boot << BOOT_SHIFT: 16 million messages per stream
+# and start, 255 restarts.
+BOOT_SHIFT = 24
 _RECENT = 512  # verified floods remembered (about two TC intervals at 100 radios)
 
 
@@ -186,7 +189,7 @@ class Sealer:
     :attr:`accepted`.
     """
 
-    def __init__(self, me: int, seed: bytes, keys: Mapping[int, bytes]) -> None:
+    def __init__(self, me: int, seed: bytes, keys: Mapping[int, bytes], first_counter: int = 0) -> None:
         if len(seed) != SEED_LEN:
             raise ValueError(f"an Ed25519 seed is {SEED_LEN} bytes, got {len(seed)}")
         pk, self._sk = _sodium.crypto_sign_seed_keypair(seed)
@@ -197,13 +200,16 @@ class Sealer:
         self.keys[me] = pk
         self._xsk = _sodium.crypto_sign_ed25519_sk_to_curve25519(self._sk)
         self._pair_keys: dict[int, bytes] = {}  # peer -> the key only it and this node can derive
+        if not 0 <= first_counter < _MAX_COUNTER:
+            raise ValueError(f"first_counter must be in [0, {_MAX_COUNTER}), got {first_counter}")
+        self._first_counter = first_counter  # every stream counts from first_counter + 1
         self._counters: dict[Hashable, int] = {}
         self._recent: OrderedDict[bytes, bytes] = OrderedDict()  # signature -> digest of what it signed
         self.rejected: Counter[tuple[str, str]] = Counter()
         self.accepted: Counter[str] = Counter()
 
     def _trailer(self, stream: Hashable, t: float) -> bytes:
-        counter = self._counters.get(stream, 0) + 1
+        counter = self._counters.get(stream, self._first_counter) + 1
         if counter > _MAX_COUNTER:
             raise OverflowError(f"stream {stream!r} ran out of counters")
         self._counters[stream] = counter

@@ -89,6 +89,7 @@ CODE_MPR = 3  # symmetric, and selected as MPR by the sender
 
 MAX_NAME = 32
 _SEQ_MOD = 1 << 16
+BOOT_SEQ_STRIDE = _SEQ_MOD // 4  # where a restarted node's sequence numbers start (see OlsrState)
 
 Position = tuple[float, float]
 
@@ -313,6 +314,7 @@ class OlsrState:
         tc_interval: float = 0.4,
         hold_factor: float = 3,
         ids: Mapping[str, int] | None = None,
+        boot: int = 0,
     ) -> None:
         if hello_interval <= 0 or tc_interval <= 0 or hold_factor < 1:
             raise ValueError("intervals must be > 0 and hold_factor >= 1")
@@ -342,8 +344,10 @@ class OlsrState:
         self._distances: tuple[int, dict[str, dict[str, int]]] = (-1, {})
         self._reported_routes: dict[str, str] = {}
         self._changes: list[Change] = []
-        self._msg_seq = 0
-        self._ansn = 0
+        # A restarted node (``boot`` > 0) numbers its TCs a quarter of the sequence space on
+        # from its last start: newer (RFC 3626 §19) than any it sent before, which its
+        # neighbours may still hold, as long as one start sends fewer than BOOT_SEQ_STRIDE.
+        self._msg_seq = self._ansn = (boot * BOOT_SEQ_STRIDE) % _SEQ_MOD
         self._last_advertised: frozenset[str] | None = None
         self._now = -math.inf
 

@@ -2,7 +2,7 @@
 
 A *wrong diagnosis* is an exogenous action in a logged explanation that names a fault the
 scenario did not inject: ``break(R)`` of a radio that never fails, ``repair(R)`` of one that
-never recovers, ``aborted(U)`` of a UAV that never aborts, ``unpredictable(U)`` of a UAV
+never recovers (a restarted UAV's radio may be explained by both), ``aborted(U)`` of a UAV that never aborts, ``unpredictable(U)`` of a UAV
 that neither aborts, is diverted, loses its radio nor ever replans (a UAV that replanned
 did leave the plan its teammates had of it: "unpredictable" is then the truth, if a vague
 one). Steps are not compared: a diagnosis may date a fault later than it happened, when
@@ -32,12 +32,12 @@ class Audit:
 
 
 def injected(topo: Topology) -> dict[str, set[str]]:
-    """Per fault kind (fail, recover, abort, divert), the names it concerns."""
-    out: dict[str, set[str]] = {"fail": set(), "recover": set(), "abort": set(), "divert": set()}
+    """Per fault kind (fail, recover, abort, divert, restart), the names it concerns."""
+    out: dict[str, set[str]] = {"fail": set(), "recover": set(), "abort": set(), "divert": set(), "restart": set()}
     for ev in topo.events:
         for kind in ("fail", "recover"):
             out[kind] |= set(getattr(ev, kind, ()) or ())
-        for kind in ("abort", "divert"):
+        for kind in ("abort", "divert", "restart"):
             name = getattr(ev, kind, None)
             if name:
                 out[kind].add(name)
@@ -71,7 +71,9 @@ def audit(
                 sym = clingo.parse_term(atom)
                 action, step = sym.arguments[0], sym.arguments[1].number
                 kind, who = action.name, _name(action.arguments[0])
-                ok = {"break": who in faults["fail"], "repair": who in faults["recover"],
+                # A restarted UAV is silent while its routes form again: a break and a repair.
+                ok = {"break": who in faults["fail"] | faults["restart"],
+                      "repair": who in faults["recover"] | faults["restart"],
                       "aborted": who in faults["abort"], "unpredictable": who in left}.get(kind, True)
                 if not ok:
                     wrong.add(f"{agent}: {kind}({who})")

@@ -160,8 +160,8 @@ def _check_event(rec: dict[str, Any], topo: topology.Topology) -> str | None:
         return f"step: got {rec['step']!r}, expected a whole number >= 0"
     event = rec["event"]
     if event == "fault":
-        if rec.get("kind") not in ("fail", "recover", "abort", "divert"):
-            return f"fault: kind {rec.get('kind')!r}, expected fail, recover, abort or divert"
+        if rec.get("kind") not in ("fail", "recover", "abort", "divert", "restart"):
+            return f"fault: kind {rec.get('kind')!r}, expected fail, recover, abort, divert or restart"
         if rec.get("node") not in topo.radios:
             return f"fault: node {rec.get('node')!r} is not a radio of scenario {topo.name}"
     elif event in PICTURE_EVENTS:

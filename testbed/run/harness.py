@@ -110,6 +110,7 @@ class Harness:
     seal_keys: dict[str, tuple[bytes, bytes]] = field(init=False, default_factory=dict)  # (seed, public)
     ids: dict[str, int] = field(init=False, default_factory=dict)
     node_isolation: dict[str, dict[str, Any]] = field(init=False, default_factory=dict)
+    boots: dict[str, int] = field(init=False, default_factory=dict)  # node -> times restarted
     _stack: ExitStack = field(init=False, default_factory=ExitStack)
     network: Any = field(init=False, default=None)
     registry: Any = field(init=False, default=None)
@@ -268,31 +269,12 @@ class Harness:
         if attacked is not None and attacked not in children:
             raise InputError(f"attack: no node {attacked!r} in scenario {self.topo.name}")
         for name, child in children.items():
-            broker = (self.network.air_addr(name), BROKER_PORT) if netns else self.broker_addr
             attack = None
             if name == attacked:  # what a compromised node could learn by looking (pids: stronger)
                 attack = {**(self.attack or {}), "pids": {n: c.proc.pid for n, c in children.items()},
                           "broker_pid": self.broker.proc.pid if self.broker else None, "harness_pid": os.getpid(),
                           "zygote_pid": self.zygote.proc.pid}
-            child.send(
-                protocol.NodeConfig(
-                    name=name,
-                    ids=self.ids,
-                    key=self.keys[name].hex(),
-                    broker=broker,
-                    bind=(self.network.node_addr(name), NODE_PORT) if netns else ("127.0.0.1", 0),
-                    run_dir=str(self.out.resolve()),
-                    isolation=self.isolation_used,
-                    mode=self.topo.clock.mode,
-                    strategy=self.strategy,
-                    agents=self.agents,
-                    replanning=self.replanning,
-                    seal_seed=self.seal_keys[name][0].hex(),
-                    public_keys=public,
-                    uid=confine.node_uid(self.run_id, self.ids[name]),
-                    attack=attack,
-                )
-            )
+            child.send(self._node_config(name, public, attack))
         addrs = {}
         for name, child in children.items():
             ready = child.expect(protocol.Ready, START_TIMEOUT_S)
@@ -300,6 +282,59 @@ class Harness:
             self.node_isolation[name] = dict(ready.isolation)
         if not netns:
             self.broker.ask(protocol.Register(addrs), protocol.Registered, START_TIMEOUT_S)
+
+    def _node_config(self, name: str, public: dict[str, str], attack: dict[str, Any] | None = None,
+                     start_t: float = 0.0, start_step: int = 0, boot: int = 0) -> protocol.NodeConfig:
+        netns = self.isolation_used == "netns"
+        return protocol.NodeConfig(
+            name=name,
+            ids=self.ids,
+            key=self.keys[name].hex(),
+            broker=(self.network.air_addr(name), BROKER_PORT) if netns else self.broker_addr,
+            bind=(self.network.node_addr(name), NODE_PORT) if netns else ("127.0.0.1", 0),
+            run_dir=str(self.out.resolve()),
+            isolation=self.isolation_used,
+            mode=self.topo.clock.mode,
+            strategy=self.strategy,
+            agents=self.agents,
+            replanning=self.replanning,
+            seal_seed=self.seal_keys[name][0].hex(),
+            public_keys=public,
+            uid=confine.node_uid(self.run_id, self.ids[name]),
+            attack=attack,
+            start_t=start_t,
+            start_step=start_step,
+            boot=boot,
+        )
+
+    def restart(self, name: str, step: int, start_t: float) -> Child:
+        """Kill node ``name``'s process (if it still runs) and start a fresh one in its place.
+
+        The new process has only what a node is given at start: its configuration and keys
+        (the same radio, address and namespace), its timeline starting at ``start_t``
+        (emulated seconds: the start of ``step``), and its own stored files. The
+        broker learns its address again. Briefing it is the step clock's job.
+        """
+        old = self.nodes[name]
+        if old.proc.poll() is None:
+            old.proc.kill()
+            try:
+                old.proc.wait(START_TIMEOUT_S)
+            except subprocess.TimeoutExpired:
+                raise RunError(f"{name}: did not die within {START_TIMEOUT_S:.0f} s of SIGKILL") from None
+        old.control.close()
+        self.registry.remove_pid(old.proc.pid)
+        self.boots[name] = self.boots.get(name, 0) + 1
+        ns = self.network.namespace(name) if self.isolation_used == "netns" else None
+        child = self.nodes[name] = self._spawn(name, "node", ns)
+        public = {n: pair[1].hex() for n, pair in self.seal_keys.items()}
+        child.send(self._node_config(name, public, start_t=start_t, start_step=step, boot=self.boots[name]))
+        ready = child.expect(protocol.Ready, START_TIMEOUT_S)
+        self.node_isolation[name] = dict(ready.isolation)
+        assert self.broker is not None
+        # Also in netns (the same address): the broker then counts its frames from scratch.
+        self.broker.ask(protocol.Register({name: ready.addr}), protocol.Registered, START_TIMEOUT_S)
+        return child
 
     # -- talking to children ----------------------------------------------------------------
     def children(self) -> list[Child]:

@@ -165,6 +165,7 @@ def _results(
         "crashed": outcome.crashed if outcome else [],
         "briefed": outcome.briefed if outcome else {},
         "no_plan_at_start": outcome.no_plan_at_start if outcome else [],
+        "restarts": outcome.restarts if outcome else [],
         "broker": outcome.broker_stats if outcome else {},
         "transfer": transfer,
         "solver": solver,

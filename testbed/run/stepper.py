@@ -1,7 +1,8 @@
 """The step clock: drives a mission through a :class:`~testbed.run.harness.Harness`.
 
 Before step 0, home plans the mission and every UAV is briefed with the plan (as real UAVs
-are loaded before take-off). Per step s: apply the faults of s, tell the broker and every
+are loaded before take-off); a UAV whose process is restarted (a ``restart`` event) is
+briefed again, with the step and its position. Per step s: apply the faults of s, tell the broker and every
 node the positions and radio states of s, run the data phase (``step_seconds`` of emulated
 time), read what home has received, then ask each UAV for its move (agents) or take it from
 the given paths.
@@ -57,6 +58,8 @@ class MissionOutcome:
     plan: dict[str, Any] | None = None
     briefed: dict[str, bool] = field(default_factory=dict)  # UAV -> briefed with the plan before launch
     no_plan_at_start: list[str] = field(default_factory=list)  # UAVs that had no plan to fly at step 0
+    # Restart events carried out: {uav, step, briefed, holds_plan (its agent's answer at that step)}
+    restarts: list[dict[str, Any]] = field(default_factory=list)
     reports: dict[str, dict[str, Any]] = field(default_factory=dict)
     broker_stats: dict[str, Any] = field(default_factory=dict)
     crashed: list[str] = field(default_factory=list)
@@ -96,6 +99,7 @@ def run_mission(
     assert broker is not None
     t = 0.0
     out.plan = plan
+    briefing: dict[str, Any] | None = None  # the plan every UAV is loaded with (and again after a restart)
     try:
         if h.agents:
             # Home plans in deterministic mode: a conflict budget, with a wall-clock safety net
@@ -105,11 +109,15 @@ def run_mission(
             planned = home.ask(protocol.MakePlan(h.strategy), protocol.Planned, timeout)
             _spent(out, "plan", w0)
             out.plan = {**planned.plan, **planned.timings}
-            _brief(h, planned.plan, out)
+            briefing = planned.plan
+            _brief(h, briefing, out)
         for step in range(topo.clock.max_steps + 1):
             applied = faults.apply(step)
             for f in applied:
                 log.emit("fault", t=t, step=step, **f)
+            for f in applied:
+                if f["kind"] == "restart":
+                    _restart(h, f["node"], step, t, positions[f["node"]], briefing, out)
             up = _effective_up(h, faults.up, out)
             _broadcast_state(h, step, t, positions, up, out, ack=not realtime)
             t_end = t + step_s
@@ -180,6 +188,27 @@ def _brief(h: Harness, plan: dict[str, Any], out: MissionOutcome) -> None:
         child = h.nodes[uav]
         ok = _tolerant(h, uav, out, lambda c=child: c.ask(protocol.Brief(plan), protocol.Briefed, 30.0))
         out.briefed[uav] = ok is not None
+
+
+def _restart(h: Harness, uav: str, step: int, t: float, pos: Pos, plan: dict[str, Any] | None,
+             out: MissionOutcome) -> None:
+    """A ``restart`` event: the UAV's process is killed and started again, empty, at the start
+    of ``step``; then it is briefed as before launch, with the step and where it is."""
+    record: dict[str, Any] = {"uav": uav, "step": step, "briefed": False}
+    out.restarts.append(record)
+    try:
+        h.restart(uav, step, t)
+    except RunError as err:  # it could not be started again: a UAV that crashed
+        logger.warning("%s: restart at step %d failed: %s", uav, step, err)
+        record["error"] = str(err)
+        if uav not in out.crashed:
+            out.crashed.append(uav)
+        return
+    if plan is None:
+        return  # moved along given paths: there is no plan to hold
+    brief = protocol.Brief(plan, step, (int(pos[0]), int(pos[1])))
+    ok = _tolerant(h, uav, out, lambda c=h.nodes[uav]: c.ask(brief, protocol.Briefed, 30.0))
+    record["briefed"] = ok is not None
 
 
 def _run_lockstep(h: Harness, step: int, t0: float, t1: float, out: MissionOutcome) -> None:
@@ -326,6 +355,9 @@ def _decide(
         moves[uav] = reply.move if reply is not None else None  # None: it died while reasoning
         if step == 0 and reply is not None and reply.why == "no plan":
             out.no_plan_at_start.append(uav)  # an error the run reports, never silence
+        for record in out.restarts:
+            if record["uav"] == uav and record["step"] == step and reply is not None:
+                record["holds_plan"] = reply.why != "no plan"  # so is a restarted UAV without one
     if realtime:
         t += min(step_s, (time.monotonic() - started) * scale)
     return moves, t

@@ -28,6 +28,7 @@ class AgentService(Service):
         self.home_received = home_received
         self.pictures = pictures
         self.agent: Any = None
+        self.resume_at = 0  # a restarted UAV's briefing: the step its agent resumes at
         self.heard: list[Any] = []  # teammates' plans (agent.teammates.HeardPlan) not yet told to the agent
         self.timings: list[dict[str, Any]] = []
         self._waiting: str | None = None  # what this UAV waits for, logged once
@@ -42,7 +43,7 @@ class AgentService(Service):
 
         plan = MissionPlan.from_json(plan_json)
         self.agent = Agent(self.node.topo, self.node.name, plan, log=self._log, deterministic=True,
-                           replanning=self.node.config.replanning)
+                           replanning=self.node.config.replanning, resume_at=self.resume_at)
 
     def _log(self, event: str, **fields: Any) -> None:
         if event == "solver":

@@ -117,11 +117,15 @@ class PlanService(Service):
         self.acked = set()
         self.announce(plan)
 
-    def brief(self, plan: dict[str, Any]) -> None:
-        """Loaded before launch: the mission plan, as home made it."""
+    def brief(self, plan: dict[str, Any], restored: list[str] | None = None) -> None:
+        """Loaded over the control channel: the mission plan, as home made it (before launch,
+        or after a restart; then with the pictures this UAV's storage still held)."""
         if self.plan is None:
             self.plan, self.briefed = plan, True
-            self.node.emit("plan_received", steps=plan.get("mission_length"), via="briefing")
+            extra: dict[str, Any] = {}
+            if self.node.config.boot:
+                extra = {"boot": self.node.config.boot, "pos": list(self.node.pos), "pictures": restored or []}
+            self.node.emit("plan_received", steps=plan.get("mission_length"), via="briefing", **extra)
             self.announce(plan)
 
     def start(self) -> None:

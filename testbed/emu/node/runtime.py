@@ -61,6 +61,9 @@ class NodeConfig:
     public_keys: dict[str, bytes] = field(default_factory=dict)
     uid: int | None = None
     attack: dict[str, Any] | None = None
+    start_t: float = 0.0  # a restarted node starts its timeline here (emulated seconds) ...
+    start_step: int = 0  # ... at the start of this step
+    boot: int = 0  # how many times this node was started before (0: first start)
 
     @classmethod
     def from_message(cls, msg: protocol.NodeConfig) -> "NodeConfig":
@@ -80,6 +83,9 @@ class NodeConfig:
             public_keys={n: bytes.fromhex(k) for n, k in msg.public_keys.items()},
             uid=msg.uid,
             attack=msg.attack,
+            start_t=msg.start_t,
+            start_step=msg.start_step,
+            boot=msg.boot,
         )
 
 
@@ -99,10 +105,11 @@ class Node:
         self.role = (
             "home" if self.name == self.topo.home.name else "uav" if self.name in self.topo.uav_names else "relay"
         )
-        self.timeline = Timeline()
+        self.timeline = Timeline(config.start_t)
         self.clock = WallClock(self.topo.clock.time_scale) if config.mode == "realtime" else None
         self.pump = RealtimePump(self.timeline, self.clock) if self.clock is not None else None
-        self.step = 0
+        self.step = config.start_step
+        self._placed = False  # no position logged yet (a restarted node logs its first one)
         self.up = True
         self.pos: tuple[int, int] = self.topo.fixed_positions.get(self.name) or self.topo.uav_starts[self.name]
         self.log = EventLog(config.run_dir / "nodes" / f"{self.name}.jsonl", self.name)
@@ -153,11 +160,15 @@ class Node:
     def _new_sealer(self) -> origin.Sealer:
         keys = {self.ids[n]: k for n, k in self.config.public_keys.items() if n in self.ids}
         seed = self.config.seal_seed or origin.new_keypair()[0]
-        return origin.Sealer(self.id, seed, keys)
+        # A restarted node has forgotten its counters: it numbers its messages above every
+        # one it sealed before (a boot count in the high bits, as a node that keeps only that
+        # much in non-volatile memory would), so that receivers do not take them for replays.
+        return origin.Sealer(self.id, seed, keys, first_counter=self.config.boot << origin.BOOT_SHIFT)
 
     def _new_routing(self) -> OlsrState:
         r = self.topo.routing
-        return OlsrState(self.name, r.hello_interval, r.tc_interval, r.hold_factor, ids=self.ids)
+        return OlsrState(self.name, r.hello_interval, r.tc_interval, r.hold_factor, ids=self.ids,
+                         boot=self.config.boot)
 
     # -- the node API ------------------------------------------------------------------
     def now(self) -> float:
@@ -320,7 +331,7 @@ class Node:
     async def serve(self) -> None:
         addr = await self.radio.open(self.config.bind)
         self.isolation = self._confine()
-        self.emit("start", role=self.role)
+        self.emit("start", role=self.role, **({"boot": self.config.boot} if self.config.boot else {}))
         await self.control.send(protocol.Ready((addr[0], addr[1]), self.isolation))
         self._start_timers()
         dec = protocol.decoder(protocol.ToNode)
@@ -388,7 +399,11 @@ class Node:
         self.clock.run(msg.t0, msg.t1)
 
     def _brief(self, msg: protocol.Brief) -> protocol.Message:
-        self.services.brief(msg.plan)
+        if msg.step:  # a restarted UAV: the harness says when and where it is
+            self.step = msg.step
+        if msg.pos is not None:
+            self.pos = (int(msg.pos[0]), int(msg.pos[1]))
+        self.services.brief(msg.plan, msg.step)
         return protocol.Briefed()
 
     async def _make_plan(self, msg: protocol.MakePlan) -> protocol.Message:
@@ -418,8 +433,9 @@ class Node:
         if pos is not None:
             new = (int(pos[0]), int(pos[1]))
             moved = new != self.pos
-            if moved or step == 0:
+            if moved or step == 0 or not self._placed:
                 self.emit("position", pos=list(new))
+                self._placed = True
             self.pos = new
             if moved and self.up:
                 self._send_hello()  # queued now, first out when the data phase starts

@@ -58,8 +58,11 @@ class Services:
             out.update(s.report())
         return out
 
-    def brief(self, plan: dict[str, Any]) -> None:
-        self.plans.brief(plan)
+    def brief(self, plan: dict[str, Any], step: int = 0) -> None:
+        """Loaded with the mission plan: before launch, or (``step`` > 0) after a restart."""
+        if self.agent is not None:
+            self.agent.resume_at = step
+        self.plans.brief(plan, restored=self.sharing.restored())
 
     async def make_plan(self, strategy: str) -> protocol.Message:
         return await self.plans.make_plan(strategy)

@@ -3,18 +3,21 @@
 Drives the pure :class:`testbed.net.sharing.Sharing` state machine with the node's emulated
 time and routing view: who is reachable, at how many hops, and how far each peer is from
 home (from this node's own link-state graph). Home writes every verified picture to
-``images/<home>/<target>.png`` and records the step it arrived in (``received_step``).
+``images/<home>/<target>.png`` and records the step it arrived in (``received_step``). A UAV
+keeps its pictures on its storage too (``images/<uav>/``, with ``index.json``: who took each
+one and when), so that after a restart of its process it still holds them.
 """
 
 from __future__ import annotations
 
+import json
 import logging
 from typing import TYPE_CHECKING, Any
 
 from testbed import files
 from testbed.emu.node.service import Service
 from testbed.model import world
-from testbed.model.camera import take_picture
+from testbed.model.camera import make_picture, take_picture
 from testbed.net.packets import Packet, Proto, TrafficClass
 from testbed.net.sharing import PeerInfo, Sharing
 
@@ -28,6 +31,7 @@ logger = logging.getLogger(__name__)
 # it at once, so transfers are ACK-clocked.
 POLL_INTERVAL_S = 0.2
 PEERS_TTL_S = 0.1  # the routing view handed to it is recomputed at most this often
+INDEX = "index.json"  # a UAV's storage: target -> {taken_step, taken_by, sha256}
 
 
 class SharingService(Service):
@@ -39,6 +43,7 @@ class SharingService(Service):
         self.taken: dict[str, dict[str, Any]] = {}  # UAV: target -> {taken_step, taken_by}
         self.images = node.config.run_dir / "images" / node.name
         self.mission_steps: set[int] = set()
+        self._index: dict[str, dict[str, Any]] = {}  # a UAV's stored pictures (see INDEX)
         self._peers_cache: tuple[float, dict[str, PeerInfo]] | None = None
         node.on(Proto.SHARING, self._on_message)
 
@@ -52,7 +57,7 @@ class SharingService(Service):
                     pic = take_picture(target, step, node.name, node.topo.images.size_kb, node.topo.seed)
                     self.sharing.add_picture(pic, node.now())
                     self.taken[target] = {"taken_step": step, "taken_by": node.name}
-                    files.write_bytes(self.images / f"{target}.png", pic.data)
+                    self._keep(pic)
                     node.emit("picture_taken", target=target, sha256=pic.sha256, bytes=pic.size)
                     if node.up:  # offer it at once (queued now, sent when the data phase runs)
                         self._send(self.sharing.poll(node.now(), self._peers()))
@@ -83,7 +88,44 @@ class SharingService(Service):
 
     # -- the floor ---------------------------------------------------------------------
     def start(self) -> None:
+        if self.node.config.boot and self.node.role == "uav":
+            self._restore()
         self.node.timeline.every(POLL_INTERVAL_S, self._poll, first=0.0)
+
+    def _keep(self, pic: Any) -> None:
+        """A picture on this node's storage (a UAV's also in its index, to survive a restart)."""
+        files.write_bytes(self.images / f"{pic.target}.png", pic.data)
+        if self.node.role == "uav":
+            self._index[pic.target] = {"taken_step": pic.taken_step, "taken_by": pic.taken_by, "sha256": pic.sha256}
+            files.write_json(self.images / INDEX, self._index)
+
+    def _restore(self) -> None:
+        """A restarted UAV: the pictures its storage holds (each checked against its SHA-256)."""
+        try:
+            index = json.loads((self.images / INDEX).read_text())
+        except FileNotFoundError:
+            index = {}
+        except (OSError, ValueError) as err:
+            self.node.emit("error", message=f"picture storage unreadable: {err}")
+            index = {}
+        for target, meta in sorted(index.items()):
+            try:
+                pic = make_picture(target, int(meta["taken_step"]), str(meta["taken_by"]),
+                                   (self.images / f"{target}.png").read_bytes())
+            except (OSError, KeyError, TypeError, ValueError) as err:
+                self.node.emit("error", message=f"stored picture {target} unreadable: {err}")
+                continue
+            if pic.sha256 != meta.get("sha256"):
+                self.node.emit("error", message=f"stored picture {target} does not match its SHA-256")
+                continue
+            self.sharing.add_picture(pic, self.node.now())
+            self._index[target] = meta
+            if pic.taken_by == self.node.name:
+                self.taken[target] = {"taken_step": pic.taken_step, "taken_by": pic.taken_by}
+        self.sharing.drain_events()  # nothing new happened: they were here before the restart
+
+    def restored(self) -> list[str]:
+        return sorted(self._index) if self.node.config.boot else []
 
     def _poll(self) -> None:
         if self.node.up:
@@ -123,7 +165,7 @@ class SharingService(Service):
         pic = self.sharing.store.get(fields.get("sha256", ""))
         if pic is None:
             return
-        files.write_bytes(self.images / f"{pic.target}.png", pic.data)
+        self._keep(pic)
         if node.role == "home" and pic.target not in self.received:
             self.received[pic.target] = {
                 "received_step": node.step,
