@@ -7,7 +7,8 @@ every UAV's control loop in it; the emulator's runs are held against it. A radio
 at step k does not work at k (the reasoner writes that ``hpd(break(r5), k-1)``); an aborted
 UAV is where it was at k and makes no more moves (``hpd(aborted(u1), k)``); aborted and
 diverted UAVs no longer follow their agents, and a UAV whose radio is down is not asked (it
-hovers), as in the emulator.
+hovers), as in the emulator; a restarted UAV gets a new agent that resumes with an empty
+history.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import msgspec
 
 from agent.world import Observation, Pos
 from testbed.constants import DEFAULT_REPLANNING, REPLANNING
-from testbed.model.topology import Topology
+from testbed.model.topology import RestartEvent, Topology
 from testbed.model.world import World
 
 
@@ -152,7 +153,12 @@ def simulate(
         for u in topo.uav_names
     }
     limit = topo.clock.max_steps if max_steps is None else max_steps
+    restarts = sorted((ev.step, ev.restart) for ev in topo.events if isinstance(ev, RestartEvent))
     while not sim.complete() and sim.step < limit:
+        for u in [u for s, u in restarts if s == sim.step]:
+            # Restarted: a new agent, briefed with the plan again, resumes with an empty history.
+            agents[u] = Agent(topo, u, plan, log=logs.for_uav(u), deterministic=deterministic,
+                              replanning=replanning, resume_at=sim.step)
         if replanning != "isolated":
             exchange_plans(sim, agents, logs)
         moves = {u: a.decide(sim.observe(u)) for u, a in agents.items() if sim.controlled(u)}

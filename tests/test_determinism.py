@@ -47,7 +47,7 @@ def logs(run_dir: Path) -> dict[str, list[dict]]:
 
 def outcome(results: dict) -> dict:
     keep = ("failed", "mission_length", "total_staleness", "targets", "tracks", "planned_mission_length",
-            "planned_total_staleness", "crashed", "briefed")
+            "planned_total_staleness", "crashed", "briefed", "no_plan_at_start", "restarts")
     return {k: results.get(k) for k in keep}
 
 
@@ -106,6 +106,19 @@ def test_a_mission_with_a_scheduled_fault_is_the_same_idle_and_under_load(tmp_pa
     assert not idle["failed"]
     diagnoses = [e for es in logs(tmp_path / "idle").values() for e in es if e["event"] == "diagnosis"]
     assert any("hpd(break(r1)," in a for e in diagnoses for a in (e["explanation"] or [])), diagnoses
+
+
+def test_a_mission_with_restarted_uavs_is_the_same_idle_and_under_load(tmp_path):
+    # Two UAVs killed and started again mid-mission (tests/test_restart.py): the kill, the
+    # new process, its briefing and its agent's resumption are part of the lockstep contract.
+    data = yaml.safe_load((TOPOLOGIES / "exp2-data-mule.yaml").read_text())
+    data["name"], data["events"] = "exp2-restart", [{"step": 5, "restart": "u2"}, {"step": 12, "restart": "u1"}]
+    topo_file = tmp_path / "exp2-restart.yaml"
+    topo_file.write_text(yaml.safe_dump(data, sort_keys=False))
+    idle, _ = _same_runs(tmp_path, topo_file)
+    assert not idle["failed"] and [r["step"] for r in idle["restarts"]] == [5, 12]
+    resumed = [e for es in logs(tmp_path / "idle").values() for e in es if e["event"] == "resumed"]
+    assert [(e["node"], e["step"]) for e in resumed] == [("u1", 12), ("u2", 5)]
 
 
 def test_a_batch_with_two_workers_gives_each_run_the_same_events_as_a_run_alone(tmp_path):

@@ -54,7 +54,8 @@ def _missing(struct: type, data: object, path: str) -> list[str]:
 def test_the_format_example_is_a_valid_scenario():
     topo = parse(_example(), "docs/scenario-format.md")
     assert isinstance(topo, Topology)
-    assert {type(ev) for ev in topo.events} == {model.FailEvent, model.RecoverEvent, model.AbortEvent, model.DivertEvent}
+    assert {type(ev) for ev in topo.events} == {model.FailEvent, model.RecoverEvent, model.AbortEvent, model.DivertEvent,
+                                               model.RestartEvent}
 
 
 def test_the_format_example_uses_every_key_of_the_model():
