@@ -309,3 +309,40 @@ def test_a_uav_without_its_plan_at_launch_or_after_a_restart_is_reported(tmp_pat
     # and u2 itself says why it hovers, once per life
     assert [(e["step"], e["reason"]) for e in events(out, "u2", "waiting")] == [(0, "no plan"), (2, "no plan")]
     assert math.isfinite(results["wall_seconds"])
+
+
+@pytest.mark.slow
+def test_a_uav_that_crashed_comes_back_when_restarted(tmp_path):
+    # u2 is killed (kill -9) while the clock waits for its decision at step 2: a crash, its
+    # radio dead from then on. The scenario restarts it at step 5: a new process, briefed
+    # again, resumes its mission from where it hovered (M has it wait there until step 5).
+    data = yaml.safe_load((TOPOLOGIES / "exp2-data-mule.yaml").read_text())
+    data["name"], data["events"] = "exp2-crash-restart", [{"step": 5, "restart": "u2"}]
+    topo = tmp_path / "exp2-crash-restart.yaml"
+    topo.write_text(yaml.safe_dump(data, sort_keys=False))
+    out = tmp_path / "run"
+
+    def on_start(h: Harness) -> None:
+        child = h.nodes["u2"]
+        send = child.send
+
+        def kill_after_observe(message: Any) -> None:
+            send(message)
+            if isinstance(message, protocol.Observe) and message.step == 2:
+                os.kill(child.proc.pid, 9)
+                child.proc.wait(10)
+
+        child.send = kill_after_observe  # type: ignore[method-assign]
+
+    results = mission.run(topo, "aware", "process", out, on_start=on_start)
+    assert results["error"] is None and results["crashed"] == ["u2"]
+    assert results["restarts"] == [{"uav": "u2", "step": 5, "briefed": True, "holds_plan": True}]
+    track = results["tracks"]["u2"]
+    assert track[3] == track[4] == track[5]  # dead, it hovered where its last move took it
+    (resumed,) = events(out, "u2", "resumed")
+    assert resumed["step"] == 5 and resumed["pos"] == track[5]
+    assert len(set(map(tuple, track[5:]))) > 1, "the restarted u2 never moved again"
+    assert not results["failed"]
+    # its teammate saw it fall silent and come back: a broken radio, repaired
+    explained = {a.split(",")[0] for e in events(out, "u1", "diagnosis") for a in e["explanation"] or []}
+    assert {"hpd(break(u2)", "hpd(repair(u2)"} <= explained, explained

@@ -127,7 +127,7 @@ def summary_table(results: dict[str, Any]) -> Table:
     for r in results.get("restarts") or []:
         if r.get("error"):
             notes.append(f"{r['uav']} could not be restarted at step {r['step']}: {r['error']}")
-        elif r.get("holds_plan") is False or (not r.get("briefed") and results.get("planned_mission_length") is not None):
+        elif r.get("holds_plan") is False or r.get("briefed") is False:
             notes.append(f"{r['uav']} restarted at step {r['step']} without its plan")
         else:
             notes.append(f"{r['uav']} restarted at step {r['step']}" + (", briefed again" if r.get("briefed") else ""))

@@ -36,7 +36,7 @@ def deviations(run_dir: str | Path) -> list[str]:
     for name in results.get("no_plan_at_start", []):
         out.append(f"{name} had no plan at step 0")
     for r in results.get("restarts", []):
-        if r.get("error") or r.get("holds_plan") is False:
+        if r.get("error") or r.get("holds_plan") is False or r.get("briefed") is False:
             out.append(f"{r['uav']} had no plan after its restart at step {r['step']}")
     for log in sorted((run_dir / "nodes").glob("*.jsonl")):
         n = sum(1 for e in read(log) if e["event"] == "diagnosis")

@@ -58,7 +58,8 @@ class MissionOutcome:
     plan: dict[str, Any] | None = None
     briefed: dict[str, bool] = field(default_factory=dict)  # UAV -> briefed with the plan before launch
     no_plan_at_start: list[str] = field(default_factory=list)  # UAVs that had no plan to fly at step 0
-    # Restart events carried out: {uav, step, briefed, holds_plan (its agent's answer at that step)}
+    # Restart events carried out: {uav, step, briefed (None: no plan to brief, paths given),
+    # holds_plan (from its agent's answer at that step), error (it could not be started)}
     restarts: list[dict[str, Any]] = field(default_factory=list)
     reports: dict[str, dict[str, Any]] = field(default_factory=dict)
     broker_stats: dict[str, Any] = field(default_factory=dict)
@@ -205,7 +206,8 @@ def _restart(h: Harness, uav: str, step: int, t: float, pos: Pos, plan: dict[str
             out.crashed.append(uav)
         return
     if plan is None:
-        return  # moved along given paths: there is no plan to hold
+        record["briefed"] = None  # moved along given paths: there is no plan to hold
+        return
     brief = protocol.Brief(plan, step, (int(pos[0]), int(pos[1])))
     ok = _tolerant(h, uav, out, lambda c=h.nodes[uav]: c.ask(brief, protocol.Briefed, 30.0))
     record["briefed"] = ok is not None

@@ -106,7 +106,7 @@ class Node:
             "home" if self.name == self.topo.home.name else "uav" if self.name in self.topo.uav_names else "relay"
         )
         self.timeline = Timeline(config.start_t)
-        self.clock = WallClock(self.topo.clock.time_scale) if config.mode == "realtime" else None
+        self.clock = WallClock(self.topo.clock.time_scale, config.start_t) if config.mode == "realtime" else None
         self.pump = RealtimePump(self.timeline, self.clock) if self.clock is not None else None
         self.step = config.start_step
         self._placed = False  # no position logged yet (a restarted node logs its first one)
