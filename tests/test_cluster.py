@@ -38,12 +38,13 @@ STOP_GRACE_S = 10.0
 
 
 class DaskCluster:
-    def __init__(self, root: Path) -> None:
+    def __init__(self, root: Path, code: Path = REPO) -> None:
+        """``code``: the checkout the scheduler and workers import this package from."""
         self.root = root
         self.procs: list[subprocess.Popen] = []
         self.workers: list[subprocess.Popen] = []
         self.address = ""
-        self.env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), str(TESTS), os.environ.get("PYTHONPATH", "")]),
+        self.env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(code), str(TESTS), os.environ.get("PYTHONPATH", "")]),
                     "TESTBED_STATE_DIR": str(root / "state"), "PIDS_DIR": str(root / "pids"),
                     "DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "5"}
         (root / "pids").mkdir(parents=True)
@@ -103,8 +104,8 @@ class DaskCluster:
 
 
 @contextlib.contextmanager
-def _started(root: Path, workers: int, unprivileged: int = 0) -> Iterator[DaskCluster]:
-    c = DaskCluster(root)
+def _started(root: Path, workers: int, unprivileged: int = 0, code: Path = REPO) -> Iterator[DaskCluster]:
+    c = DaskCluster(root, code)
     try:
         c.start(workers, unprivileged)
         yield c
@@ -317,6 +318,87 @@ def test_a_scheduler_without_workers_is_bad_input(tmp_path, monkeypatch):
             batch.run_batch(_solo(tmp_path, 1), "aware", 1, out=tmp_path / "o", cluster=c.address,
                             runner=cluster_runners.slow_runner)
     assert not (tmp_path / "o").exists()
+
+
+def _copy_of_the_code(dest: Path, change: str | None = None) -> Path:
+    """This checkout's packages under ``dest``; ``change``: one of their files, edited there."""
+    import shutil
+
+    for name in remote.PACKAGES:
+        shutil.copytree(REPO / name, dest / name, ignore=shutil.ignore_patterns("__pycache__"))
+    if change is not None:
+        with open(dest / change, "a") as f:
+            f.write("\n% a line the submitter does not have\n")
+    return dest
+
+
+@pytest.mark.parametrize("change, says", [
+    (None, None),  # the same code elsewhere on disk: accepted
+    ("asp/planner.lp", "runs other code than this machine"),
+])
+def test_workers_are_checked_for_this_code_before_the_batch(tmp_path, change, says):
+    code = _copy_of_the_code(tmp_path / "code", change)
+    with _started(tmp_path / "dask", 1, code=code) as c:
+        specs = _solo(tmp_path, 1)
+        if says is None:
+            result = batch.run_batch(specs, "aware", 1, out=tmp_path / "o", cluster=c.address,
+                                     runner=cluster_runners.slow_runner, plots=False)
+            assert not result.failed
+            return
+        with pytest.raises(InputError, match=says) as err:
+            batch.run_batch(specs, "aware", 1, out=tmp_path / "o", cluster=c.address,
+                            runner=cluster_runners.slow_runner, plots=False)
+    assert "worker tcp://127.0.0.1:" in str(err.value) and "\n" not in str(err.value)
+    assert not (tmp_path / "o").exists()  # nothing submitted, nothing written
+
+
+def test_a_worker_without_the_package_is_named_before_the_batch(tmp_path):
+    shadow = tmp_path / "shadow" / "testbed"  # first on the workers' path: this package cannot be imported
+    shadow.mkdir(parents=True)
+    (shadow / "__init__.py").write_text("raise ImportError('testbed is not installed on this worker')\n")
+    with _started(tmp_path / "dask", 1, code=shadow.parent) as c:
+        with pytest.raises(InputError, match="cannot run this package") as err:
+            batch.run_batch(_solo(tmp_path, 1), "aware", 1, out=tmp_path / "o", cluster=c.address,
+                            runner=cluster_runners.slow_runner, plots=False)
+    assert "pip install" in str(err.value)
+    assert not (tmp_path / "o").exists()
+
+
+def test_worker_problems_name_each_worker_that_differs():
+    good = {"fingerprint": "a" * 64, "package": "/x"}
+    assert cluster.worker_problems({"tcp://h:1": good}, "a" * 64) == []
+    problems = cluster.worker_problems({"tcp://h:1": good, "tcp://h:2": {"fingerprint": "b" * 64, "package": "/y"},
+                                        "tcp://h:3": ModuleNotFoundError("No module named 'testbed'")}, "a" * 64)
+    assert len(problems) == 2
+    assert problems[0].startswith("worker tcp://h:2 runs other code") and "bbbbbbbbbbbb at /y" in problems[0]
+    assert problems[1].startswith("worker tcp://h:3 cannot run this package") and "No module named" in problems[1]
+
+
+def test_a_task_on_other_code_refuses_to_run(monkeypatch):
+    monkeypatch.setattr(remote, "code_fingerprint", lambda: "b" * 64)
+
+    class Worker:
+        address = "tcp://h:1"
+    import distributed
+
+    monkeypatch.setattr(distributed, "get_worker", lambda: Worker())
+    with pytest.raises(remote.TaskError, match="runs other code than the submitter"):
+        remote.run_task(None, b"", None, "batch", 1, fingerprint="a" * 64)
+
+
+def test_the_code_fingerprint_follows_every_source_file(tmp_path, monkeypatch):
+    code = _copy_of_the_code(tmp_path / "code")
+    first = remote.code_fingerprint()
+    monkeypatch.syspath_prepend(str(code))
+    for name in list(sys.modules):
+        if name.split(".")[0] in remote.PACKAGES:
+            monkeypatch.delitem(sys.modules, name)
+    import importlib
+
+    fresh = importlib.import_module("testbed.run.remote")
+    assert fresh.code_fingerprint() == first  # the same sources elsewhere on disk
+    (code / "asp" / "domain.lp").write_text((code / "asp" / "domain.lp").read_text() + "% changed\n")
+    assert fresh.code_fingerprint() != first
 
 
 def test_the_sweep_runs_on_the_cluster(tmp_path, dask_cluster, monkeypatch, capsys):

@@ -13,6 +13,10 @@ row saying so); an archive that fails its checksum is asked for again, up to
 :data:`MAX_ATTEMPTS` times. Lockstep runs are a function of scenario, strategy and seed, so
 the rows are the local batch's.
 
+Before it submits, every worker is asked for its code fingerprint
+(:func:`testbed.run.remote.describe`): a worker that cannot import this package, or runs
+other code, is an InputError naming it, before any run starts.
+
 ``cluster.json`` in the batch directory records, per run, the worker, the attempts and the
 archive's size and checksum. Needs ``pip install '.[cluster]'`` (``distributed``) here and
 on the workers, with this package importable there.
@@ -94,6 +98,7 @@ class Cluster:
         self.address = address
         self.batch_id = uuid.uuid4().hex[:12]
         self.client: Any = None
+        self.fingerprint = ""
 
     def __enter__(self) -> "Cluster":
         if not available():
@@ -113,6 +118,14 @@ class Cluster:
         except TimeoutError:
             self.__exit__()
             raise InputError(f"--cluster {self.address}: no worker joined that scheduler within {WORKER_WAIT_S:.0f} s") from None
+        self.fingerprint = remote.code_fingerprint()
+        try:
+            problems = worker_problems(client.run(remote.describe, on_error="return"), self.fingerprint)
+        except Exception as err:  # the scheduler itself failed the probe
+            problems = [f"the workers could not be asked for their code ({err.__class__.__name__}: {err})"]
+        if problems:
+            self.__exit__()
+            raise InputError(f"--cluster {self.address}: " + "; ".join(problems))
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -137,7 +150,7 @@ class Cluster:
         def submit(run: _Run) -> None:
             run.attempts += 1
             fut = self.client.submit(remote.run_task, run.spec, texts[run.spec.topology_file], runner, self.batch_id,
-                                     run.attempts, key=f"testbed-{self.batch_id}-{run.index}-a{run.attempts}",
+                                     run.attempts, self.fingerprint or None, key=f"testbed-{self.batch_id}-{run.index}-a{run.attempts}",
                                      pure=False, retries=1)
             futures[fut] = run
 
@@ -206,6 +219,22 @@ class Cluster:
             })
         except OSError as err:
             logger.warning("cannot write %s: %s", out / "cluster.json", err)
+
+
+def worker_problems(answers: dict[str, Any], fingerprint: str) -> list[str]:
+    """One line per worker whose pre-flight answer (:func:`testbed.run.remote.describe`, or
+    the exception it raised) shows it cannot give this machine's results."""
+    problems = []
+    for worker, answer in sorted(answers.items()):
+        if isinstance(answer, BaseException):
+            problems.append(f"worker {worker} cannot run this package "
+                            f"({answer.__class__.__name__}: {answer}; install it there: pip install -e '.[cluster]')")
+        elif not isinstance(answer, dict) or answer.get("fingerprint") != fingerprint:
+            theirs = answer.get("fingerprint", "?") if isinstance(answer, dict) else "?"
+            where = answer.get("package", "?") if isinstance(answer, dict) else "?"
+            problems.append(f"worker {worker} runs other code than this machine (fingerprint {str(theirs)[:12]} "
+                            f"at {where}, here {fingerprint[:12]})")
+    return problems
 
 
 def unpack(archive: bytes, run_dir: Path, out: Path) -> None:

@@ -7,6 +7,11 @@ daemonic process are no place for a mission's namespaces and node processes), pa
 directory as a gzipped tar with its SHA-256 and returns it with the row, paths rewritten to
 the submitter's. The scratch directory is removed in every case.
 
+:func:`describe` is the pre-flight probe: the worker's code fingerprint (every ``.py`` and
+``.lp`` file of the packages a run executes), which the submitter compares with its own
+before it submits, and which every task checks again (a worker may join later, or its code
+change under it): other code would not give the local batch's results.
+
 The interpreter stops its run (SIGTERM, which :func:`testbed.run.runs._worker_init` turns
 into a clean teardown) when the worker process that started it is gone, and the task stops
 it when the batch's stop event is set. This module imports nothing of Dask at load time.
@@ -16,11 +21,13 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import importlib
 import io
 import json
 import logging
 import os
 import pickle
+import platform
 import shutil
 import signal
 import subprocess
@@ -40,6 +47,7 @@ PARENT_POLL_S = 0.5  # how often the run's interpreter checks that its worker is
 STOP_POLL_S = 1.0  # how often the task checks the batch's stop event
 TEARDOWN_GRACE_S = 10.0  # after SIGTERM, how long a run may take to tear down before SIGKILL
 STDERR_TAIL = 400  # characters of a crashed interpreter's stderr kept in the error
+PACKAGES = ("testbed", "agent", "asp")  # the code a run executes
 
 
 class TaskError(RuntimeError):
@@ -58,12 +66,36 @@ def sha256(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
-def run_task(spec: Any, topology_text: bytes, runner: Any, batch_id: str, attempt: int) -> dict[str, Any]:
+def code_fingerprint() -> str:
+    """SHA-256 over the sources of :data:`PACKAGES` as they are on disk now (a run's fresh
+    interpreter loads them from there, so nothing is cached)."""
+    digest = hashlib.sha256()
+    for name in PACKAGES:
+        root = Path(importlib.import_module(name).__file__ or "").parent
+        for path in sorted(root.rglob("*")):
+            if path.suffix in (".py", ".lp") and path.is_file() and "__pycache__" not in path.parts:
+                digest.update(f"{name}/{path.relative_to(root).as_posix()}\0".encode())
+                digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
+def describe() -> dict[str, str]:
+    """What the submitter checks on every worker before a batch."""
+    return {"fingerprint": code_fingerprint(), "python": platform.python_version(),
+            "package": str(Path(importlib.import_module("testbed").__file__ or "").parent)}
+
+
+def run_task(spec: Any, topology_text: bytes, runner: Any, batch_id: str, attempt: int,
+             fingerprint: str | None = None) -> dict[str, Any]:
     """Run ``spec`` (a :class:`~testbed.run.runs.RunSpec` whose paths are the submitter's)
-    here; return ``{"row", "archive", "sha256", "worker", "host", "seconds"}``."""
+    here; return ``{"row", "archive", "sha256", "worker", "host", "seconds"}``. TaskError
+    when this worker's code is not the submitter's ``fingerprint``."""
     from distributed import Event, Queue, get_worker  # only ever called inside a Dask worker
 
     worker = get_worker()
+    if fingerprint is not None and (here := code_fingerprint()) != fingerprint:
+        raise TaskError(f"worker {worker.address} runs other code than the submitter "
+                        f"(fingerprint {here[:12]}, expected {fingerprint[:12]})")
     started = time.monotonic()
     Queue(f"testbed-started-{batch_id}").put({"key": spec.run_dir, "worker": worker.address, "attempt": attempt})
     stop = Event(f"testbed-stop-{batch_id}")
