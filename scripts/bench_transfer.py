@@ -47,7 +47,7 @@ from testbed.net import frames, packets
 from testbed.net.middleware import Scheduler, TrafficClass
 from testbed.net.transfer import Inbox, Sender
 
-OVERHEAD = frames.HEADER_LEN + packets.HEADER.size + frames.MAC_LEN  # frame header, network header, MAC
+OVERHEAD = frames.HEADER_LEN + packets.OVERHEAD + frames.MAC_LEN  # frame header, network header and origin tag, MAC
 BANDWIDTHS = (64, 128, 256, 512, 1024, 2048)
 LOSSES = (0.0, 0.05)
 GOALS = {0.0: 0.90, 0.05: 0.80}
