@@ -4,21 +4,20 @@
 Simulated (always): the transfer protocol (testbed.net.transfer Sender/Inbox) and the transmit
 scheduler (testbed.net.middleware.Scheduler pacing each side at bandwidth_kbps) over an
 in-process, event-driven link model: per-frame loss (seeded), delay_ms latency, and the
-real frame overhead (21-byte frame header + 7-byte network header + 16-byte MAC per
-message).
+real per-packet overhead (frame header, network header with the origin's tag, MAC). It
+carries the transfer alone: no routing traffic.
 
 Emulator (``--emulator``): the same over one real hop of the emulator, with the broker and
-two node processes (``testbed.run.mission.run`` in paths mode): home ``base`` and UAV ``u1``
-within range. u1 starts one waypoint from its target, still in range of base, so routing
-has converged when it reaches the target at step 1 and takes the picture; the time runs
-from u1's ``picture_taken`` event to base's ``picture_stored`` event (emulated seconds from
-the node logs), so it includes the sharing protocol's inventory exchange and offer. Loss is
-the topology's ``radio.loss`` (on every frame, HELLOs included). Each point is the median of
-``--emulator-repeat`` runs (seeds 0, 1, ...). The clock runs in real time (``--time-scale``,
-default 1): every wall millisecond a node or the broker lags costs ``time_scale`` emulated
-milliseconds, and a 48 kB picture at 2048 kbit/s takes only 0.19 emulated seconds, so at the
-scenarios' usual time_scale 10 the figure measures the event loops' lag more than the
-protocol (measured: 78 % at 512 and 29 % at 2048 kbit/s with time_scale 10).
+two node processes (``testbed.run.mission.run`` in paths mode, lockstep): home ``base`` and
+UAV ``u1`` within range. u1 starts one waypoint from its target, still in range of base, so
+routing has converged when it reaches the target at step 1 and takes the picture; the time
+runs from u1's ``picture_taken`` event to base's ``picture_stored`` event (emulated seconds
+from the node logs), so it includes the sharing protocol's inventory exchange and offer and
+the signed HELLO/TC frames that share u1's rate. Loss is the topology's ``radio.loss`` (on
+every frame, HELLOs included). Each point is the median of ``--emulator-repeat`` runs
+(seeds 0, 1, ...). The lossless points are fitted to the capacity model's
+``8 * size / (EFFICIENCY * (bandwidth - CONTROL_KBPS))`` (testbed/model/capacity.py), and
+the constants in use are shown beside the fit with their error at every rate.
 
 goodput = picture bytes * 8 / (time from the first transmission, or picture_taken, to the
 verified copy at the receiver) / bandwidth. Goals (issue 4): >= 90 % without loss, >= 80 %
@@ -146,6 +145,27 @@ def emulator_transfer(size_kb: float, rate_kbps: float, loss: float, delay_ms: f
     return fig
 
 
+def fit_capacity(size_kb: float, points: list[tuple[float, float]]) -> dict:
+    """EFFICIENCY and CONTROL_KBPS fitted to (bandwidth_kbps, seconds) points: 1/seconds is
+    linear in the bandwidth, weighted so that every rate counts by its relative error."""
+    import numpy as np
+
+    from testbed.model import capacity
+
+    bw = np.array([p[0] for p in points], dtype=float)
+    secs = np.array([p[1] for p in points], dtype=float)
+    slope, intercept = np.polyfit(bw, 1.0 / secs, 1, w=secs)
+    efficiency, control = float(slope * 8 * size_kb), float(-intercept / slope)
+
+    def errors(eff: float, ctl: float) -> dict[str, float]:
+        return {f"{b:g}": round(100 * (8 * size_kb / (eff * (b - ctl)) / s - 1), 2) for b, s in points}
+
+    return {"efficiency": round(efficiency, 4), "control_kbps": round(control, 3),
+            "error_pct": errors(efficiency, control),
+            "in_use": {"efficiency": capacity.EFFICIENCY, "control_kbps": capacity.CONTROL_KBPS,
+                       "error_pct": errors(capacity.EFFICIENCY, capacity.CONTROL_KBPS)}}
+
+
 def emulator_rows(size_kb: float, delay_ms: float, repeat: int, isolation: str, time_scale: float,
                   bandwidths=EMULATOR_BANDWIDTHS) -> list[dict]:
     rows = []
@@ -216,6 +236,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.emulator:
         bws = tuple(float(b) if "." in b else int(b) for b in args.emulator_bandwidths.split(","))
         emu = emulator_rows(args.size_kb, args.delay_ms, args.emulator_repeat, args.isolation, args.time_scale, bws)
+        lossless = [(r["bandwidth_kbps"], r["seconds_median"]) for r in emu
+                    if r["loss"] == 0.0 and r["seconds_median"] is not None]
         result["emulator"] = {
             "what": "one picture u1 -> base over ONE REAL HOP of the emulator (broker + node processes), "
                     "picture_taken to picture_stored, emulated seconds",
@@ -223,6 +245,7 @@ def main(argv: list[str] | None = None) -> int:
             "repeat": args.emulator_repeat,
             "rows": emu,
             "all_goals_met": all(r["meets_goal"] for r in emu),
+            "capacity_fit": fit_capacity(args.size_kb, lossless) if len(lossless) >= 2 else None,
         }  # fmt: skip
     if args.json:
         print(json.dumps(result))
@@ -251,6 +274,11 @@ def main(argv: list[str] | None = None) -> int:
                   f"{secs:>8} {r['retransmitted_median']:>5} {simulated:>9} {r['goal']:>5.0%}  "
                   f"{'yes' if r['meets_goal'] else 'NO'}")  # fmt: skip
         print("all emulator goals met" if emu["all_goals_met"] else "SOME EMULATOR GOALS NOT MET")
+        if (fit := emu["capacity_fit"]) is not None:
+            use = fit["in_use"]
+            print(f"capacity model fit (lossless): EFFICIENCY {fit['efficiency']}, CONTROL_KBPS {fit['control_kbps']} "
+                  f"(error % by rate {fit['error_pct']}); in testbed/model/capacity.py: {use['efficiency']}, "
+                  f"{use['control_kbps']} (error % {use['error_pct']})")
     return 0
 
 
