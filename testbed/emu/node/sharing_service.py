@@ -108,11 +108,14 @@ class SharingService(Service):
         except (OSError, ValueError) as err:
             self.node.emit("error", message=f"picture storage unreadable: {err}")
             index = {}
+        if not isinstance(index, dict):
+            self.node.emit("error", message=f"picture storage: {INDEX} is not a mapping")
+            index = {}
         for target, meta in sorted(index.items()):
             try:
                 pic = make_picture(target, int(meta["taken_step"]), str(meta["taken_by"]),
                                    (self.images / f"{target}.png").read_bytes())
-            except (OSError, KeyError, TypeError, ValueError) as err:
+            except (OSError, KeyError, TypeError, ValueError, AttributeError) as err:
                 self.node.emit("error", message=f"stored picture {target} unreadable: {err}")
                 continue
             if pic.sha256 != meta.get("sha256"):
