@@ -87,12 +87,22 @@ class Effort:
         self.work = 0.0  # work seconds charged so far (deterministic mode)
         self.conflicts = 0
         self.slowdown = 1.0  # wall seconds per budget second seen so far (wall-clock mode only)
+        self.prior = 1.0  # the same, seen on the caller's Python work (before any grounding)
 
-    def ground_cost(self, rules: int) -> float:
+    def ground_cost(self, rules: int, cautious: bool = False) -> float:
         """Budget seconds a grounding of ``rules`` rules is expected to take: the reference
         rate, and outside deterministic mode times the slowdown this call has seen (a loaded
-        machine grounds slower), so that a search does not start what it cannot finish."""
-        return ground_seconds(rules) * (1.0 if self.deterministic else self.slowdown)
+        machine grounds slower), so that a search does not start what it cannot finish.
+        ``cautious`` (the whole team's groundings, the largest): also at least the slowdown
+        seen on Python work, which is known before the first grounding."""
+        if self.deterministic:
+            return ground_seconds(rules)
+        return ground_seconds(rules) * (max(self.slowdown, self.prior) if cautious else self.slowdown)
+
+    def observe_python(self, wall_seconds: float, reference_seconds: float) -> None:
+        """Python work of ``reference_seconds`` at its charged rate took ``wall_seconds`` here."""
+        if not self.deterministic and reference_seconds > 0.005:
+            self.prior = max(self.prior, min(wall_seconds / reference_seconds, 50.0))
 
     def observe(self, wall_seconds: float, reference_seconds: float) -> None:
         """Work of ``reference_seconds`` at the reference rates took ``wall_seconds`` here."""

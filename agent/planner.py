@@ -152,7 +152,7 @@ def _plan_auto(topo: Topology, strategy: str, limit: float, deterministic: bool)
         k, refuted = max(k, bound.mission_length), True
     while k <= top and not effort.exhausted(EXACT_SHARE):
         predicted = predicted_rules(topo, k)
-        if GROUND_MARGIN * effort.ground_cost(predicted) > effort.left(EXACT_SHARE):
+        if GROUND_MARGIN * effort.ground_cost(predicted, cautious=True) > effort.left(EXACT_SHARE):
             stats["exact_skipped_at"] = k  # its grounding alone would spend the share
             break
         solver = solver_for(topo, strategy, k, deterministic)
@@ -238,9 +238,9 @@ def _first_plan(topo: Topology, strategy: str, replayer: Replayer, effort: Effor
     routes, used = plan_routes(router, ROUTE_EVALUATIONS)
     effort.charge(used * _ROUTE_SECONDS_PER_EVALUATION)
     # Wall-clock mode: how much slower than the reference rates the machine runs now (this
-    # Python work against its charge), known before the first grounding, which clingo cannot
-    # interrupt: groundings predicted not to fit what is left are skipped.
-    effort.observe(time.perf_counter() - started, used * _ROUTE_SECONDS_PER_EVALUATION)
+    # Python work against its charge), known before the first whole-team grounding, which
+    # clingo cannot interrupt: one predicted not to fit what is left is skipped.
+    effort.observe_python(time.perf_counter() - started, used * _ROUTE_SECONDS_PER_EVALUATION)
     candidates = [router.paths(routes)]
     greedy = greedy_paths(topo)
     if greedy is not None:
