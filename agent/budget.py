@@ -89,15 +89,20 @@ class Effort:
         self.slowdown = 1.0  # wall seconds per budget second seen so far (wall-clock mode only)
         self.prior = 1.0  # the same, seen on the caller's Python work (before any grounding)
 
-    def ground_cost(self, rules: int, cautious: bool = False) -> float:
+    def ground_cost(self, rules: int) -> float:
         """Budget seconds a grounding of ``rules`` rules is expected to take: the reference
         rate, and outside deterministic mode times the slowdown this call has seen (a loaded
-        machine grounds slower), so that a search does not start what it cannot finish.
-        ``cautious`` (the whole team's groundings, the largest): also at least the slowdown
-        seen on Python work, which is known before the first grounding."""
-        if self.deterministic:
-            return ground_seconds(rules)
-        return ground_seconds(rules) * (max(self.slowdown, self.prior) if cautious else self.slowdown)
+        machine grounds slower), so that a search does not start what it cannot finish."""
+        return ground_seconds(rules) * (1.0 if self.deterministic else self.slowdown)
+
+    def ground_fits(self, rules: int, left: float, margin: float) -> bool:
+        """May a grounding of ``rules`` rules start with ``left`` budget seconds? Predicted
+        to take at most 1/``margin`` of them at the slowdown seen on groundings, and (wall
+        clock) to finish within them at the slowdown seen on Python work, which is known
+        before the first grounding but is noisier: hence no margin on it."""
+        if margin * self.ground_cost(rules) > left:
+            return False
+        return self.deterministic or ground_seconds(rules) * self.prior <= left
 
     def observe_python(self, wall_seconds: float, reference_seconds: float) -> None:
         """Python work of ``reference_seconds`` at its charged rate took ``wall_seconds`` here."""

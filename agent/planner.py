@@ -152,7 +152,7 @@ def _plan_auto(topo: Topology, strategy: str, limit: float, deterministic: bool)
         k, refuted = max(k, bound.mission_length), True
     while k <= top and not effort.exhausted(EXACT_SHARE):
         predicted = predicted_rules(topo, k)
-        if GROUND_MARGIN * effort.ground_cost(predicted, cautious=True) > effort.left(EXACT_SHARE):
+        if not effort.ground_fits(predicted, effort.left(EXACT_SHARE), GROUND_MARGIN):
             stats["exact_skipped_at"] = k  # its grounding alone would spend the share
             break
         solver = solver_for(topo, strategy, k, deterministic)

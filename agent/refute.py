@@ -60,7 +60,7 @@ def raise_bound(
     k = bound
     while k < top and not effort.exhausted(share):
         predicted = predicted_rules(topo, k)
-        if GROUND_MARGIN * effort.ground_cost(predicted, cautious=True) > effort.left(share):
+        if not effort.ground_fits(predicted, effort.left(share), GROUND_MARGIN):
             break
         solver = Solver((*encodings, "refute.lp"), sub_mission(topo, network, subset, k),
                         deterministic=effort.deterministic, args=["--opt-mode=ignore"])
