@@ -122,11 +122,13 @@ class Search:
     ) -> float | None:
         """Budget seconds for one iteration freeing ``free``; None if its grounding does not fit."""
         left = self.effort.left(share)
-        ground = self.effort.ground_cost(predicted_rules(self.topo, best.replay.mission_length or 0, free))
+        rules = predicted_rules(self.topo, best.replay.mission_length or 0, free)
+        ground = self.effort.ground_cost(rules)
         if whole:
-            return left if 2 * ground <= left else None
+            return left if self.effort.ground_fits(rules, left, 2.0) else None
         seconds = min(max(per_iteration, 2 * ground), ITERATION_SECONDS[1], left)
-        return seconds if 2 * ground <= seconds else None
+        # (wall clock: also within the seconds at the slowdown seen before any grounding)
+        return seconds if self.effort.ground_fits(rules, seconds, 2.0) else None
 
     def _neighbourhoods(self, best: Result, size: int) -> list[tuple[str, ...]]:
         """UAV sets of ``size``, those whose pictures arrive latest and stalest first."""
