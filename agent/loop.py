@@ -32,6 +32,7 @@ from agent.replan import OwnPlan, compute_plan
 from agent.teammates import HeardPlan, believed_paths, latest, told_down
 from agent.world import Observation, Pos, World
 from testbed.model.topology import Topology
+from testbed.model.world import legal_move
 
 if TYPE_CHECKING:
     from agent.planner import MissionPlan
@@ -166,6 +167,10 @@ class Agent:
         self._heard_change = False
         if self._offer is not None:
             self._adopt(obs.step, obs.pos)
+        if not goal and self._off_course(obs):
+            # P was made for a UAV elsewhere (it did not fly P meanwhile, e.g. its radio was
+            # down and nobody asked it): a discrepancy like an unexpected observation.
+            goal = self._explain_and_replan(obs.step, members)
         if not set(self.topo.target_positions) <= self.history.home_known:
             # Home's own list (the last one this UAV heard, pictures once home stay) says a
             # picture is missing: the model's word that it is home is not enough.
@@ -174,6 +179,8 @@ class Agent:
             self._log("goal")
         self._goal = goal
         move = None if goal else self.plan.next_waypoint(obs.step)  # Next_Action
+        if move is not None and not legal_move(self.topo, obs.pos, move):
+            move = None  # still off course (the replan kept a stale P): hover, never ask the impossible
         if not goal and move is None and self._stalled(obs.step):
             self._mode += 1
             self._idle = 0
@@ -195,6 +202,16 @@ class Agent:
             if self._goal or obs.step >= self.topo.clock.max_steps:
                 return
             world.execute(move)  # Execute
+
+    def _off_course(self, obs: Observation) -> bool:
+        """True (and logged) when P's next move for this step is not one move from here."""
+        move = self.plan.next_waypoint(obs.step)
+        if move is None or legal_move(self.topo, obs.pos, move):
+            return False
+        i = obs.step - self.plan.start
+        self._log("off_course", pos=list(obs.pos), waypoint=list(move), plan_step=self.plan.start,
+                  expected=list(self.plan.path[i]) if 0 <= i < len(self.plan.path) else None)
+        return True
 
     def _stalled(self, step: int) -> bool:
         """Idle at ``step`` with pictures missing at home, and no progress for STALL_STEPS steps."""

@@ -12,6 +12,7 @@ from corridor import corridor
 from agent.loop import Agent
 from agent.simulator import Simulation, plan_from_paths, simulate
 from testbed.emu.eventlog import EVENTS
+from testbed.model import world
 from testbed.model.topology import parse
 
 PATHS = {
@@ -39,6 +40,22 @@ def test_a_diverted_partner_is_unpredictable_and_the_mission_still_completes():
     topo = corridor({"step": 3, "divert": "u2", "to": [10, 2]})
     r = simulate(topo, plan=plan_from_paths(corridor(), PATHS))
     assert diagnoses(r, "u1")[0]["explanation"] == ["hpd(unpredictable(u2),3)"]
+    assert not r.failed
+
+
+def test_a_uav_whose_radio_comes_back_replans_from_where_it_is():
+    # u2's radio is down at steps 3-5: nobody asks its agent, so it hovers at (4, 2) while P
+    # (M) flies on without it. At 6 P's next waypoint is three moves away: that is a
+    # discrepancy, logged, and the agent replans from where it is instead of asking the
+    # world for an impossible move (the simulator raised, the emulator's UAV hovered for good).
+    topo = corridor({"step": 3, "fail": ["u2"]}, {"step": 6, "recover": ["u2"]})
+    r = simulate(topo, plan=plan_from_paths(corridor(), PATHS))
+    off = [e for e in r.logs["u2"] if e["event"] == "off_course"]
+    assert [(e["step"], e["pos"], e["waypoint"], e["plan_step"]) for e in off] == [(6, [4, 2], [10, 4], 0)]
+    replans = [e for e in r.logs["u2"] if e["event"] == "plan" and e["step"] == 6]
+    assert replans and replans[0]["plan"][0].startswith("o(move(u2,") and replans[0]["plan"][0].endswith(",6)")
+    assert all(world.path_problem(topo, path) is None for path in r.paths.values())
+    assert r.paths["u2"][3:7] == [(4, 2)] * 4 and r.paths["u2"][7] != (4, 2)  # it flies again at once
     assert not r.failed
 
 

@@ -36,6 +36,7 @@ EVENTS: dict[str, str] = {
     "diagnosis": "explanation of unexpected observations (fields: explanation, moves, seconds, since; discarded: observations set aside as the network lagging the model; bound: the budget, conflicts|wall, that cut the search short; stale: true when it ran out before any explanation and the previous one is kept)",
     "plan": "a new plan (fields: plan, seconds, optimal; joint: the UAV whose joint plan this is; bound: the budget that cut the search short; stale: true when out of budget before any plan and P is kept)",
     "action": "the action the agent chose (field: action)",
+    "off_course": "the plan's next waypoint is not one move from this UAV's position (it did not fly the plan meanwhile, e.g. while its radio was down): it replans (fields: pos, waypoint, plan_step: the step the plan was made at, expected: where the plan has it now)",
     "stalled": "idle with pictures missing at home and no progress: replans rely less on the others (fields: mode alone|carry, missing)",
     "goal": "the agent believes the goal achieved",
     "plan_heard": "a teammate's plan arrived and is now this agent's model of it (fields: from, plan_step: the step it was made at, steps, plan, path, explanation: what it rests on)",
