@@ -163,19 +163,25 @@ def simulate(
 def scripted_history(topo: Topology, paths: Mapping[str, list[Pos]], me: str, until: int):
     """The history ``me`` records when every UAV flies ``paths`` (events still apply).
 
-    No reasoning: tests and benchmarks use it to give the diagnosis real observations.
+    A UAV that cannot follow its path for a while (its radio down) goes on with it from
+    where it stopped. No reasoning: tests and benchmarks use it to give the diagnosis real
+    observations.
     """
     from agent.history import History
 
     sim, h = Simulation(topo), History(topo, me)
+    at = {u: 0 for u in paths}  # how far along its path each UAV is
     while True:
         h.record_observation(sim.observe(me))
         if sim.step >= until:
             return h
-        s = sim.step
-        moves = {u: tuple(p[s + 1]) if s + 1 < len(p) else None for u, p in paths.items()}
-        h.record_action(moves[me] if sim.controlled(me) else None, s)
+        nxt = {u: tuple(p[at[u] + 1]) if at[u] + 1 < len(p) else None for u, p in paths.items()}
+        moves = {u: m if sim.controlled(u) else None for u, m in nxt.items()}
+        h.record_action(moves[me], sim.step)
         sim.advance(moves)
+        for u, m in nxt.items():
+            if m is not None and sim.pos[u] == m:
+                at[u] += 1
 
 
 def plan_from_paths(topo: Topology, paths: Mapping[str, list[Pos]], strategy: str = "scripted"):

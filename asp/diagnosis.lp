@@ -19,7 +19,8 @@
 % Expects: now(N), step/1 (0..N), next/2, waypoint/1, init/1, obs/3, radio/1, uav/1, me/1,
 %          and the domain, behaviour, observable, reality_check and goal encodings
 %          (agent.diagnosis loads them)
-% Defines: wild(U,S)    U is unpredictable at S
+% Defines: may_down(R,S) radio R may be down at S: no observation says it works
+%          wild(U,S)    U is unpredictable at S
 %          walk(U,L,S)  U (not me) may be at L at S, as far as its seen places tell
 % Shows:   hpd(A,S)     the explanation: exogenous actions and the unpredictable UAVs' moves
 %          h(F,N)       the explained state at N: at/2, down/1, has/2
@@ -32,8 +33,14 @@
 % come back more than once (each time costs an action, so the simplest story wins). Any
 % radio: home, relays, UAVs (this agent's own too, though it observes its own radio working
 % whenever it observes anything: agent.history records obs(down(me),false,S)).
-{ o(break(R),S) : step(S), S < N } :- radio(R), now(N).
-{ o(repair(R),S) : step(S), S < N } :- radio(R), now(N).
+% Candidates only where the radio may be down (may_down): never at a step at which this agent
+% was in contact with it (in contact means working, asp/domain.lp), nor, for its own radio,
+% at a step it observed it working. Only candidates that the reality check would reject are
+% left out, so the explanations are the same, and the grounding holds far fewer of them.
+may_down(R,S) :- radio(R), step(S), me(M), R != M, not obs(in_contact(M,R),true,S).
+may_down(M,S) :- me(M), step(S), not obs(down(M),false,S).
+{ o(break(R),S) : step(S), S < N, may_down(R,S+1) } :- radio(R), now(N).
+{ o(repair(R),S) : step(S), S < N, may_down(R,S) } :- radio(R), now(N).
 :- o(break(R),S), h(down(R),S).
 :- o(repair(R),S), not h(down(R),S).
 { o(aborted(U),S) : step(S), S < N } 1 :- uav(U), not me(U), now(N).

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import pytest
 from corridor import corridor
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from agent.diagnosis import explain, monitor, plan_paths
 from agent.replan import compute_plan
@@ -170,3 +172,54 @@ def test_an_unpredictable_uav_may_only_be_where_no_observation_rules_it_out():
             assert not any(geometry.within_range(p, mine[step], topo.radio.range) for p in places), step
     # The walk holds u2's real course (diverted at step 1 towards (2,4)).
     assert {(2, 4)} <= walk[h.step] and len(walk[h.step]) < len(geometry.waypoints(topo.map))
+
+
+# -- may_down: break and repair candidates only where the radio may be down --------------------
+_RADIOS = ("base", "r1", "r2", "u1", "u2")
+
+
+def _unpruned(tmp_path):
+    """diagnosis.lp with every break and repair a candidate at every step (no may_down)."""
+    import asp
+
+    text = open(asp.path("diagnosis.lp")).read()
+    out = text.replace(", may_down(R,S+1) }", " }").replace(", may_down(R,S) }", " }")
+    assert out != text
+    path = tmp_path / "diagnosis_unpruned.lp"
+    path.write_text(out)
+    return path
+
+
+def _optimum(encodings, facts, *extra):
+    from agent.diagnosis import DIAGNOSIS_OPTIONS
+    from agent.solver import Solver
+
+    out = Solver(encodings, [*facts, *extra], deterministic=True, args=DIAGNOSIS_OPTIONS).solve(statistics=False)
+    assert out.status in ("optimal", "unsat")
+    return out
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(radio=st.sampled_from(_RADIOS), fail=st.integers(1, 6), back=st.integers(0, 4),
+       until=st.integers(1, 8), me=st.sampled_from(("u1", "u2")))
+def test_pruned_break_candidates_change_no_explanation(tmp_path_factory, radio, fail, back, until, me):
+    """A break is a candidate only where this agent was not in contact with the radio (or, its
+    own, did not observe it working); the rest would violate the reality check. So the
+    pruned program has the same optimum as the one with every candidate, and its answer is
+    an optimal answer of that one."""
+    from pathlib import Path
+
+    import asp
+    from agent.diagnosis import DIAGNOSIS, _history_facts
+
+    if radio == me:
+        return  # an agent whose radio is down observes nothing
+    events = [{"step": fail, "fail": [radio]}] + ([{"step": fail + back, "recover": [radio]}] if back else [])
+    topo = corridor(*events)
+    facts = _history_facts(topo, me, plan_paths(PLAN), history(topo, until, me), False)
+    unpruned = [Path(asp.path(e)) for e in DIAGNOSIS[:-1]] + [_unpruned(tmp_path_factory.mktemp("lp"))]
+    pruned, full = _optimum(DIAGNOSIS, facts), _optimum(unpruned, facts)
+    assert (pruned.status, pruned.cost) == (full.status, full.cost)
+    chosen = [f":- not o({str(s)[4:-1].rsplit(',', 1)[0]},{s.arguments[1]})" for s in pruned.symbols
+              if s.name == "hpd" and s.arguments[0].name != "move"]
+    assert _optimum(unpruned, facts, *chosen).cost == full.cost
