@@ -4,7 +4,8 @@
 % Its own recorded actions happened; every other UAV normally performs the mission plan M,
 % and when its part of M is done it has no more moves, so it stays where it is (inertia).
 % A UAV that aborted or became unpredictable at S0 no longer follows M from S0 on; an
-% aborted one then makes no move at all, so it stays where it was. A plan heard from a UAV
+% aborted one then makes no move at all, so it stays where it was; nor does one whose radio
+% is down (nobody asks its agent for a move). A plan heard from a UAV
 % replaces M for it from the step the plan was made at (plan_from): from then on it is
 % expected to fly that plan, whatever it did before (agent.teammates builds planned/2 so).
 %
@@ -32,4 +33,6 @@ off_plan(U,S) :- o(aborted(U),S).
 off_plan(U,S) :- o(unpredictable(U),S).
 off_plan(U,S+1) :- off_plan(U,S), step(S+1), not plan_from(U,S+1).  % a chain: linear in the steps
 
-o(move(U,L),S) :- planned(move(U,L),S), step(S), not off_plan(U,S).
+% A UAV whose radio is down makes no move: its agent is not asked, so it hovers (the world's
+% rule, testbed/model/world.py: World.controlled), and flies on from there once it works again.
+o(move(U,L),S) :- planned(move(U,L),S), step(S), not off_plan(U,S), not h(down(U),S).

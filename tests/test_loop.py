@@ -59,6 +59,20 @@ def test_a_uav_whose_radio_comes_back_replans_from_where_it_is():
     assert not r.failed
 
 
+def test_a_teammate_whose_radio_was_down_is_expected_where_it_hovered():
+    # u2's radio is down at steps 3-5 (break(u2) explains its silence to u1). In the world it
+    # hovers meanwhile, nobody asking its agent; if u1's model had it fly on along its plan, the
+    # plan it shares once its radio works (from where it hovered) would contradict that model
+    # outright: the monitor found no course of events at all ("inconsistent").
+    topo = corridor({"step": 3, "fail": ["u2"]}, {"step": 6, "recover": ["u2"]})
+    r = simulate(topo)
+    assert [e["explanation"] for e in diagnoses(r, "u1")][0] == ["hpd(break(u2),3)"]
+    unexpected = [a for e in r.logs["u1"] if e["event"] == "unexpected" for a in e["atoms"]]
+    assert any(a.startswith("obs(in_contact(u1,u2),true,") for a in unexpected)  # it was heard again
+    assert "inconsistent" not in unexpected
+    assert not r.failed
+
+
 def test_every_event_is_documented_and_every_reasoning_call_is_timed():
     topo = corridor({"step": 4, "fail": ["r2"]})
     r = simulate(topo, plan=plan_from_paths(corridor(), PATHS))
