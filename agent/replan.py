@@ -39,6 +39,8 @@ ENCODINGS = ("domain.lp", "capacity.lp", "behaviour.lp", "replan.lp")
 # did (otherwise an "unaware" team would repair its plans with network-aware reasoning).
 _BASELINES = {"unaware": "unaware.lp", "optimistic": "optimistic.lp"}
 MODES = ("normal", "alone", "carry")
+# A joint plan's first horizon: the steps M had left plus this many (then as an own plan's).
+JOINT_SLACK = 4
 # Above this many predicted ground rules (agent.program.predicted_rules) a replan is large:
 # 4x the largest of the paper's scenarios at their whole horizon (exp4: 61k).
 LARGE_RULES = 250_000
@@ -132,7 +134,8 @@ def compute_plan(
     """The best own plan from ``state`` at step ``now``; raise NoPlanError if there is none.
 
     One optimising solve at a horizon of about twice what the mission plan had left, then,
-    only if nothing fits there, one at the whole remaining horizon. Mission length is the
+    only if nothing fits there, one at the whole remaining horizon (a joint plan first tries
+    what M had left plus JOINT_SLACK). Mission length is the
     first objective, so an optimum within the shorter horizon is the optimum overall (a
     longer plan could only be worse). Measured on the example topologies this is several
     times faster than searching the shortest horizon with feasibility solves.
@@ -153,7 +156,13 @@ def compute_plan(
     members = frozenset(m for m in members if m != me and m in state.positions and m not in off_plan)
     left = max(1, int(plan.mission_length) - now)
     ground_s = solve_s = 0.0
-    for k in sorted({min(remaining, 2 * left + 4), remaining}):
+    horizons = {min(remaining, 2 * left + 4), remaining}
+    if members:
+        # A joint plan chooses every member's moves too: its search grows much faster with the
+        # horizon (Exp-4 from step 0, 2 UAVs: 9.7 s of CPU, cut by the budget, at 30 steps;
+        # 2.1 s, proven optimal, at 17). Try what M had left plus a little first.
+        horizons.add(min(remaining, left + JOINT_SLACK))
+    for k in sorted(horizons):
         facts = _facts(topo, me, paths, state, now, off_plan, k, resuming, strategy, members) + _previous(previous, now, k)
         large = predicted_rules(topo, k, [me, *sorted(members)]) > LARGE_RULES
         extra = ("replan_hint.lp",) if large and previous is not None else ()
