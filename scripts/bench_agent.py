@@ -52,6 +52,7 @@ from agent.errors import NoPlanError
 from agent.planner import plan_mission
 from agent.replan import OwnPlan, compute_plan
 from agent.simulator import scripted_history
+from testbed.errors import TopologyError
 from testbed.model.topology import load
 
 DIAGNOSIS_LIMIT_S = getattr(loop, "DIAGNOSIS_LIMIT_S", 2.0)
@@ -158,6 +159,11 @@ def main(argv: list[str] | None = None) -> int:
     for f in files:
         if not f.is_file():
             print(f"bench_agent: {f}: no such topology file", file=sys.stderr)
+            return 2
+        try:
+            load(f)
+        except TopologyError as err:
+            print(f"bench_agent: {err}", file=sys.stderr)
             return 2
     if args.old is not None and not (args.old / "agent" / "diagnosis.py").is_file():
         print(f"bench_agent: --old {args.old}: not a checkout with agent/ in it", file=sys.stderr)

@@ -35,6 +35,7 @@ from agent.planner import plan_mission  # noqa: E402
 from agent.replan import _facts, encodings  # noqa: E402
 from agent.simulator import Simulation  # noqa: E402
 from agent.solver import Solver  # noqa: E402
+from testbed.errors import TopologyError  # noqa: E402
 from testbed.model.topology import load  # noqa: E402
 
 DROPPED = ("1@3,U : member(U)", "1@2,S : undone(S)")  # contact with members; mission length
@@ -79,7 +80,11 @@ def main(argv: list[str] | None = None) -> int:
     if not args.topology.is_file():
         print(f"informed_bound: {args.topology}: no such topology file", file=sys.stderr)
         return 2
-    topo = load(args.topology)
+    try:
+        topo = load(args.topology)
+    except TopologyError as err:
+        print(f"informed_bound: {err}", file=sys.stderr)
+        return 2
     steps = sorted({ev.step for ev in topo.events})
     if len(steps) != 1:
         print(f"informed_bound: {args.topology}: needs its faults at one step, has them at {steps or 'none'}",
