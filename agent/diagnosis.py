@@ -22,9 +22,9 @@ from agent import facts as F
 from agent.budget import Budget
 from agent.errors import OutOfBudget
 from agent.history import History
+from agent.senses import Pos
 from agent.solver import Outcome, Solver
 from agent.teammates import Heard, planned_facts
-from agent.world import Pos
 from testbed.model.topology import Topology
 
 if TYPE_CHECKING:

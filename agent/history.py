@@ -13,8 +13,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from agent.facts import loc, term
+from agent.senses import Observation, Pos
 from agent.teammates import HeardPlan
-from agent.world import Observation, Pos
 from testbed.model.topology import Topology
 
 # Steps a picture may take to reach a node after the model says it is shared (see obs_atoms).

@@ -12,7 +12,7 @@ Goal_Achieved, Unexpected_Observations, Explain_Observations and Compute_Plan ar
 and Record_Execution are the Python below (P is indexed by step, so its tail is simply what
 lies after the current step: ``OwnPlan.next_waypoint``). ``decide`` is one iteration, for a world that
 hands the loop one observation per step (the emulator's node); ``run`` is the whole loop
-over a :class:`~agent.world.World`. The history is this agent's alone.
+over a :class:`~agent.senses.World`. The history is this agent's alone.
 """
 
 from __future__ import annotations
@@ -29,8 +29,8 @@ from agent.diagnosis import Explanation, Timing, explain, monitor, plan_paths
 from agent.errors import NoPlanError, OutOfBudget
 from agent.history import History
 from agent.replan import OwnPlan, compute_plan
+from agent.senses import Observation, Pos, World
 from agent.teammates import HeardPlan, believed_paths, latest, told_down
-from agent.world import Observation, Pos, World
 from testbed.model import geometry
 from testbed.model.topology import Topology
 from testbed.model.world import legal_move

@@ -25,8 +25,8 @@ from agent.budget import CONFLICTS_PER_SECOND, Budget, conflict_rate
 from agent.diagnosis import Paths, State, Timing, plan_paths
 from agent.errors import NoPlanError
 from agent.program import predicted_rules
+from agent.senses import Pos
 from agent.solver import Outcome, Solver
-from agent.world import Pos
 from testbed.model.topology import Topology
 
 if TYPE_CHECKING:

@@ -19,7 +19,7 @@ from typing import Any
 
 import msgspec
 
-from agent.world import Observation, Pos
+from agent.senses import Observation, Pos
 from testbed.constants import DEFAULT_REPLANNING, REPLANNING
 from testbed.model.topology import RestartEvent, Topology
 from testbed.model.world import World

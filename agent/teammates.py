@@ -16,7 +16,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
-from agent.world import Pos
+from agent.senses import Pos
 
 # agent.facts (and clingo with it) is imported where the ASP text is made: relays and the
 # plan exchange service of a UAV node decode plans without it.

@@ -158,7 +158,7 @@ def small(tmp_path, monkeypatch):
 
 
 def _obs(topo, step: int, pos) -> Any:
-    from agent.world import Observation
+    from agent.senses import Observation
 
     return Observation(step=step, pos=tuple(pos), reachable=frozenset(topo.radios) - {"u1"}, uav_positions={},
                        own_pictures=frozenset(), home_received=frozenset())

@@ -12,7 +12,7 @@ import asyncio
 import logging
 from typing import TYPE_CHECKING, Any, Callable
 
-from agent.world import Observation
+from agent.senses import Observation
 from testbed.emu import protocol
 from testbed.emu.node.service import Service
 
