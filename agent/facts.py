@@ -99,7 +99,10 @@ def capacity_facts(topo: Topology, model: str | None = None) -> list[str]:
     if model == "instant" or capacity.model(topo) == "instant":
         return []
     cap = capacity.of(topo)
-    return [f"units({cap.units})", f"slots({cap.slots})"]
+    # rank/2: the radios in routing's tie order (Python's order of names, which is not
+    # clingo's for quoted names), for the routes home of asp/capacity.lp.
+    ranks = [f"rank({term(r)},{i})" for i, r in enumerate(sorted(topo.radios))]
+    return [f"units({cap.units})", f"slots({cap.slots})", f"nradios({len(topo.radios)})", *ranks]
 
 
 def _geometry(topo: Topology) -> list[str]:

@@ -2,8 +2,11 @@
 % capacity.lp -- the capacity network model (planner.network: capacity): a picture takes
 % time on a link.
 %
-% A sender works on at most slots(M) pictures in a step, oldest first (taken earlier; ties
-% by name), as the sharing service sends them one after another (testbed/net/sharing.py),
+% A radio carries at most slots(M) pictures in a step, oldest first (taken earlier; ties
+% by name), as the sharing service sends them one after another (testbed/net/sharing.py);
+% in home's component every picture sent home crosses the radio of home's neighbour on its
+% route (routing's shortest path, ties to the smallest name), so the senders behind one
+% such neighbour share its M; a sender away from home has its own M,
 % and a picture needs units(Q) steps of that work before a receiver holds it. One of M, Q
 % is 1; testbed/model/capacity.py computes both from radio.bandwidth_kbps, images.size_kb,
 % clock.step_seconds and the transfer protocol's measured efficiency (its EFFICIENCY,
@@ -14,7 +17,8 @@
 % hop, and every node on the way that lacks the picture receives it too. Once home holds a
 % picture nobody sends it any more. testbed/model/world.py applies the same rule.
 %
-% Expects: units(Q), slots(M) (agent.facts.capacity_facts; without them this file derives
+% Expects: units(Q), slots(M), nradios(R), rank(N,I) (agent.facts.capacity_facts: I is N's
+%   place among the radios' names in routing's order; without them this file derives
 %   nothing, and they are left out where the capacity never binds: Q = 1 and M at least the
 %   number of targets is the instant model); domain.lp's h/2, shot/3; home/1, step/1.
 % Defines: capacity (so that domain.lp does not flood), and for picture T at step S:
@@ -22,12 +26,16 @@
 %   avail(N,T,S)  N holds a whole copy it can send in S (held at S-1, or taken at S)
 %   flows(T,N,S)  a path of links joins N to a node that can send T;  lacks(N,T,S): and N
 %                 has no whole copy;  needy(T,S): some node lacks it
-%   sel(A,T,S)    A works on T in S (one of its M oldest);  gain(N,T,S): N gets that work
+%   hd(N,D,S)     N is D hops from home;  branch(N,G,S): N's route home leaves through G
+%   group(A,G,S)  sender A shares G's rate (G = A away from home)
+%   sel(A,T,S)    A works on T in S (one of its group's M oldest);  gain(N,T,S): N gets it
 %   got(N,T,K,S)  N holds K of T's Q units at S (Q > 1);  h(has(N,T),S) once K = Q
 % ==========================================================================================
 
 #defined units/1.
 #defined slots/1.
+#defined nradios/1.
+#defined rank/2.
 
 capacity :- units(_).
 
@@ -40,12 +48,29 @@ flows(T,N2,S) :- flows(T,N1,S), h(linked(N1,N2),S).
 lacks(N,T,S) :- flows(T,N,S), not avail(N,T,S).
 needy(T,S) :- lacks(_,T,S).
 
-% A sender's rate is shared: it works on its oldest pictures first, at most M of them.
+% Routes home, as routing computes them from the step's links: hops from home (hd), and
+% the next hop, the nearest-to-home neighbour first, ties to the smallest name (rank/2).
+hwalk(B,0,S) :- home(B), step(S), units(_).
+hwalk(N2,K+1,S) :- hwalk(N1,K,S), h(linked(N1,N2),S), K < R, nradios(R).
+hd(N,D,S) :- hwalk(N,_,S), D = #min { K : hwalk(N,K,S) }.
+hcand(N,M,I,S) :- hd(N,D,S), D > 1, h(linked(N,M),S), hd(M,D-1,S), rank(M,I).
+hnext(N,M,S) :- hcand(N,M,I,S), I = #min { J : hcand(N,_,J,S) }.
+% branch(N,G,S): N's route home leaves through home's neighbour G, whose radio transmits
+% everything sent home through that branch (a relay forwards at its own rate).
+branch(N,N,S) :- hd(N,1,S).
+branch(N,G,S) :- hnext(N,M,S), branch(M,G,S).
+
+% A radio's rate is shared: the senders of one branch of home's component together work on
+% the branch's M oldest pictures (taken earlier first; ties by name); a sender away from
+% home works on its own M oldest.
 first(T,S) :- h(taken(T),S), not h(taken(T),S-1), units(_).
 prior(T2,T) :- first(T,S), h(taken(T2),S-1).
 prior(T2,T) :- first(T,S), first(T2,S), T2 < T.
 queued(A,T,S) :- avail(A,T,S), needy(T,S).
-sel(A,T,S) :- queued(A,T,S), slots(M), #count { T2 : queued(A,T2,S), prior(T2,T) } < M.
+group(A,G,S) :- queued(A,_,S), branch(A,G,S).
+group(A,A,S) :- queued(A,_,S), not hd(A,_,S).
+sel(A,T,S) :- queued(A,T,S), group(A,G,S), slots(M),
+              #count { T2 : queued(A2,T2,S), group(A2,G,S), prior(T2,T) } < M.
 sent(T,N,S) :- sel(N,T,S).
 sent(T,N2,S) :- sent(T,N1,S), h(linked(N1,N2),S).
 gain(N,T,S) :- sent(T,N,S), lacks(N,T,S).

@@ -80,13 +80,29 @@ def test_the_world_model_shares_as_the_reference_model_does(name, rate, strategy
     assert {t: r["received_step"] for t, r in got.targets.items() if r["received_step"] is not None} == ref["received"]
 
 
+def test_senders_behind_one_radio_share_its_rate_and_senders_apart_do_not():
+    """One picture a step (128 kbit/s): two pictures whose routes home both cross r1 reach home
+    one step apart (oldest first, ties by name), as in the emulator, where r1's radio carries
+    both streams; two UAVs next to home over their own radios deliver both in one step."""
+    funnel = _slow(INSTANCES["funnel"], 128)
+    tracks = {"u1": [(3, 0), (4, 0), (3, 0), (2, 0), (2, 0)], "u2": [(3, 1), (4, 1), (3, 1), (2, 1), (2, 1)]}
+    got = world.replay(funnel, tracks, events=False)
+    assert {t: r["received_step"] for t, r in got.targets.items()} == {"t1": 3, "t2": 4}
+    assert world.branches(world.World(funnel).graph(), "base") == {"r1": "r1"}
+    apart = _slow(INSTANCES["apart"], 128)
+    got = world.replay(apart, {"u1": [(2, 0), (3, 0), (2, 0), (1, 0)], "u2": [(0, 2), (0, 3), (0, 2), (0, 1)]},
+                       events=False)
+    assert {t: r["received_step"] for t, r in got.targets.items()} == {"t1": 3, "t2": 3}
+
+
 def test_instant_is_the_papers_model_and_capacity_the_default(tmp_path):
     topo = topology.load("topologies/exp2-data-mule.yaml")
     assert topo.planner.network == "capacity"
     # 5 pictures a step, 3 targets: the capacity never binds, which is the instant model
     assert capacity.model(topo) == "instant" and facts.capacity_facts(topo) == []
-    assert facts.capacity_facts(_slow(topo, 64)) == ["units(2)", "slots(1)"]
-    assert facts.capacity_facts(_slow(topo, 256)) == ["units(1)", "slots(2)"]  # 2 a step, 3 targets
+    ranks = [f"rank({r},{i})" for i, r in enumerate(sorted(topo.radios))]
+    assert facts.capacity_facts(_slow(topo, 64)) == ["units(2)", "slots(1)", f"nradios({len(topo.radios)})", *ranks]
+    assert facts.capacity_facts(_slow(topo, 256))[:2] == ["units(1)", "slots(2)"]  # 2 a step, 3 targets
     assert facts.capacity_facts(_slow(topo, 64), "instant") == []
     bad = tmp_path / "bad.yaml"
     bad.write_text(open("topologies/exp2-data-mule.yaml").read() + "planner: {network: fast}\n")

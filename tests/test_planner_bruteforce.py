@@ -40,6 +40,11 @@ INSTANCES = {
     ),
     # an isolated relay: pictures may be dropped there and picked up later (store and forward)
     "deaddrop": _topo("deaddrop", 6, 1, 1.0, [("r1", (4, 1))], [("u1", None), ("u2", (6, 1))], [("t1", (5, 0))]),
+    # two UAVs whose routes home both cross r1, whose radio carries both streams
+    "funnel": _topo("funnel", 4, 1, 1.0, [("r1", (1, 0))], [("u1", (3, 0)), ("u2", (3, 1))],
+                    [("t1", (4, 0)), ("t2", (4, 1))]),
+    # two UAVs that reach home over separate radios, which carry their pictures side by side
+    "apart": _topo("apart", 3, 3, 1.0, [], [("u1", (2, 0)), ("u2", (0, 2))], [("t1", (3, 0)), ("t2", (0, 3))]),
 }
 
 
@@ -105,6 +110,7 @@ def _slow(topo, kbps: float, size_kb: float = 48.0):
 RATES = {"one-per-step": (128, 48.0), "two-steps": (64, 48.0), "three-steps": (64, 72.0)}
 # The brute force over the capacity model's larger states takes seconds per case: a subset.
 CAPACITY_CASES = [(n, r, "aware") for n in ("bridge", "corridor", "deaddrop", "random1", "random3") for r in RATES]
+CAPACITY_CASES += [(n, r, "aware") for n in ("funnel", "apart") for r in ("one-per-step", "two-steps")]
 CAPACITY_CASES += [(n, "two-steps", s) for n in ("bridge", "random1") for s in ("unaware", "optimistic")]
 
 

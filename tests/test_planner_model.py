@@ -3,9 +3,9 @@
 Written without ASP, for the planner tests: ``replay`` computes the metrics of given paths,
 ``optimum`` searches every joint move sequence (level by level, merging equal states) for
 the lexicographic optimum (mission length, then total staleness). Both network models: the
-paper's ``instant`` and ``capacity`` (docs/capacity.md: a sender works on at most ``slots``
-pictures a step, oldest first, a picture needs ``units`` steps of work, end to end over the
-step's links, the receiver keeps what it got, nothing is sent once home holds it), written
+paper's ``instant`` and ``capacity`` (docs/capacity.md: a radio carries at most ``slots``
+pictures a step, oldest first, the senders behind one of home's neighbours sharing its
+radio, a picture needs ``units`` steps of work, end to end over the step's links, the receiver keeps what it got, nothing is sent once home holds it), written
 here from that description, not from asp/capacity.lp or testbed/model/world.py.
 """
 
@@ -47,6 +47,34 @@ def _components(topo: Topology, pos: dict[str, Pos], strategy: str = "aware") ->
     return list(groups.values())
 
 
+def _gates(topo: Topology, pos: dict[str, Pos], strategy: str) -> dict[str, str]:
+    """Each node joined to home -> home's neighbour its route home leaves through."""
+    r2 = topo.radio.range**2
+    where = {**topo.fixed_positions, **pos}
+    home = topo.home.name
+
+    def linked(a: str, b: str) -> bool:
+        if strategy == "aware":
+            return geometry.dist2(where[a], where[b]) <= r2
+        if strategy == "optimistic":
+            return True
+        return home in (a, b) and where[a] == where[b]
+
+    hops, frontier, depth = {home: 0}, [home], 0
+    while frontier:
+        depth += 1
+        frontier = sorted({b for a in frontier for b in topo.radios if b not in hops and b != a and linked(a, b)})
+        hops.update((b, depth) for b in frontier)
+    gate: dict[str, str] = {}
+    for n in sorted(hops, key=hops.get):
+        if hops[n] == 1:
+            gate[n] = n
+        elif hops[n] > 1:
+            nxt = sorted(m for m in topo.radios if m != n and hops.get(m) == hops[n] - 1 and linked(n, m))[0]
+            gate[n] = gate[nxt]
+    return gate
+
+
 def _capacity_of(topo: Topology) -> tuple[int, int]:
     from testbed.model import capacity
 
@@ -81,11 +109,18 @@ def capacity_step(topo: Topology, strategy: str, step: int, pos: dict[str, Pos],
     def key(t: str) -> tuple:
         return (taken[t], "-" in t, t)  # clingo: constants before strings
 
-    work = {}
+    # Senders in home's group share the radio of home's neighbour on their route home (the
+    # shortest, next hop by smallest name); elsewhere every sender has its own radio.
+    gate = _gates(topo, pos, strategy)
+    shares: dict[str, set[str]] = {}
     for a in {a for t in wanting for a in senders[t]}:
-        mine = sorted((t for t in wanting if a in senders[t]), key=key)
+        shares.setdefault(gate.get(a, a), set()).add(a)
+    work = {}
+    for members in shares.values():
+        mine = sorted((t for t in wanting if senders[t] & members), key=key)
         for t in mine[:slots]:
-            work[t] = work.get(t, set()) | (group_of[a] & wanting[t])
+            for a in senders[t] & members:
+                work[t] = work.get(t, set()) | (group_of[a] & wanting[t])
     for t, nodes in work.items():
         for n in nodes:
             progress[(n, t)] = progress.get((n, t), 0) + 1
