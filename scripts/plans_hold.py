@@ -7,7 +7,7 @@ plan are listed (:func:`testbed.report.compare.deviations`): the figure is the s
 whose plan held exactly (metrics, tracks, no diagnosis). ``--baselines`` also runs unaware and
 optimistic and counts how many complete. ``--json`` prints one object.
 
-    python scripts/plans_hold.py [--per-class 25] [--baselines] [--json]
+    python scripts/plans_hold.py [--per-class 25] [--classes 5] [--baselines] [--json]
 """
 
 from __future__ import annotations
@@ -48,11 +48,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--per-class", type=int, default=25, help="scenarios per size class (default 25)")
     ap.add_argument("--baselines", action="store_true", help="also run unaware and optimistic")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--classes", default=None,
+                    help="size classes to run, 1-based and comma separated (default all; seeds stay per class)")
     args = ap.parse_args(argv)
+    try:
+        picked = {int(c) for c in args.classes.split(",")} if args.classes else set(range(1, len(CLASSES) + 1))
+    except ValueError:
+        picked = {0}
+    if not picked <= set(range(1, len(CLASSES) + 1)):
+        print(f"plans_hold: --classes: expected numbers from 1 to {len(CLASSES)}, got {args.classes!r}", file=sys.stderr)
+        return 2
     out = {"classes": {}, "date": time.strftime("%Y-%m-%d"), "per_class": args.per_class}
     started = time.monotonic()
     with tempfile.TemporaryDirectory(prefix="tb-plans-hold-") as tmp:
         for k, (label, params) in enumerate(CLASSES.items()):
+            if k + 1 not in picked:
+                continue
             rows = []
             for data in generate.generate(params, args.per_class, seed=100 + k)[0]:
                 path = Path(tmp) / f"{data['name']}.yaml"
