@@ -47,8 +47,9 @@ def _components(topo: Topology, pos: dict[str, Pos], strategy: str = "aware") ->
     return list(groups.values())
 
 
-def _gates(topo: Topology, pos: dict[str, Pos], strategy: str) -> dict[str, str]:
-    """Each node joined to home -> home's neighbour its route home leaves through."""
+def _gates(topo: Topology, pos: dict[str, Pos], strategy: str) -> tuple[dict[str, str], dict[str, int]]:
+    """Each node joined to home -> home's neighbour its route home leaves through, and -> its
+    hops from home."""
     r2 = topo.radio.range**2
     where = {**topo.fixed_positions, **pos}
     home = topo.home.name
@@ -72,7 +73,13 @@ def _gates(topo: Topology, pos: dict[str, Pos], strategy: str) -> dict[str, str]
         elif hops[n] > 1:
             nxt = sorted(m for m in topo.radios if m != n and hops.get(m) == hops[n] - 1 and linked(n, m))[0]
             gate[n] = gate[nxt]
-    return gate
+    return gate, {n: d for n, d in hops.items() if n != home}
+
+
+def _capacity(topo: Topology):
+    from testbed.model import capacity
+
+    return capacity.of(topo)
 
 
 def _capacity_of(topo: Topology) -> tuple[int, int]:
@@ -111,20 +118,27 @@ def capacity_step(topo: Topology, strategy: str, step: int, pos: dict[str, Pos],
 
     # Senders in home's group share the radio of home's neighbour on their route home (the
     # shortest, next hop by smallest name); elsewhere every sender has its own radio.
-    gate = _gates(topo, pos, strategy)
+    # A route home of D hops has its own figures (capacity.Capacity.home: fewer pictures a
+    # step, or more steps a picture); home needs those of its nearest sender's route.
+    gate, hops = _gates(topo, pos, strategy)
+    cap = _capacity(topo)
     shares: dict[str, set[str]] = {}
     for a in {a for t in wanting for a in senders[t]}:
         shares.setdefault(gate.get(a, a), set()).add(a)
-    work = {}
+    work, working = {}, {}
     for members in shares.values():
         mine = sorted((t for t in wanting if senders[t] & members), key=key)
-        for t in mine[:slots]:
-            for a in senders[t] & members:
-                work[t] = work.get(t, set()) | (group_of[a] & wanting[t])
+        for a in members:
+            quota = cap.home(hops[a])[0] if a in hops else slots
+            for t in mine[:quota]:
+                if a in senders[t]:
+                    work[t] = work.get(t, set()) | (group_of[a] & wanting[t])
+                    working.setdefault(t, set()).add(a)
     for t, nodes in work.items():
         for n in nodes:
             progress[(n, t)] = progress.get((n, t), 0) + 1
-            if progress[(n, t)] >= units:
+            need = cap.home(min(hops[a] for a in working[t] if a in hops))[1] if n == home else units
+            if progress[(n, t)] >= need:
                 held.add((n, t))
     return frozenset(held), frozenset((n, t, k) for (n, t), k in progress.items()), frozenset(taken.items())
 

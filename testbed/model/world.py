@@ -335,14 +335,18 @@ class World:
             if reach - holders:
                 lacks[t] = reach - holders
         order = sorted(lacks, key=lambda t: (self.taken[t][0], asp_order(t)))
-        heads = branches(g, home)
+        routes = branches(g, home)
         groups: dict[str, set[str]] = {}  # the radio whose rate they share -> senders
         for a in {a for t in lacks for a in avail[t]}:
-            groups.setdefault(heads.get(a, a), set()).add(a)
+            groups.setdefault(routes[a][0] if a in routes else a, set()).add(a)
         chosen: dict[str, set[str]] = {}  # picture -> the senders working on it (their group's oldest)
         for members in groups.values():
-            for t in [t for t in order if avail[t] & members][:cap.slots]:
-                chosen.setdefault(t, set()).update(avail[t] & members)
+            queue = [t for t in order if avail[t] & members]
+            for a in members:  # a sender D hops from home gets the pictures of D hops
+                quota = cap.home(routes[a][1])[0] if a in routes else cap.slots
+                for t in queue[:quota]:
+                    if a in avail[t]:
+                        chosen.setdefault(t, set()).add(a)
         gain = {t: set().union(*(comp(a) for a in chosen[t])) & lacks[t] for t in chosen}
         for t, nodes in gain.items():
             if home in nodes:
@@ -350,14 +354,17 @@ class World:
             for n in nodes:
                 got = self.progress[n].get(t, 0) + 1
                 self.progress[n][t] = got
-                if got >= cap.units:
+                # home: the units of the route of its nearest sender; others: one hop's
+                need = cap.home(min(routes[a][1] for a in chosen[t] if a in routes))[1] if n == home else cap.units
+                if got >= need:
                     self.has[n].add(t)
 
 
-def branches(g: nx.Graph, home: str) -> dict[str, str]:
-    """Node -> home's neighbour through which its route home leaves, for every node of home's
-    component but home: routing's routes (testbed.net.routing.next_hops: a shortest path,
-    the next hop the smallest name), so that neighbour's radio carries all it sends home."""
+def branches(g: nx.Graph, home: str) -> dict[str, tuple[str, int]]:
+    """Node -> (home's neighbour through which its route home leaves, the route's hops), for
+    every node of home's component but home: routing's routes (testbed.net.routing.next_hops:
+    a shortest path, the next hop the smallest name), so that neighbour's radio carries all
+    the node sends home."""
     if home not in g:
         return {}
     dist = nx.single_source_shortest_path_length(g, home)
@@ -367,7 +374,7 @@ def branches(g: nx.Graph, home: str) -> dict[str, str]:
             head[n] = n
         elif dist[n] > 1:
             head[n] = head[min(m for m in g.neighbors(n) if dist.get(m) == dist[n] - 1)]
-    return head
+    return {n: (h, dist[n]) for n, h in head.items()}
 
 
 def replay(topo: Topology, tracks: Mapping[str, Sequence[Pos]], sharing: str = "network",
