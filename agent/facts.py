@@ -99,13 +99,7 @@ def capacity_facts(topo: Topology, model: str | None = None) -> list[str]:
     if model == "instant" or capacity.model(topo) == "instant":
         return []
     cap = capacity.of(topo)
-    # rank/2: the radios in routing's tie order (Python's order of names, which is not
-    # clingo's for quoted names), for the routes home of asp/capacity.lp.
-    ranks = [f"rank({term(r)},{i})" for i, r in enumerate(sorted(topo.radios))]
-    routes = {d: cap.home(d) for d in range(1, max(len(topo.radios), 2))}  # hops of a route home
-    hop_facts = [f for d, (m, q) in routes.items() for f in (f"hslots({d},{m})", f"hneed({d},{q})")]
-    return [f"units({cap.units})", f"slots({cap.slots})", f"nradios({len(topo.radios)})", *ranks, *hop_facts,
-            f"maxneed({max(q for _, q in routes.values())})"]
+    return [f"units({cap.units})", f"slots({cap.slots})"]
 
 
 def _geometry(topo: Topology) -> list[str]:

@@ -32,33 +32,15 @@ def test_one_of_slots_and_units_is_one_and_neither_promises_too_much(kbps, size_
     usable = max(step_s - capacity.SETUP_SECONDS, 0.1 * step_s)
     if cap.units == 1:
         assert cap.slots * cap.picture_seconds <= usable + 1e-6  # the step carries them all
-    else:  # a transfer that spans steps pays one setup
-        assert cap.picture_seconds > usable - 1e-6
-        assert cap.units * step_s - (step_s - usable) >= cap.picture_seconds - 1e-6  # enough steps of work
-        assert cap.units == 2 or (cap.units - 1) * step_s - (step_s - usable) < cap.picture_seconds  # no more
-    # a longer route home never carries more, and one hop is the figure above
-    assert cap.home(1) == (cap.slots, cap.units)
-    for d in range(1, 8):
-        (m1, q1), (m2, q2) = cap.home(d), cap.home(d + 1)
-        assert m2 / q2 <= m1 / q1
+    else:
+        assert cap.units * usable >= cap.picture_seconds - 1e-6  # enough steps of work
+        assert (cap.units - 1) * usable < cap.picture_seconds  # and not one more than needed
 
 
 @given(rates, rates, sizes, steps)
 def test_a_faster_radio_never_carries_less(a, b, size_kb, step_s):
     lo, hi = sorted((a, b))
     assert capacity.of_rate(lo, size_kb, step_s).pictures_per_step <= capacity.of_rate(hi, size_kb, step_s).pictures_per_step
-
-
-# One picture over a chain of relays (the UAV takes it in the step its contact begins; 5 s
-# steps, 48 kB, lockstep; docs/capacity.md): hops -> the step of that contact it reached home
-# in (1 = the same step), measured at 64, 128 and 512 kbit/s.
-MEASURED_ROUTES = {64: {1: 2, 2: 2, 3: 3, 4: 3, 5: 3, 6: 4}, 128: {1: 1, 2: 1, 3: 2, 4: 2, 5: 2}, 512: {1: 1, 3: 1, 5: 1}}
-
-
-def test_routes_home_take_the_measured_steps():
-    for kbps, steps in MEASURED_ROUTES.items():
-        cap = capacity.of_rate(kbps, 48, 5.0)
-        assert {d: cap.home(d)[1] for d in steps} == steps
 
 
 def test_the_calibration_reproduces_the_measured_transfers():
@@ -98,31 +80,13 @@ def test_the_world_model_shares_as_the_reference_model_does(name, rate, strategy
     assert {t: r["received_step"] for t, r in got.targets.items() if r["received_step"] is not None} == ref["received"]
 
 
-def test_senders_behind_one_radio_share_its_rate_and_senders_apart_do_not():
-    """One picture a step (128 kbit/s): two pictures whose routes home both cross r1 reach home
-    one step apart (oldest first, ties by name), as in the emulator, where r1's radio carries
-    both streams; two UAVs next to home over their own radios deliver both in one step."""
-    funnel = _slow(INSTANCES["funnel"], 128)
-    tracks = {"u1": [(3, 0), (4, 0), (3, 0), (2, 0), (2, 0)], "u2": [(3, 1), (4, 1), (3, 1), (2, 1), (2, 1)]}
-    got = world.replay(funnel, tracks, events=False)
-    assert {t: r["received_step"] for t, r in got.targets.items()} == {"t1": 3, "t2": 4}
-    assert world.branches(world.World(funnel).graph(), "base") == {"r1": ("r1", 1)}
-    apart = _slow(INSTANCES["apart"], 128)
-    got = world.replay(apart, {"u1": [(2, 0), (3, 0), (2, 0), (1, 0)], "u2": [(0, 2), (0, 3), (0, 2), (0, 1)]},
-                       events=False)
-    assert {t: r["received_step"] for t, r in got.targets.items()} == {"t1": 3, "t2": 3}
-
-
 def test_instant_is_the_papers_model_and_capacity_the_default(tmp_path):
     topo = topology.load("topologies/exp2-data-mule.yaml")
     assert topo.planner.network == "capacity"
     # 5 pictures a step, 3 targets: the capacity never binds, which is the instant model
     assert capacity.model(topo) == "instant" and facts.capacity_facts(topo) == []
-    ranks = [f"rank({r},{i})" for i, r in enumerate(sorted(topo.radios))]
-    slow = facts.capacity_facts(_slow(topo, 64))
-    assert slow[:3 + len(ranks)] == ["units(2)", "slots(1)", f"nradios({len(topo.radios)})", *ranks]
-    assert {"hneed(1,2)", "hneed(3,3)", "hslots(3,1)", "maxneed(3)"} <= set(slow)  # a route of 3 hops: 3 steps
-    assert facts.capacity_facts(_slow(topo, 256))[:2] == ["units(1)", "slots(2)"]  # 2 a step, 3 targets
+    assert facts.capacity_facts(_slow(topo, 64)) == ["units(2)", "slots(1)"]
+    assert facts.capacity_facts(_slow(topo, 256)) == ["units(1)", "slots(2)"]  # 2 a step, 3 targets
     assert facts.capacity_facts(_slow(topo, 64), "instant") == []
     bad = tmp_path / "bad.yaml"
     bad.write_text(open("topologies/exp2-data-mule.yaml").read() + "planner: {network: fast}\n")

@@ -40,10 +40,11 @@ INSTANCES = {
     ),
     # an isolated relay: pictures may be dropped there and picked up later (store and forward)
     "deaddrop": _topo("deaddrop", 6, 1, 1.0, [("r1", (4, 1))], [("u1", None), ("u2", (6, 1))], [("t1", (5, 0))]),
-    # two UAVs whose routes home both cross r1, whose radio carries both streams
+    # two UAVs whose routes home both cross r1 (the emulator's r1 carries both streams: see
+    # docs/capacity.md, known limits)
     "funnel": _topo("funnel", 4, 1, 1.0, [("r1", (1, 0))], [("u1", (3, 0)), ("u2", (3, 1))],
                     [("t1", (4, 0)), ("t2", (4, 1))]),
-    # two UAVs that reach home over separate radios, which carry their pictures side by side
+    # two UAVs that reach home over separate radios
     "apart": _topo("apart", 3, 3, 1.0, [], [("u1", (2, 0)), ("u2", (0, 2))], [("t1", (3, 0)), ("t2", (0, 3))]),
 }
 
@@ -126,15 +127,11 @@ def test_capacity_planner_equals_brute_force(name, rate, strategy):
 
 def test_capacity_costs_time_where_instant_does_not():
     """On slow radios a picture that a bridge carries home in the step it is taken needs two
-    steps of contact, and the bridge's radio carries both pictures one after the other
-    (bridge: 9/3, the brute force's optimum within 10 steps, against 6/3; none within 8);
-    on the corridor no plan fits the horizon."""
+    steps of contact (bridge: 8/5 against 6/3); on the corridor no plan fits the horizon."""
     topo = _slow(INSTANCES["bridge"], 64)
     instant = plan_mission(replace(topo, planner=replace(topo.planner, network="instant")), "aware", deterministic=True)
+    slow = plan_mission(topo, "aware", deterministic=True)
     assert (instant.mission_length, instant.total_staleness) == optimum(topo, "aware", HORIZON) == (6, 3)
-    with pytest.raises(NoPlanError):
-        plan_mission(topo, "aware", deterministic=True)
-    slow = plan_mission(replace(topo, planner=replace(topo.planner, horizon=10)), "aware", deterministic=True)
-    assert slow.optimal and (slow.mission_length, slow.total_staleness) == (9, 3)
+    assert (slow.mission_length, slow.total_staleness) == (8, 5)
     with pytest.raises(NoPlanError):
         plan_mission(_slow(INSTANCES["corridor"], 64), "aware", deterministic=True)

@@ -3,9 +3,9 @@
 Written without ASP, for the planner tests: ``replay`` computes the metrics of given paths,
 ``optimum`` searches every joint move sequence (level by level, merging equal states) for
 the lexicographic optimum (mission length, then total staleness). Both network models: the
-paper's ``instant`` and ``capacity`` (docs/capacity.md: a radio carries at most ``slots``
-pictures a step, oldest first, the senders behind one of home's neighbours sharing its
-radio, a picture needs ``units`` steps of work, end to end over the step's links, the receiver keeps what it got, nothing is sent once home holds it), written
+paper's ``instant`` and ``capacity`` (docs/capacity.md: a sender works on at most ``slots``
+pictures a step, oldest first, a picture needs ``units`` steps of work, end to end over the
+step's links, the receiver keeps what it got, nothing is sent once home holds it), written
 here from that description, not from asp/capacity.lp or testbed/model/world.py.
 """
 
@@ -47,41 +47,6 @@ def _components(topo: Topology, pos: dict[str, Pos], strategy: str = "aware") ->
     return list(groups.values())
 
 
-def _gates(topo: Topology, pos: dict[str, Pos], strategy: str) -> tuple[dict[str, str], dict[str, int]]:
-    """Each node joined to home -> home's neighbour its route home leaves through, and -> its
-    hops from home."""
-    r2 = topo.radio.range**2
-    where = {**topo.fixed_positions, **pos}
-    home = topo.home.name
-
-    def linked(a: str, b: str) -> bool:
-        if strategy == "aware":
-            return geometry.dist2(where[a], where[b]) <= r2
-        if strategy == "optimistic":
-            return True
-        return home in (a, b) and where[a] == where[b]
-
-    hops, frontier, depth = {home: 0}, [home], 0
-    while frontier:
-        depth += 1
-        frontier = sorted({b for a in frontier for b in topo.radios if b not in hops and b != a and linked(a, b)})
-        hops.update((b, depth) for b in frontier)
-    gate: dict[str, str] = {}
-    for n in sorted(hops, key=hops.get):
-        if hops[n] == 1:
-            gate[n] = n
-        elif hops[n] > 1:
-            nxt = sorted(m for m in topo.radios if m != n and hops.get(m) == hops[n] - 1 and linked(n, m))[0]
-            gate[n] = gate[nxt]
-    return gate, {n: d for n, d in hops.items() if n != home}
-
-
-def _capacity(topo: Topology):
-    from testbed.model import capacity
-
-    return capacity.of(topo)
-
-
 def _capacity_of(topo: Topology) -> tuple[int, int]:
     from testbed.model import capacity
 
@@ -116,29 +81,15 @@ def capacity_step(topo: Topology, strategy: str, step: int, pos: dict[str, Pos],
     def key(t: str) -> tuple:
         return (taken[t], "-" in t, t)  # clingo: constants before strings
 
-    # Senders in home's group share the radio of home's neighbour on their route home (the
-    # shortest, next hop by smallest name); elsewhere every sender has its own radio.
-    # A route home of D hops has its own figures (capacity.Capacity.home: fewer pictures a
-    # step, or more steps a picture); home needs those of its nearest sender's route.
-    gate, hops = _gates(topo, pos, strategy)
-    cap = _capacity(topo)
-    shares: dict[str, set[str]] = {}
+    work = {}
     for a in {a for t in wanting for a in senders[t]}:
-        shares.setdefault(gate.get(a, a), set()).add(a)
-    work, working = {}, {}
-    for members in shares.values():
-        mine = sorted((t for t in wanting if senders[t] & members), key=key)
-        for a in members:
-            quota = cap.home(hops[a])[0] if a in hops else slots
-            for t in mine[:quota]:
-                if a in senders[t]:
-                    work[t] = work.get(t, set()) | (group_of[a] & wanting[t])
-                    working.setdefault(t, set()).add(a)
+        mine = sorted((t for t in wanting if a in senders[t]), key=key)
+        for t in mine[:slots]:
+            work[t] = work.get(t, set()) | (group_of[a] & wanting[t])
     for t, nodes in work.items():
         for n in nodes:
             progress[(n, t)] = progress.get((n, t), 0) + 1
-            need = cap.home(min(hops[a] for a in working[t] if a in hops))[1] if n == home else units
-            if progress[(n, t)] >= need:
+            if progress[(n, t)] >= units:
                 held.add((n, t))
     return frozenset(held), frozenset((n, t, k) for (n, t), k in progress.items()), frozenset(taken.items())
 

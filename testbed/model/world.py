@@ -11,8 +11,7 @@ The semantics are ``topology-format.md``'s. A step's links join two working radi
 takes its picture in that step. How pictures cross the links is the network model
 (``planner.network``): ``instant`` (the paper's) shares them at once among radio nodes in
 contact (relays store and forward); ``capacity`` (asp/capacity.lp, the same rule) lets a
-radio carry at most ``slots`` pictures a step, oldest first (the senders behind one of
-home's neighbours share its radio: :func:`branches`), a picture needing ``units``
+sender work on at most ``slots`` pictures a step, oldest first, a picture needing ``units``
 steps of that work (:mod:`testbed.model.capacity`), end to end over the step's links, the
 receiver keeping what it got, and nothing sent once home holds it. The baselines' links:
 ``sharing="home"`` (unaware: only a UAV at home's waypoint is linked, with home) and
@@ -335,18 +334,10 @@ class World:
             if reach - holders:
                 lacks[t] = reach - holders
         order = sorted(lacks, key=lambda t: (self.taken[t][0], asp_order(t)))
-        routes = branches(g, home)
-        groups: dict[str, set[str]] = {}  # the radio whose rate they share -> senders
-        for a in {a for t in lacks for a in avail[t]}:
-            groups.setdefault(routes[a][0] if a in routes else a, set()).add(a)
-        chosen: dict[str, set[str]] = {}  # picture -> the senders working on it (their group's oldest)
-        for members in groups.values():
-            queue = [t for t in order if avail[t] & members]
-            for a in members:  # a sender D hops from home gets the pictures of D hops
-                quota = cap.home(routes[a][1])[0] if a in routes else cap.slots
-                for t in queue[:quota]:
-                    if a in avail[t]:
-                        chosen.setdefault(t, set()).add(a)
+        chosen: dict[str, set[str]] = {}  # picture -> the senders working on it (their oldest)
+        for a in sorted({a for t in lacks for a in avail[t]}):
+            for t in [t for t in order if a in avail[t]][:cap.slots]:
+                chosen.setdefault(t, set()).add(a)
         gain = {t: set().union(*(comp(a) for a in chosen[t])) & lacks[t] for t in chosen}
         for t, nodes in gain.items():
             if home in nodes:
@@ -354,27 +345,8 @@ class World:
             for n in nodes:
                 got = self.progress[n].get(t, 0) + 1
                 self.progress[n][t] = got
-                # home: the units of the route of its nearest sender; others: one hop's
-                need = cap.home(min(routes[a][1] for a in chosen[t] if a in routes))[1] if n == home else cap.units
-                if got >= need:
+                if got >= cap.units:
                     self.has[n].add(t)
-
-
-def branches(g: nx.Graph, home: str) -> dict[str, tuple[str, int]]:
-    """Node -> (home's neighbour through which its route home leaves, the route's hops), for
-    every node of home's component but home: routing's routes (testbed.net.routing.next_hops:
-    a shortest path, the next hop the smallest name), so that neighbour's radio carries all
-    the node sends home."""
-    if home not in g:
-        return {}
-    dist = nx.single_source_shortest_path_length(g, home)
-    head: dict[str, str] = {}
-    for n in sorted(dist, key=lambda n: (dist[n], n)):
-        if dist[n] == 1:
-            head[n] = n
-        elif dist[n] > 1:
-            head[n] = head[min(m for m in g.neighbors(n) if dist.get(m) == dist[n] - 1)]
-    return {n: (h, dist[n]) for n, h in head.items()}
 
 
 def replay(topo: Topology, tracks: Mapping[str, Sequence[Pos]], sharing: str = "network",
