@@ -117,7 +117,7 @@ SECTIONS: dict[str, Section] = {
     ),
     "sweep": Section(
         "The paper's claim on 200 generated scenarios",
-        ("scripts/sweep.py", "--per-class", "40", "--workers", "2", "--out", "{tmp}/sweep"),
+        ("scripts/sweep.py", "--per-class", "40", "--workers", "2", "--out", "{tmp}/sweep", "--docs", "docs"),
         "Five size classes of generated scenarios, aware against unaware, paired gains with 95 % "
         "bootstrap intervals and exact sign tests (`testbed/report/statistics.py`).",
         4 * 3600.0,

@@ -107,11 +107,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--isolation", default="auto", choices=batch.ISOLATIONS)
     p.add_argument("--out", default=None, help="directory (default runs/sweep-<time>); must not exist or be empty")
     p.add_argument("--json", action="store_true", help="print the figures as one JSON object")
+    p.add_argument("--docs", default=None, metavar="DIR",
+                   help="also copy the table, the summaries and the figures to DIR as sweep-* (the documentation's copy)")
     p.add_argument("--summarize", default=None, metavar="DIR",
                    help="runs nothing: recompute the statistics, figures and table of the sweep in DIR")
     args = p.parse_args(argv)
     if args.summarize:
-        return resummarize(Path(args.summarize), args.json)
+        status = resummarize(Path(args.summarize), args.json)
+        if args.docs and status != 2:
+            publish(Path(args.summarize), Path(args.docs))
+        return status
     if args.per_class < 1 or args.workers < 1:
         print("sweep: --per-class and --workers are whole numbers >= 1", file=sys.stderr)
         return 2
@@ -154,6 +159,8 @@ def main(argv: list[str] | None = None) -> int:
     report = _report(figures, summary, len(CLASSES))
     files.write_json(out / "sweep.json", {"figures": figures, "summary": summary})
     files.write_bytes(out / "table.md", (report + "\n").encode())
+    if args.docs:
+        publish(out, Path(args.docs))
     if args.json:
         print(json.dumps({"figures": figures, "summary": summary}, indent=2))
     else:
@@ -162,6 +169,18 @@ def main(argv: list[str] | None = None) -> int:
         print(f"files: {out} (sweep.json, table.md), {out / 'batch'} (summary.csv, summary.json, "
               "gains-unaware.png, staleness-aware-unaware.png)")
     return 1 if result.failed else 0
+
+
+DOCS_FILES = {"table.md": "sweep-table.md", "batch/summary.csv": "sweep-summary.csv",
+              "batch/summary.json": "sweep-summary.json", "batch/gains-unaware.png": "sweep-gains-unaware.png",
+              "batch/staleness-aware-unaware.png": "sweep-staleness.png"}
+
+
+def publish(out: Path, docs: Path) -> None:
+    """The sweep's table, summaries and figures copied to ``docs`` (each written atomically)."""
+    for src, dst in DOCS_FILES.items():
+        if (out / src).is_file():
+            files.write_bytes(docs / dst, (out / src).read_bytes())
 
 
 def resummarize(out: Path, as_json: bool) -> int:

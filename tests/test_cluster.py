@@ -425,6 +425,11 @@ def test_the_sweep_runs_on_the_cluster(tmp_path, dask_cluster, monkeypatch, caps
     assert sweep.main(["--summarize", str(tmp_path / "sw")]) == 0  # the statistics again, nothing run
     assert (tmp_path / "sw" / "table.md").read_text() == table
     assert sweep.main(["--summarize", str(tmp_path / "nothing")]) == 2
+    docs = tmp_path / "docs"  # the documentation's copy: the table, summaries and figures as sweep-*
+    assert sweep.main(["--summarize", str(tmp_path / "sw"), "--docs", str(docs)]) == 0
+    assert sorted(p.name for p in docs.iterdir()) == sorted(sweep.DOCS_FILES.values())
+    assert (docs / "sweep-table.md").read_text() == table
+    assert (docs / "sweep-summary.json").read_bytes() == (tmp_path / "sw" / "batch" / "summary.json").read_bytes()
 
 
 @pytest.mark.slow
