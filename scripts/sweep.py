@@ -167,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
         print(report)
         print()
         print(f"files: {out} (sweep.json, table.md), {out / 'batch'} (summary.csv, summary.json, "
-              "gains-unaware.png, staleness-aware-unaware.png)")
+              "gains-unaware.png, staleness-aware-unaware.png)", file=sys.stderr)  # a local path: not the table's
     return 1 if result.failed else 0
 
 
