@@ -368,10 +368,10 @@ def test_worker_problems_name_each_worker_that_differs():
     good = {"fingerprint": "a" * 64, "package": "/x"}
     assert cluster.worker_problems({"tcp://h:1": good}, "a" * 64) == []
     problems = cluster.worker_problems({"tcp://h:1": good, "tcp://h:2": {"fingerprint": "b" * 64, "package": "/y"},
-                                        "tcp://h:3": ModuleNotFoundError("No module named 'testbed'")}, "a" * 64)
+                                        "tcp://h:3": ModuleNotFoundError("No module named\n'testbed'")}, "a" * 64)
     assert len(problems) == 2
     assert problems[0].startswith("worker tcp://h:2 runs other code") and "bbbbbbbbbbbb at /y" in problems[0]
-    assert problems[1].startswith("worker tcp://h:3 cannot run this package") and "No module named" in problems[1]
+    assert problems[1].startswith("worker tcp://h:3 cannot run this package") and "No module named 'testbed'" in problems[1]
 
 
 def test_a_task_on_other_code_refuses_to_run(monkeypatch):

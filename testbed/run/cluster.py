@@ -227,8 +227,9 @@ def worker_problems(answers: dict[str, Any], fingerprint: str) -> list[str]:
     problems = []
     for worker, answer in sorted(answers.items()):
         if isinstance(answer, BaseException):
+            reason = " ".join(str(answer).split())  # the error stays one line
             problems.append(f"worker {worker} cannot run this package "
-                            f"({answer.__class__.__name__}: {answer}; install it there: pip install -e '.[cluster]')")
+                            f"({answer.__class__.__name__}: {reason}; install it there: pip install -e '.[cluster]')")
         elif not isinstance(answer, dict) or answer.get("fingerprint") != fingerprint:
             theirs = answer.get("fingerprint", "?") if isinstance(answer, dict) else "?"
             where = answer.get("package", "?") if isinstance(answer, dict) else "?"
