@@ -228,3 +228,26 @@ def test_broker_crash_ends_the_run_with_one_line_and_leaves_nothing(tmp_path, is
     assert cli.main(["render", str(out), "--out", str(tmp_path / "partial.png")]) == 0  # the steps it ran
     assert (tmp_path / "partial.png").stat().st_size > 0
     assert_nothing_left(out)
+
+
+def test_an_aborted_uav_is_no_longer_asked_and_its_teammate_fetches_its_picture(tmp_path):
+    # The world's rule (World.controlled), as in the simulator: an aborted UAV no longer
+    # follows its agent, so the clock stops asking it. Asked anyway, its agent replanned every
+    # step from where it hovered and told u2 plans it never flew: u2 waited for them, and t1's
+    # picture never came home.
+    topo = write_topology(
+        tmp_path / "corridor.yaml", map={"width": 12, "height": 4, "spacing": 2}, radio={"range": 4.0},
+        relays=[{"name": "r1", "pos": [4, 0]}, {"name": "r2", "pos": [8, 0]}],
+        uavs=[{"name": "u1", "start": [0, 0]}, {"name": "u2", "start": [0, 0]}],
+        targets=[{"name": "t1", "pos": [12, 0]}, {"name": "t2", "pos": [12, 4]}],
+        clock={"step_seconds": 3.0, "time_scale": 6.0, "max_steps": 24},
+        events=[{"step": 2, "abort": "u1"}],
+    )
+    out = tmp_path / "run"
+    results = mission.run(topo, "aware", "process", out)
+    assert results["error"] is None and not results["failed"], results
+    assert len(set(map(tuple, results["tracks"]["u1"][2:]))) == 1  # it hovers from step 2 on
+    assert [e["step"] for e in events(out, "u1", "obs")] == [0, 1]  # asked only before it aborted
+    explanations = [a for e in events(out, "u2", "diagnosis") for a in e["explanation"] or []]
+    assert any(a.startswith("hpd(aborted(u1),") for a in explanations), explanations
+    assert_nothing_left(out)

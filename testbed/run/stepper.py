@@ -139,7 +139,7 @@ def run_mission(
             for target, info in home_report.get("received", {}).items():
                 out.received.setdefault(target, info)
             w0 = time.monotonic()
-            moves, t = _decide(h, step, t, paths, up, realtime, out)
+            moves, t = _decide(h, step, t, paths, up, realtime, out, faults)
             _spent(out, "agents", w0)
             record = StepRecord(
                 step=step,
@@ -327,15 +327,23 @@ def _decide(
     up: dict[str, bool],
     realtime: bool,
     out: MissionOutcome,
+    faults: Faults | None = None,
 ) -> tuple[dict[str, Pos | None], float]:
-    """Each UAV's chosen move at the end of ``step`` (None: hover)."""
+    """Each UAV's chosen move at the end of ``step`` (None: hover).
+
+    Only the agents that decide their UAV's move are asked (the world's rule,
+    ``World.controlled``): a UAV whose radio is down, or that aborted or was diverted, no
+    longer follows its agent. Asking anyway would have the agent of an aborted UAV replan
+    every step from where it hovers and tell its teammates plans it never flies.
+    """
     moves: dict[str, Pos | None] = {}
     if paths is not None:
         for uav in h.topo.uav_names:
             path = paths.get(uav, [])
             moves[uav] = tuple(path[step + 1]) if step + 1 < len(path) else None  # type: ignore[assignment]
         return moves, t
-    asked = [u for u in h.topo.uav_names if h.nodes[u].alive() and up.get(u, False)]
+    asked = [u for u in h.topo.uav_names
+             if h.nodes[u].alive() and up.get(u, False) and not (faults and faults.overridden(u))]
     scale, step_s = h.topo.clock.time_scale, h.topo.clock.step_seconds
     started = time.monotonic()
     if realtime:
