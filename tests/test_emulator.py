@@ -87,3 +87,16 @@ def test_paths_file_errors_are_input_errors(tmp_path):
         with pytest.raises(InputError, match=needle):
             mission.run(topo, isolation="process", out=tmp_path / "never", paths_file=bad)
     assert not (tmp_path / "never").exists()
+
+
+def test_a_uav_that_moves_sends_one_hello_per_instant(tmp_path):
+    # A UAV that moved sends a HELLO as the step begins; the step's start is also an instant
+    # of the HELLO grid, and a second HELLO there would say the same again (and delay the
+    # picture taken at that instant). So u1, moving every step, sends as many HELLOs as r1,
+    # which never moves and runs the same grid.
+    results, out = _run(tmp_path, "process", {"uavs": [{"name": "u1", "start": [0, 0]}],
+                                              "clock": {"max_steps": 5}},
+                        paths={"u1": [[0, 0], [2, 0], [4, 0], [6, 0], [8, 0]]})
+    assert [e["step"] for e in events(out, "u1", "position")] == [0, 1, 2, 3, 4]
+    sent = {n: results["nodes"][n]["node_counters"]["hello_sent"] for n in ("u1", "r1")}
+    assert sent["u1"] == sent["r1"] > 0, sent

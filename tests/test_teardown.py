@@ -134,10 +134,13 @@ def test_signal_to_up_tears_everything_down_within_5s(tmp_path, isolation, how):
 
 
 def _batch_scenario(tmp_path: Path) -> Path:
-    """A mission with agents and long data phases (thousands of lockstep windows each): a
-    batch run lasts long enough to be interrupted while a phase runs."""
+    """A mission with agents and long data phases that cannot end early: home is down from
+    step 1 to step 25, so no picture reaches it before, and a batch run lasts long enough to
+    be interrupted while a phase runs (a mission that could complete did so, on a fast
+    machine, before the interrupt came)."""
     return write_topology(tmp_path / "chain.yaml", uavs=[{"name": "u1", "start": [0, 0]}],
-                          clock={"step_seconds": 30.0, "max_steps": 14})
+                          clock={"step_seconds": 30.0, "max_steps": 30},
+                          events=[{"step": 1, "fail": ["base"]}, {"step": 25, "recover": ["base"]}])
 
 
 @pytest.mark.parametrize("how, isolation", [("sigterm", "netns"), ("ctrl-c", "process")])
@@ -270,3 +273,32 @@ def test_a_stop_signal_whose_interrupt_was_swallowed_still_stops_the_run(tmp_pat
     record = _record(tmp_path / "run")
     assert _running(record) == [] and record["closed"] is True
     assert (signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)) == before  # handlers restored
+
+
+_IDLE_WORKER = """
+import os, signal, sys, time
+from concurrent.futures import ProcessPoolExecutor
+import multiprocessing
+from testbed.run.runs import _worker_init
+
+if __name__ == "__main__":
+    pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"), initializer=_worker_init)
+    pid = pool.submit(os.getpid).result()  # its run is over: the worker waits for the next
+    (proc,) = pool._processes.values()
+    os.kill(pid, signal.SIGTERM)
+    proc.join(10)
+    print("exitcode", proc.exitcode)
+    pool.shutdown(wait=False, cancel_futures=True)
+"""
+
+
+def test_a_batch_worker_stopped_between_runs_leaves_quietly(tmp_path):
+    # The batch stops its workers with SIGTERM; one whose run had just ended used to raise
+    # KeyboardInterrupt inside the pool's loop and print its traceback to the user.
+    script = tmp_path / "idle_worker.py"
+    script.write_text(_IDLE_WORKER)
+    env = {**os.environ, "PYTHONPATH": str(REPO)}  # this checkout's code, not an installed one
+    done = subprocess.run([sys.executable, str(script)], cwd=REPO, env=env, capture_output=True, text=True,
+                          timeout=60)
+    assert "exitcode 0" in done.stdout, (done.stdout, done.stderr)
+    assert "Traceback" not in done.stderr, done.stderr

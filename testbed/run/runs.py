@@ -80,6 +80,7 @@ def _worker_init() -> None:
 
 
 _stopping = False  # set in a worker once it was asked to stop: it starts no further run
+_in_run = False  # a run is executing in this worker (a SIGTERM then tears it down)
 _worker_pid: int | None = None
 
 
@@ -93,16 +94,22 @@ def _raise_interrupt(signum: int, frame: Any) -> None:
         return
     if not _stopping:
         _stopping = True
-        raise KeyboardInterrupt
+        if _in_run:
+            raise KeyboardInterrupt
+        # Between runs (the last one just ended) there is nothing to tear down: leave quietly,
+        # not with a KeyboardInterrupt's traceback out of the pool's own loop.
+        raise SystemExit(0)
 
 
 def execute(spec: RunSpec, runner: Runner) -> dict[str, Any]:
     """Run one mission and turn its outcome into a row; never raises for a failed run."""
+    global _in_run
     if _stopping:  # a run queued to this worker before the batch was interrupted
         return _interrupted_row(spec)
     started = time.monotonic()
     error: str | None = None
     results: dict[str, Any] | None = None
+    _in_run = True
     try:
         if spec.replanning == constants.DEFAULT_REPLANNING:  # a runner of the older signature works too
             results = runner(spec.topology_file, spec.strategy, spec.isolation, spec.run_dir)
@@ -118,6 +125,8 @@ def execute(spec: RunSpec, runner: Runner) -> dict[str, Any]:
     except Exception as err:  # a bug in one run must not lose the whole batch
         logger.exception("run %s crashed", spec.run_dir)
         error = f"internal error: {err.__class__.__name__}: {err}"
+    finally:
+        _in_run = False
     if results is None:
         results = _partial_results(spec.run_dir)
     return make_row(spec, results, error, time.monotonic() - started)

@@ -110,6 +110,7 @@ class Node:
         self.pump = RealtimePump(self.timeline, self.clock) if self.clock is not None else None
         self.step = config.start_step
         self._placed = False  # no position logged yet (a restarted node logs its first one)
+        self._hello_at: float | None = None  # the emulated instant of the last HELLO sent
         self.up = True
         self.pos: tuple[int, int] = self.topo.fixed_positions.get(self.name) or self.topo.uav_starts[self.name]
         self.log = EventLog(config.run_dir / "nodes" / f"{self.name}.jsonl", self.name)
@@ -291,11 +292,15 @@ class Node:
 
     # -- periodic work -------------------------------------------------------------------
     def _send_hello(self) -> None:
-        payload = self.routing.make_hello(self.timeline.now, self.pos)
+        self._hello_at = now = self.timeline.now
+        self.counters["hello_sent"] += 1
+        payload = self.routing.make_hello(now, self.pos)
         self.radio.send(frames.Kind.HELLO, frames.BROADCAST, payload, TrafficClass.CONTROL)
 
     def _hello_tick(self) -> None:
-        if self.up:
+        # A UAV that moved sent its HELLO as the step began (_set_state); when that instant
+        # is also on the HELLO grid, a second one would say the same thing again.
+        if self.up and self._hello_at != self.timeline.now:
             self._send_hello()
 
     def _tc_tick(self) -> None:
