@@ -233,8 +233,8 @@ def test_broker_crash_ends_the_run_with_one_line_and_leaves_nothing(tmp_path, is
 def test_an_aborted_uav_is_no_longer_asked_and_its_teammate_fetches_its_picture(tmp_path):
     # The world's rule (World.controlled), as in the simulator: an aborted UAV no longer
     # follows its agent, so the clock stops asking it. Asked anyway, its agent replanned every
-    # step from where it hovered and told u2 plans it never flew: u2 waited for them, and t1's
-    # picture never came home.
+    # step from where it hovered and told its teammates plans it never flew (in the generated
+    # sweep, two missions whose teammates waited for those plans never completed).
     topo = write_topology(
         tmp_path / "corridor.yaml", map={"width": 12, "height": 4, "spacing": 2}, radio={"range": 4.0},
         relays=[{"name": "r1", "pos": [4, 0]}, {"name": "r2", "pos": [8, 0]}],

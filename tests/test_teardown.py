@@ -276,7 +276,7 @@ def test_a_stop_signal_whose_interrupt_was_swallowed_still_stops_the_run(tmp_pat
 
 
 _IDLE_WORKER = """
-import os, signal, sys, time
+import os, signal
 from concurrent.futures import ProcessPoolExecutor
 import multiprocessing
 from testbed.run.runs import _worker_init
@@ -292,13 +292,15 @@ if __name__ == "__main__":
 """
 
 
-def test_a_batch_worker_stopped_between_runs_leaves_quietly(tmp_path):
-    # The batch stops its workers with SIGTERM; one whose run had just ended used to raise
-    # KeyboardInterrupt inside the pool's loop and print its traceback to the user.
+@pytest.mark.parametrize("attempt", range(5))  # the race it had needs a few tries to show
+def test_a_batch_worker_stopped_between_runs_ends_at_once_and_quietly(tmp_path, attempt):
+    # The batch stops its workers with SIGTERM. An idle worker used to raise
+    # KeyboardInterrupt inside the pool's loop and print its traceback, or, when the signal
+    # came just before its blocking read of the pool's pipe, go on waiting for work.
     script = tmp_path / "idle_worker.py"
     script.write_text(_IDLE_WORKER)
     env = {**os.environ, "PYTHONPATH": str(REPO)}  # this checkout's code, not an installed one
     done = subprocess.run([sys.executable, str(script)], cwd=REPO, env=env, capture_output=True, text=True,
                           timeout=60)
-    assert "exitcode 0" in done.stdout, (done.stdout, done.stderr)
+    assert f"exitcode {-signal.SIGTERM}" in done.stdout, (done.stdout, done.stderr)
     assert "Traceback" not in done.stderr, done.stderr

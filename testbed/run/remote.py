@@ -12,8 +12,8 @@ the submitter's. The scratch directory is removed in every case.
 before it submits, and which every task checks again (a worker may join later, or its code
 change under it): other code would not give the local batch's results.
 
-The interpreter stops its run (SIGTERM, which :func:`testbed.run.runs._worker_init` turns
-into a clean teardown) when the worker process that started it is gone, and the task stops
+The interpreter stops its run (SIGTERM, which :func:`testbed.run.runs.execute` turns into
+a clean teardown while the run executes) when the worker process that started it is gone, and the task stops
 it when the batch's stop event is set. This module imports nothing of Dask at load time.
 """
 

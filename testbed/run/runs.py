@@ -71,16 +71,20 @@ class RunSpec:
 
 # -- one run, in a worker ------------------------------------------------------------------
 def _worker_init() -> None:
-    """Workers leave Ctrl-C to the parent, and turn SIGTERM into KeyboardInterrupt so that
-    the run's context managers tear everything down."""
+    """Workers leave Ctrl-C to the parent. SIGTERM ends an idle worker at once (its default)
+    and, while a run executes, becomes KeyboardInterrupt so that the run's context managers
+    tear everything down (:func:`execute` sets that handler for the run's duration).
+
+    A Python-level handler between runs would not do: the worker then waits in a blocking
+    read of the pool's pipe, where a signal that arrives just before the read is only
+    handled once work comes; and a KeyboardInterrupt raised there prints the pool's traceback."""
     global _worker_pid
     _worker_pid = os.getpid()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, _raise_interrupt)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 _stopping = False  # set in a worker once it was asked to stop: it starts no further run
-_in_run = False  # a run is executing in this worker (a SIGTERM then tears it down)
 _worker_pid: int | None = None
 
 
@@ -94,22 +98,19 @@ def _raise_interrupt(signum: int, frame: Any) -> None:
         return
     if not _stopping:
         _stopping = True
-        if _in_run:
-            raise KeyboardInterrupt
-        # Between runs (the last one just ended) there is nothing to tear down: leave quietly,
-        # not with a KeyboardInterrupt's traceback out of the pool's own loop.
-        raise SystemExit(0)
+        raise KeyboardInterrupt
 
 
 def execute(spec: RunSpec, runner: Runner) -> dict[str, Any]:
     """Run one mission and turn its outcome into a row; never raises for a failed run."""
-    global _in_run
     if _stopping:  # a run queued to this worker before the batch was interrupted
         return _interrupted_row(spec)
     started = time.monotonic()
     error: str | None = None
     results: dict[str, Any] | None = None
-    _in_run = True
+    in_worker = os.getpid() == _worker_pid  # (a batch with --workers 0 runs here, in its caller)
+    if in_worker:
+        signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
         if spec.replanning == constants.DEFAULT_REPLANNING:  # a runner of the older signature works too
             results = runner(spec.topology_file, spec.strategy, spec.isolation, spec.run_dir)
@@ -126,7 +127,8 @@ def execute(spec: RunSpec, runner: Runner) -> dict[str, Any]:
         logger.exception("run %s crashed", spec.run_dir)
         error = f"internal error: {err.__class__.__name__}: {err}"
     finally:
-        _in_run = False
+        if in_worker:
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
     if results is None:
         results = _partial_results(spec.run_dir)
     return make_row(spec, results, error, time.monotonic() - started)
