@@ -246,19 +246,3 @@ def test_only_home_may_say_it_is_home() -> None:
     s.on_message("base", encode(Inventory((pid,), home=True)), 0.0)
     assert pid in s._delivered
 
-
-def test_a_new_picture_goes_before_the_inventory_that_announces_it(pics):
-    # The offer tells its receiver of the picture; the store-change inventory to that peer
-    # follows the transfer's messages, while a peer that is not served hears it first.
-    a = Sharing("u1")
-    peers = {"base": PeerInfo(1, 0), "r1": PeerInfo(1, 1)}
-    a.poll(0.0, peers)
-    a.on_message("base", T.encode(T.Inventory((), home=True)), 0.01)
-    a.on_message("r1", T.encode(T.Inventory(())), 0.01)
-    assert a.poll(0.5, peers) == []
-    a.add_picture(pics[0], 1.0)
-    out = [(peer, type(T.decode(m))) for peer, m in a.poll(1.0, peers)]
-    assert out[0] == ("r1", T.Inventory)  # not served: the news first
-    assert out[1] == ("base", T.Offer) and ("base", T.Chunk) in out
-    assert out[-1] == ("base", T.Inventory)  # served: after the offer and its chunks
-    assert sum(kind is T.Inventory for _, kind in out) == 2  # nobody's inventory is dropped

@@ -202,7 +202,7 @@ class Sharing:
                 del self._contact_since[p]
         for p in self._peers:
             self._contact_since.setdefault(p, now)
-        inventories: list[tuple[str, bytes]] = []
+        out: list[tuple[str, bytes]] = []
         for peer in sorted(self._peers):
             sent = self._inv_sent.get(peer)
             unknown = not self._knows(peer, now)
@@ -212,8 +212,7 @@ class Sharing:
                 or (sent[1] != self._version and now - sent[0] >= self.inventory_gap)
                 or (unknown and now - sent[0] >= self.inventory_retry)  # until we hear from it
             ):
-                inventories += [(peer, m) for m in self._inventory_messages(peer, now)]
-        out: list[tuple[str, bytes]] = []
+                out += [(peer, m) for m in self._inventory_messages(peer, now)]
         wanted = self._wanted(now)
         for key in list(self._senders):
             if key in wanted:
@@ -239,11 +238,7 @@ class Sharing:
             st.chunks_retransmitted += ss.chunks_retransmitted - before[2]
             st.offers_sent += ss.offers_sent - before[3]
             out += [(key[0], m) for m in msgs]
-        # A peer that gets a transfer's messages now hears our inventory after them: the
-        # offer already tells it of the picture, and the picture is what the mission waits
-        # for (a new picture changes the store, so an inventory would otherwise go first).
-        served = {peer for peer, _ in out}
-        return [i for i in inventories if i[0] not in served] + out + [i for i in inventories if i[0] in served]
+        return out
 
     def next_wakeup(self) -> float | None:
         """The latest emulated time by which ``poll`` should run again (it should also run
