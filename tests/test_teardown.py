@@ -304,3 +304,34 @@ def test_a_batch_worker_stopped_between_runs_ends_at_once_and_quietly(tmp_path, 
                           timeout=60)
     assert f"exitcode {-signal.SIGTERM}" in done.stdout, (done.stdout, done.stderr)
     assert "Traceback" not in done.stderr, done.stderr
+
+
+def test_a_stop_signal_during_a_runs_teardown_lets_it_finish(monkeypatch):
+    # A batch worker's SIGTERM becomes KeyboardInterrupt while its run executes, but not
+    # once the run's harness is tearing down: raised there, it cut the teardown short and
+    # left the run's namespaces behind.
+    from testbed.run import harness, runs
+
+    monkeypatch.setattr(runs, "_worker_pid", os.getpid())
+    monkeypatch.setattr(runs, "_stopping", False)
+    monkeypatch.setattr(harness, "_closing", 1)
+    runs._raise_interrupt(signal.SIGTERM, None)  # no exception: the teardown goes on
+    assert runs._stopping  # and this worker starts no further run
+    monkeypatch.setattr(runs, "_stopping", False)
+    monkeypatch.setattr(harness, "_closing", 0)
+    with pytest.raises(KeyboardInterrupt):
+        runs._raise_interrupt(signal.SIGTERM, None)
+
+
+def test_a_harness_says_it_is_closing_while_it_tears_down():
+    from contextlib import ExitStack
+    from types import SimpleNamespace
+
+    from testbed.run import harness
+
+    seen: list[bool] = []
+    stack = ExitStack()
+    stack.callback(lambda: seen.append(harness.closing()))
+    assert not harness.closing()
+    harness.Harness._close(SimpleNamespace(_stack=stack))  # type: ignore[arg-type]
+    assert seen == [True] and not harness.closing()

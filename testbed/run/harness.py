@@ -38,6 +38,14 @@ logger = logging.getLogger(__name__)
 BROKER_PORT, NODE_PORT = 4700, 4701
 START_TIMEOUT_S = 30.0
 STOP_TIMEOUT_S = 2.0
+_closing = 0  # harnesses of this process that are tearing their runs down (see closing())
+
+
+def closing() -> bool:
+    """True while a harness of this process tears its run down (namespaces, processes): an
+    interrupt raised then would leave part of it behind, so a batch worker's stop signal lets
+    the teardown finish (testbed.run.runs)."""
+    return _closing > 0
 
 
 @dataclass
@@ -138,12 +146,20 @@ class Harness:
             self._start_broker()
             self._start_nodes()
         except BaseException:
-            self._stack.close()
+            self._close()
             raise
         return self
 
     def __exit__(self, *exc: object) -> None:
-        self._stack.close()
+        self._close()
+
+    def _close(self) -> None:
+        global _closing
+        _closing += 1
+        try:
+            self._stack.close()
+        finally:
+            _closing -= 1
 
     def _choose_isolation(self) -> None:
         if self.isolation == "process":

@@ -17,6 +17,7 @@ from typing import Any, Callable
 
 from testbed import constants, files
 from testbed.errors import InputError, RunError, TestbedError
+from testbed.run import harness
 
 logger = logging.getLogger(__name__)
 
@@ -98,6 +99,8 @@ def _raise_interrupt(signum: int, frame: Any) -> None:
         return
     if not _stopping:
         _stopping = True
+        if harness.closing():
+            return  # the run is already tearing down: let it finish; no further run starts
         raise KeyboardInterrupt
 
 
