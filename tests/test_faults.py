@@ -154,14 +154,19 @@ def test_killed_relay_is_diagnosed_as_a_break_by_the_agent(tmp_path):
 
 
 # -- a UAV ---------------------------------------------------------------------------------
-def test_killed_uav_is_diagnosed_by_the_other_uav(tmp_path):
-    topo = write_topology(
+def _corridor(tmp_path: Path, max_steps: int, **overrides: Any) -> Path:
+    """Two UAVs from home, two relays in a row, two targets at the far end."""
+    return write_topology(
         tmp_path / "corridor.yaml", map={"width": 12, "height": 4, "spacing": 2}, radio={"range": 4.0},
         relays=[{"name": "r1", "pos": [4, 0]}, {"name": "r2", "pos": [8, 0]}],
         uavs=[{"name": "u1", "start": [0, 0]}, {"name": "u2", "start": [0, 0]}],
         targets=[{"name": "t1", "pos": [12, 0]}, {"name": "t2", "pos": [12, 4]}],
-        clock={"step_seconds": 3.0, "time_scale": 6.0, "max_steps": 16},
+        clock={"step_seconds": 3.0, "time_scale": 6.0, "max_steps": max_steps}, **overrides,
     )
+
+
+def test_killed_uav_is_diagnosed_by_the_other_uav(tmp_path):
+    topo = _corridor(tmp_path, 16)
     out = tmp_path / "run"
     before = _children()
 
@@ -235,14 +240,7 @@ def test_an_aborted_uav_is_no_longer_asked_and_its_teammate_fetches_its_picture(
     # follows its agent, so the clock stops asking it. Asked anyway, its agent replanned every
     # step from where it hovered and told its teammates plans it never flew (in the generated
     # sweep, two missions whose teammates waited for those plans never completed).
-    topo = write_topology(
-        tmp_path / "corridor.yaml", map={"width": 12, "height": 4, "spacing": 2}, radio={"range": 4.0},
-        relays=[{"name": "r1", "pos": [4, 0]}, {"name": "r2", "pos": [8, 0]}],
-        uavs=[{"name": "u1", "start": [0, 0]}, {"name": "u2", "start": [0, 0]}],
-        targets=[{"name": "t1", "pos": [12, 0]}, {"name": "t2", "pos": [12, 4]}],
-        clock={"step_seconds": 3.0, "time_scale": 6.0, "max_steps": 24},
-        events=[{"step": 2, "abort": "u1"}],
-    )
+    topo = _corridor(tmp_path, 24, events=[{"step": 2, "abort": "u1"}])
     out = tmp_path / "run"
     results = mission.run(topo, "aware", "process", out)
     assert results["error"] is None and not results["failed"], results

@@ -245,4 +245,3 @@ def test_only_home_may_say_it_is_home() -> None:
     assert pid not in s._delivered and s.figures()["home_claims_refused"] == 1
     s.on_message("base", encode(Inventory((pid,), home=True)), 0.0)
     assert pid in s._delivered
-

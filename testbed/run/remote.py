@@ -13,8 +13,8 @@ before it submits, and which every task checks again (a worker may join later, o
 change under it): other code would not give the local batch's results.
 
 The interpreter stops its run (SIGTERM, which :func:`testbed.run.runs.execute` turns into
-a clean teardown while the run executes) when the worker process that started it is gone, and the task stops
-it when the batch's stop event is set. This module imports nothing of Dask at load time.
+a clean teardown while the run executes) when the worker process that started it is gone,
+and the task stops it when the batch's stop event is set. This module imports nothing of Dask at load time.
 """
 
 from __future__ import annotations

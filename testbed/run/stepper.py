@@ -327,7 +327,7 @@ def _decide(
     up: dict[str, bool],
     realtime: bool,
     out: MissionOutcome,
-    faults: Faults | None = None,
+    faults: Faults,
 ) -> tuple[dict[str, Pos | None], float]:
     """Each UAV's chosen move at the end of ``step`` (None: hover).
 
@@ -343,7 +343,7 @@ def _decide(
             moves[uav] = tuple(path[step + 1]) if step + 1 < len(path) else None  # type: ignore[assignment]
         return moves, t
     asked = [u for u in h.topo.uav_names
-             if h.nodes[u].alive() and up.get(u, False) and not (faults and faults.overridden(u))]
+             if h.nodes[u].alive() and up.get(u, False) and not faults.overridden(u)]
     scale, step_s = h.topo.clock.time_scale, h.topo.clock.step_seconds
     started = time.monotonic()
     if realtime:
