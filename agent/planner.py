@@ -245,12 +245,16 @@ def _first_plan(topo: Topology, strategy: str, replayer: Replayer, effort: Effor
     greedy = greedy_paths(topo)
     if greedy is not None:
         candidates.append(greedy)
-    found = [b for b in (_replayed(replayer, p) for p in candidates) if b is not None and b.length <= horizon]
+    found = [b for b in (_replayed(replayer, p, horizon) for p in candidates) if b is not None and b.length <= horizon]
     return min(found, key=lambda b: b.replay.cost(), default=None)
 
 
-def _replayed(replayer: Replayer, paths: Mapping[str, list[Pos]]) -> _Best | None:
+def _replayed(replayer: Replayer, paths: Mapping[str, list[Pos]], hover_to: int | None = None) -> _Best | None:
     replay = replayer.replay(paths)
+    if not replay.complete and hover_to is not None:
+        # Under the capacity rule pictures may still be on their way when the last UAV
+        # stops (a slow radio): the UAVs hover where they ended, up to ``hover_to`` steps.
+        replay = replayer.replay(equal_length(paths, hover_to))
     if not replay.complete:
         return None
     return _Best(equal_length(paths, replay.mission_length), replay)  # type: ignore[arg-type]

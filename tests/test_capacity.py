@@ -116,3 +116,19 @@ def test_a_picture_early_or_within_the_lag_is_no_fault():
     # ... and the slow world itself, of course, contradicts nothing either
     slow_history = scripted_history(topo, plan.paths, "u1", plan.mission_length)
     assert monitor(topo, "u1", plan_paths(plan), slow_history).unexpected == ()
+
+
+def test_the_planners_first_plans_hover_until_slow_pictures_are_home():
+    # Exp-3 at 64 kbit/s: both heuristic plans end where the last target is reached, with
+    # pictures still on the way; replayed as flown, neither completes, and without the hover
+    # the budget ran out with no plan at all ("no plan found within the time limit").
+    from agent.budget import Effort
+    from agent.planner import Replayer, _first_plan, _replayed
+
+    topo = _slow(topology.load("topologies/exp3-five-targets.yaml"), 64)
+    replayer = Replayer(topo, "aware")
+    best = _first_plan(topo, "aware", replayer, Effort(30.0, True), topo.horizon)
+    assert best is not None and best.replay.complete and best.length <= topo.horizon
+    assert len(set(map(len, best.paths.values()))) == 1 and len(next(iter(best.paths.values()))) == best.length + 1
+    unpadded = {u: p[: max(i for i, q in enumerate(p) if i == 0 or q != p[i - 1]) + 1] for u, p in best.paths.items()}
+    assert _replayed(replayer, unpadded) is None  # flown as planned, home lacks a picture at the end

@@ -204,12 +204,43 @@ def test_tc_from_a_non_neighbour_is_ignored_and_own_tc_not_relayed() -> None:
 
 
 def test_duplicate_tc_is_relayed_once() -> None:
+    sim = Sim(nx.path_graph(["a", "b", "c", "d"]))
+    sim.run(CONVERGE)
+    tc = sim.states["b"].make_tc(sim.now)
+    assert tc is not None
+    assert sim.states["c"].on_tc("b", tc, sim.now) is True
+    assert sim.states["c"].on_tc("b", tc, sim.now) is False
+    assert sim.states["d"].on_tc("c", tc, sim.now) is False  # d is nobody's MPR
+
+
+def test_only_nodes_selected_as_mpr_originate_tcs_once_the_topology_is_quiet() -> None:
+    sim = Sim(nx.path_graph(["a", "b", "c", "d"]))
+    sim.run(CONVERGE)
+    now = sim.now
+    assert {n for n in "abcd" if sim.states[n].mpr_selectors(now)} == {"b", "c"}
+    assert sim.states["a"].make_tc(now) is None and sim.states["d"].make_tc(now) is None
+    assert sim.states["b"].make_tc(now) is not None and sim.states["c"].make_tc(now) is not None
+    # the ends are still known everywhere: b and c advertise their links
+    assert sim.states["a"].routes(now) == {"b": "b", "c": "b", "d": "b"}
+    assert sim.states["d"].routes(now) == {"c": "c", "b": "c", "a": "c"}
+
+
+def test_an_unselected_node_keeps_sending_tcs_for_a_hold_time_after_its_links_change() -> None:
     sim = Sim(nx.path_graph(["a", "b", "c"]))
     sim.run(CONVERGE)
-    tc = sim.states["a"].make_tc(sim.now)
-    assert sim.states["b"].on_tc("a", tc, sim.now) is True
-    assert sim.states["b"].on_tc("a", tc, sim.now) is False
-    assert sim.states["c"].on_tc("b", tc, sim.now) is False  # c is nobody's MPR
+    a = sim.states["a"]
+    assert a.make_tc(sim.now) is None
+    sim.graph.add_edge("a", "c")  # a new neighbour: a's previous TC (if any) is out of date
+    while "c" not in a.neighbours(sim.now):
+        sim.step()
+    changed = sim.now
+    sent = []
+    while sim.now < changed + a.hold_tc + 2 * TC:
+        sent.append((sim.now, a.make_tc(sim.now) is not None))
+        sim.step()
+    assert a.mpr_selectors(sim.now) == frozenset()  # a triangle: nobody needs a
+    assert all(ok for t, ok in sent if t < changed + a.hold_tc - 1e-9)
+    assert not any(ok for t, ok in sent if t >= changed + a.hold_tc + 1e-9)
 
 
 def test_route_cache_is_reused_until_the_table_changes() -> None:

@@ -276,7 +276,7 @@ def test_a_stop_signal_whose_interrupt_was_swallowed_still_stops_the_run(tmp_pat
 
 
 _IDLE_WORKER = """
-import os, signal
+import os, signal, time
 from concurrent.futures import ProcessPoolExecutor
 import multiprocessing
 from testbed.run.runs import _worker_init
@@ -287,6 +287,10 @@ if __name__ == "__main__":
     (proc,) = pool._processes.values()
     os.kill(pid, signal.SIGTERM)
     proc.join(10)
+    # The pool's own thread may reap the worker first; its status then reaches proc a moment later.
+    waited = time.monotonic()
+    while proc.exitcode is None and time.monotonic() - waited < 10:
+        time.sleep(0.05)
     print("exitcode", proc.exitcode)
     pool.shutdown(wait=False, cancel_futures=True)
 """

@@ -318,3 +318,17 @@ def test_sender_rejects_bad_options():
     for bad in ({"chunk_size": 5}, {"chunk_size": T.CHUNK_SIZE + 1}, {"window": 0}, {"ack_every": 0}):
         with pytest.raises(ValueError):
             T.Sender(pic, **bad)
+
+
+@pytest.mark.parametrize("hops, rate", [(4, 32), (6, 32), (6, 64)])
+def test_a_timeout_on_a_slow_long_route_resends_one_chunk_not_the_window(pic48, hops, rate):
+    # Before the first RTT sample the RTO (1 s) is shorter than the first ACK takes here;
+    # the chunks behind the oldest are still on their way, so only the oldest is sent again.
+    net = Net(seed=0, rate_kbps=rate)
+    s, r = SenderNode("b", pic48), InboxNode()
+    _line(net, s, r, hops)
+    net.run(60, stop=lambda: s.done)
+    st = s.senders[0].stats
+    assert s.done and _stored_intact(r, pic48) and net.lost == 0
+    assert st.timeouts >= 1  # the case this is about
+    assert st.chunks_retransmitted == st.timeouts and st.fast_retransmits == 0

@@ -19,10 +19,15 @@ What it implements, and how it departs from the RFC
   the result is deterministic); the MPR set travels in the HELLO, giving each node its MPR
   selector set (§8.4).
 - TC (§9): **the advertised neighbour set is the full symmetric neighbour set** (the RFC's
-  ``TC_REDUNDANCY = 2``), flooded through MPRs. Every node therefore learns the complete
-  symmetric topology, so its routes are exact shortest paths of the real link graph (not
-  only of the MPR sub-graph) and the routing table is an honest picture of "the radios I can
-  reach". It costs 2 bytes per neighbour per TC, well inside a frame. ANSN (advertised
+  ``TC_REDUNDANCY = 2``), flooded through MPRs. Only a node that some neighbour selected as
+  MPR originates TCs (§9.3; one that is not keeps sending them for a topology hold time
+  after its neighbourhood changes, so that its last TC never outlives its links). Every
+  link of a node that has MPR selectors is known everywhere, and every shortest path has a
+  version whose inner nodes are MPRs, so the routes are still exact shortest paths of the
+  real link graph, with the same next hops, and the routing table is an honest picture of
+  "the radios I can reach"; the relays no longer spend airtime flooding the TCs of nodes
+  nobody routes through (an end of a relay chain, home beside one relay). A TC costs 2
+  bytes per neighbour, well inside a frame. ANSN (advertised
   neighbour sequence number) orders the advertised sets of one origin; a separate message
   sequence number drives duplicate suppression.
 - Flooding (§3.4.1): a TC is processed once per (origin, message seq), only when it comes
@@ -42,7 +47,7 @@ What it implements, and how it departs from the RFC
 
 After a radio fails, every route through it disappears no earlier than its neighbours' hold
 time and no later than :attr:`OlsrState.route_hold` after its last transmission (if no TC is
-lost), which is ``max(hold_tc, hold_hello + max(hello_interval, tc_interval))``.
+lost), which is ``max(hold_tc, hold_hello + hello_interval + tc_interval)``.
 
 Wire encoding (big-endian; always fits :data:`MAX_PAYLOAD`)
 ----------------------------------------------------------
@@ -349,12 +354,15 @@ class OlsrState:
         # neighbours may still hold, as long as one start sends fewer than BOOT_SEQ_STRIDE.
         self._msg_seq = self._ansn = (boot * BOOT_SEQ_STRIDE) % _SEQ_MOD
         self._last_advertised: frozenset[str] | None = None
+        self._announce_until = -math.inf  # TCs go out until then even without MPR selectors
         self._now = -math.inf
 
     @property
     def route_hold(self) -> float:
-        """Upper bound (no TC lost) on how long a dead radio's routes survive its last frame."""
-        return max(self.hold_tc, self.hold_hello + max(self.hello_interval, self.tc_interval))
+        """Upper bound (no TC lost) on how long a dead radio's routes survive its last frame:
+        its own TC's hold time, or its neighbours' hold time plus the HELLO that announces
+        their new MPR sets and the TC of a newly selected MPR."""
+        return max(self.hold_tc, self.hold_hello + self.hello_interval + self.tc_interval)
 
     # -- messages out --------------------------------------------------------------------
     def make_hello(self, now: float, pos: Position | None = None) -> bytes:
@@ -370,15 +378,24 @@ class OlsrState:
         return self.codec.encode_hello(pos, links)
 
     def make_tc(self, now: float) -> bytes | None:
-        """The TC to broadcast now (advertising all symmetric neighbours), or None if we have none."""
+        """The TC to broadcast now (advertising all symmetric neighbours), or None if we have
+        none, or if no neighbour selected us as MPR and our neighbourhood has not changed for
+        a topology hold time (RFC 3626 §9.3, below)."""
         now = self._advance(now)
         advertised = self._sym
-        if not advertised:
-            return None
         if advertised != self._last_advertised:
             if self._last_advertised is not None:
                 self._ansn = (self._ansn + 1) % _SEQ_MOD
             self._last_advertised = advertised
+            self._announce_until = now + self.hold_tc
+        if not advertised:
+            return None
+        if not self._selectors and now >= self._announce_until:
+            # Every link a shortest route needs is advertised by an MPR at one of its ends,
+            # so an unselected node's flood would only cost the relays' airtime. It still
+            # speaks for a hold time after a change, so that its previous TC, which others
+            # hold that long, never outlives the links it lists.
+            return None
         self._msg_seq = (self._msg_seq + 1) % _SEQ_MOD
         return self.codec.encode_tc(self.me, self._msg_seq, self._ansn, advertised)
 

@@ -538,9 +538,13 @@ class Sender:
             out.append(self._send_offer(now))
         self._heard = False
         self.rto = min(self.rto * 2, self.rto_max)
-        for index in sorted(expired, key=lambda i: self._inflight[i].seq):
-            del self._inflight[index]
-            self._retx.append(index)
+        # Only the oldest is sent again (RFC 6298 §5.4). Most timeouts on slow multi-hop
+        # routes are a long queue, not a loss: the others' ACKs are still on their way, and
+        # resending the whole window would cost every hop a window of airtime. If they were
+        # lost, the ACK that echoes this retransmission shows it (frames travel in order).
+        oldest = min(expired, key=lambda i: self._inflight[i].seq)
+        del self._inflight[oldest]
+        self._retx.append(oldest)
 
     def _on_ack(self, ack: Ack, now: float) -> None:
         self.stats.acks_received += 1
