@@ -332,3 +332,17 @@ def test_a_timeout_on_a_slow_long_route_resends_one_chunk_not_the_window(pic48, 
     assert s.done and _stored_intact(r, pic48) and net.lost == 0
     assert st.timeouts >= 1  # the case this is about
     assert st.chunks_retransmitted == st.timeouts and st.fast_retransmits == 0
+
+
+def test_an_offer_of_a_target_already_held_is_answered_done_and_costs_no_chunk(pic48):
+    # A second UAV over a target takes a picture of its own (another sha256); the mission
+    # needs one per target, so a node holding one declines the other at its OFFER.
+    net = Net(seed=0)
+    s, r = SenderNode("b", take_picture("t1", 7, "u2", 48, seed=0)), InboxNode()
+    assert s.senders[0].picture.sha256 != pic48.sha256
+    r.inbox.store[pic48.sha256] = pic48
+    _line(net, s, r, 1)
+    net.run(5, stop=lambda: s.done)
+    sender = s.senders[0]
+    assert s.done and sender.stats.chunks_sent <= sender.start_burst < sender.n_chunks  # only the optimistic start
+    assert list(r.inbox.store) == [pic48.sha256] and r.inbox.stats.chunks_received == 0

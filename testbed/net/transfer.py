@@ -11,7 +11,8 @@ Protocol (one picture, sender S, receiver R)::
     R -> S  ACK    what R already holds of that picture (maybe nothing), or DONE if stored
     S -> R  CHUNK  index, data           (many; at most ``window`` unacknowledged)
     R -> S  ACK    selective: every chunk < cum, plus a bitmap of the chunks above it
-    R -> S  DONE   sha256: R verified the SHA-256 of the whole picture and stored it
+    R -> S  DONE   sha256: R verified the SHA-256 of the whole picture and stored it (or,
+                   to an OFFER, R already holds a picture of the same target)
 
 * Partial state lives in the receiver's :class:`Inbox`, keyed by the picture's SHA-256, not
   by the peer: a transfer cut by a lost link resumes, with the same or another sender, from
@@ -693,7 +694,10 @@ class Inbox:
         return len(r.chunks) if r else 0
 
     def _on_offer(self, offer: Offer, now: float) -> list[bytes]:
-        if offer.sha256 in self.store:
+        if offer.sha256 in self.store or any(p.target == offer.target for p in self.store.values()):
+            # Stored, or a picture of the same target is (a second UAV over a target takes
+            # its own): the mission needs one per target, so the sender is told it is done
+            # and no second copy crosses the network.
             return [encode(Done(offer.sha256))]
         self._first_seen.setdefault(offer.sha256, now)
         r = self.partial.get(offer.sha256)

@@ -33,6 +33,11 @@ FRAGMENT_BYTES = 1100
 # acknowledged it) and status lists (to the UAVs it reaches); on the default HELLO grid, so
 # that they share the lockstep windows of the nodes' other timers.
 RESEND_INTERVAL_S = 0.4
+# Home's status list goes to a UAV when it says something new to it (a picture stored, a
+# new step, the UAV just came in reach) and otherwise every STATUS_REFRESH_S (a lost copy):
+# on every RESEND_INTERVAL_S it cost each relay on the way a frame per UAV, 5 % of a 64
+# kbit/s radio's airtime, for an agent that reads it once per step.
+STATUS_REFRESH_S = 2.0
 
 
 def fragments(plan_id: int, data: bytes) -> list[bytes]:
@@ -87,6 +92,7 @@ class PlanService(Service):
         self._fragments: list[bytes] = []
         self.acked: set[str] = set()
         self.assembler = PlanAssembler()
+        self._status_sent: dict[str, tuple[bytes, float]] = {}  # UAV -> (status, when), home only
         self.home_received: frozenset[str] = frozenset()
         self.home_status_step = -1
         self.briefed = False
@@ -140,9 +146,16 @@ class PlanService(Service):
             for dst in sorted(reachable - self.acked):
                 for frag in self._fragments:
                     self.node.send(dst, Proto.PLAN, frag, TrafficClass.MISSION)
-        status = json.dumps(sorted(self.received_names())).encode()
-        for dst in sorted(reachable & set(self.node.topo.uav_names)):
-            self.node.send(dst, Proto.HOME_STATUS, struct.pack("!H", self.node.step) + status, TrafficClass.MISSION)
+        status = struct.pack("!H", self.node.step) + json.dumps(sorted(self.received_names())).encode()
+        now = self.node.timeline.now
+        uavs = reachable & set(self.node.topo.uav_names)
+        for dst in set(self._status_sent) - uavs:
+            del self._status_sent[dst]  # out of reach: told again as soon as it is back
+        for dst in sorted(uavs):
+            sent = self._status_sent.get(dst)
+            if sent is None or sent[0] != status or now - sent[1] >= STATUS_REFRESH_S - 1e-9:
+                self._status_sent[dst] = (status, now)
+                self.node.send(dst, Proto.HOME_STATUS, status, TrafficClass.MISSION)
 
     def _on_ack(self, origin: str, packet: Packet) -> None:
         if len(packet.body) >= 4 and struct.unpack_from("!I", packet.body)[0] == self.plan_id:

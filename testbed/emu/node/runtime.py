@@ -305,7 +305,13 @@ class Node:
 
     def _tc_tick(self) -> None:
         if self.up:
-            payload = self.routing.make_tc(self.timeline.now)
+            now, h = self.timeline.now, self.topo.routing.hello_interval
+            if abs(now - round(now / h) * h) < 1e-6:
+                # The HELLO due at this very instant goes first: it carries our MPR set,
+                # which decides who relays this TC, and a neighbour that heard of its new
+                # selection only after the TC would leave the TC for the next round.
+                self._hello_tick()
+            payload = self.routing.make_tc(now)
             if payload is not None:
                 self.radio.send(frames.Kind.TC, frames.BROADCAST, self.seal_tc(payload), TrafficClass.CONTROL)
 
