@@ -44,8 +44,12 @@ def test_a_picture_crosses_three_hops_to_home_with_loss_and_everyone_logs_it(pic
     assert any(e.fields["retransmit"] for e in sent) and not all(e.fields["retransmit"] for e in sent)
     for node in nodes.values():
         assert all(e.event in EVENTS for e in node.events)
-    fig = nodes["u1"].sharing.figures()
-    assert fig["pictures_sent"] == 1 and fig["chunks_retransmitted"] > 0 and fig["seconds_per_picture"] > 0
+    u1 = nodes["u1"].sharing
+    fig = u1.figures()
+    assert fig["chunks_retransmitted"] > 0 and not u1._senders and T.pid_of(pics[0].sha256) in u1._delivered
+    # Counted as sent once its DONE or the last ACK came back; with both lost, home's list
+    # retired the transfer instead (this seed's loss pattern), which is not counted.
+    assert fig["pictures_sent"] <= 1 and (fig["pictures_sent"] == 1) == (fig["seconds_per_picture"] is not None)
 
 
 def test_home_first_then_nobody_else_needs_it(pics):
@@ -245,3 +249,72 @@ def test_only_home_may_say_it_is_home() -> None:
     assert pid not in s._delivered and s.figures()["home_claims_refused"] == 1
     s.on_message("base", encode(Inventory((pid,), home=True)), 0.0)
     assert pid in s._delivered
+
+
+def _inventories(out) -> list[str]:
+    return [peer for peer, m in out if isinstance(T.decode(m), T.Inventory)]
+
+
+def test_radios_that_hold_nothing_do_not_refresh_each_other_but_refresh_a_holder(pics):
+    r1, r2 = Sharing("r1"), Sharing("r2")
+    peers = {"r2": PeerInfo(1, 1), "u1": PeerInfo(1, None)}
+    assert sorted(_inventories(r1.poll(0.0, peers))) == ["r2", "u1"]  # every contact begins with one
+    r1.on_message("r2", r2.poll(0.0, {"r1": PeerInfo(1, 1)})[0][1], 0.01)
+    r1.on_message("u1", T.encode(T.Inventory((T.pid_of(pics[0].sha256),))), 0.01)  # u1 holds a picture
+    later = [p for t in (2.0, 2.2, 4.0, 6.0, 8.0) for p in _inventories(r1.poll(t, peers))]
+    assert later and set(later) == {"u1"}  # the holder, every interval; never the other empty relay
+    # ... and an empty node does not chase a peer it has not heard from
+    lonely = Sharing("r3")
+    lonely.poll(0.0, {"r4": PeerInfo(1, 1)})
+    assert [p for t in (0.3, 0.6, 1.0, 3.0) for p in _inventories(lonely.poll(t, {"r4": PeerInfo(1, 1)}))] == []
+
+
+def test_a_holder_asks_an_unknown_peer_for_its_inventory_until_it_answers(pics):
+    u1 = Sharing("u1")
+    u1.add_picture(pics[0], 0.0)
+    peers = {"r1": PeerInfo(1, 1)}
+    assert _inventories(u1.poll(0.0, peers)) == ["r1"]
+    assert _inventories(u1.poll(0.3, peers)) == ["r1"]  # inventory_retry: r1 has not answered
+    assert T.decode(u1.poll(0.6, peers)[0][1]).solicit
+    u1.on_message("r1", T.encode(T.Inventory(())), 0.61)
+    assert _inventories(u1.poll(0.9, peers)) == []  # known now, and r1 holds nothing
+
+
+def test_with_a_route_home_a_picture_goes_home_and_to_no_teammate(pics):
+    # u3 holds the picture too and is nearer home, so it sends it there; u1, with a route
+    # home of its own, sends it to nobody (not to its teammate u2, nor to relay r1: their
+    # copies would cross the radios of the route home).
+    pid = T.pid_of(pics[0].sha256)
+    u1 = Sharing("u1")
+    u1.add_picture(pics[0], 0.0)
+    peers = {"u3": PeerInfo(1, 1), "r1": PeerInfo(1, 1), "u2": PeerInfo(1, 3), "base": PeerInfo(2, 0)}
+    u1.poll(0.0, peers)
+    u1.on_message("u3", T.encode(T.Inventory((pid,))), 0.01)
+    for peer in ("r1", "u2"):
+        u1.on_message(peer, T.encode(T.Inventory(())), 0.01)
+    u1.on_message("base", T.encode(T.Inventory((), home=True)), 0.01)
+    offers = [peer for t in (0.1, 0.5, 1.5, 3.0) for peer, m in u1.poll(t, peers) if isinstance(T.decode(m), T.Offer)]
+    assert offers == []
+    # out of reach of home, the teammate is served (a data mule)
+    alone = Sharing("u1")
+    alone.add_picture(pics[0], 0.0)
+    alone.poll(0.0, {"u2": PeerInfo(1, None)})
+    alone.on_message("u2", T.encode(T.Inventory(())), 0.01)
+    sent = [peer for t in (1.0, 1.5) for peer, m in alone.poll(t, {"u2": PeerInfo(1, None)})
+            if isinstance(T.decode(m), T.Offer)]
+    assert sent and set(sent) == {"u2"}
+
+
+def test_a_first_picture_waits_for_the_inventories_it_asks_for_before_picking_a_peer(pics):
+    # Peers do not refresh a node that holds nothing, so when its first picture comes, it
+    # knows none of them: it waits up to inventory_wait for home's answer rather than start
+    # the picture towards whoever answered first.
+    u1 = Sharing("u1")
+    peers = {"r1": PeerInfo(1, 1), "base": PeerInfo(2, 0)}
+    u1.poll(0.0, peers)
+    u1.add_picture(pics[0], 10.0)
+    u1.poll(10.0, peers)
+    u1.on_message("r1", T.encode(T.Inventory(())), 10.05)
+    assert [m for _, m in u1.poll(10.1, peers) if isinstance(T.decode(m), T.Offer)] == []
+    u1.on_message("base", T.encode(T.Inventory((), home=True)), 10.2)
+    assert [p for p, m in u1.poll(10.25, peers) if isinstance(T.decode(m), T.Offer)] == ["base"]

@@ -6,10 +6,12 @@ verified pictures (sha256 -> Picture) and, with every peer it is in contact with
 routing says who is reachable, at how many hops, and each peer's distance to home):
 
 1. exchanges INVENTORY messages (the pictures each holds): at once when contact begins or
-   the store changes, every ``inventory_retry`` seconds to a peer not heard from yet, in
-   reply to a peer's first inventory (or when ours to it is stale), and every
-   ``inventory_interval`` seconds (an inventory sent to a peer not heard from asks for an
-   answer);
+   the store changes, in reply to a peer's first inventory (or when ours to it is stale),
+   every ``inventory_interval`` seconds to a peer that holds pictures, and, from a node
+   that holds some, every ``inventory_retry`` seconds to a peer not heard from yet (an
+   inventory sent to a peer not heard from asks for an answer). Inventories serve the
+   nodes that have pictures to send, so radios that hold nothing do not keep each other
+   up to date;
 2. sends each peer the pictures it lacks (:class:`testbed.net.transfer.Sender`), at most
    ``max_active`` transfers at a time, nearest-to-home peer first (home itself first of all),
    oldest picture first (waiting up to ``inventory_wait`` seconds for the inventory of a
@@ -17,7 +19,9 @@ routing says who is reachable, at how many hops, and each peer's distance to hom
    route to home yet, ``route_wait`` seconds after a contact begins before serving anyone:
    routes to home arrive a TC round or two after the first link, and a picture started
    towards a relay would cross that hop twice); a picture that
-   a peer nearer home also holds is left to that peer to send home; a transfer whose peer is out of reach, or which a higher-priority
+   a peer nearer home also holds is left to that peer to send home; with a route home, a
+   node sends to home alone (a copy for anyone else would cross the radios of that route);
+   a transfer whose peer is out of reach, or which a higher-priority
    one displaces, is paused and later resumes from the chunks the receiver kept;
 3. receives pictures through a :class:`testbed.net.transfer.Inbox` (partial state by sha256,
    so a picture resumes from whichever peer offers it next).
@@ -134,6 +138,7 @@ class Sharing:
         self._by_pid: dict[bytes, str] = {}
         self._peer_has: dict[str, dict[bytes, float]] = {}  # peer -> pid -> last time known
         self._peer_known: dict[str, float] = {}  # peer -> last inventory time
+        self._peer_holds: dict[str, bool] = {}  # peer -> its last inventory listed pictures
         self._homes: set[str] = set()  # peers whose inventory said "home"
         self._delivered: set[bytes] = set()  # home holds these
         self._inv_sent: dict[str, tuple[float, int]] = {}  # peer -> (time, store version)
@@ -142,6 +147,7 @@ class Sharing:
         self._paused: set[tuple[str, bytes]] = set()
         self._peers: dict[str, PeerInfo] = {}
         self._contact_since: dict[str, float] = {}
+        self._sending_since = float("-inf")  # when the store got its first picture
 
     # -- inputs ----------------------------------------------------------------------
     def add_picture(self, picture: Picture, now: float) -> None:
@@ -208,9 +214,9 @@ class Sharing:
             unknown = not self._knows(peer, now)
             if (
                 sent is None
-                or now - sent[0] >= self.inventory_interval
+                or (now - sent[0] >= self.inventory_interval and self._may_send(peer))
                 or (sent[1] != self._version and now - sent[0] >= self.inventory_gap)
-                or (unknown and now - sent[0] >= self.inventory_retry)  # until we hear from it
+                or (unknown and self._sends() and now - sent[0] >= self.inventory_retry)  # until we hear from it
             ):
                 out += [(peer, m) for m in self._inventory_messages(peer, now)]
         wanted = self._wanted(now)
@@ -247,9 +253,12 @@ class Sharing:
                  if (t := s.next_wakeup()) is not None]
         for peer in self._peers:
             sent = self._inv_sent.get(peer)
-            if sent is not None:
-                retry = self.inventory_retry if not self._knows(peer, sent[0]) else self.inventory_interval
-                times.append(sent[0] + retry)
+            if sent is None:
+                continue
+            if not self._knows(peer, sent[0]) and self._sends():
+                times.append(sent[0] + self.inventory_retry)
+            elif self._may_send(peer):
+                times.append(sent[0] + self.inventory_interval)
         return min(times) if times else None
 
     # -- views -----------------------------------------------------------------------
@@ -292,6 +301,10 @@ class Sharing:
         pid = pid_of(picture.sha256)
         self._by_pid[pid] = picture.sha256
         self._version += 1
+        if len(self.store) == 1:
+            # The first picture: the peers did not keep us up to date while we had nothing
+            # to send (see _sends), so their inventories are only being asked for now.
+            self._sending_since = now
         if peer:
             self._peer_has.setdefault(peer, {})[pid] = now  # the sender has it, of course
             self._emit("picture_stored", now, target=picture.target, peer=peer, sha256=picture.sha256,
@@ -310,6 +323,7 @@ class Sharing:
         for pid in inv.pids:
             has[pid] = now
         self._peer_known[peer] = now
+        self._peer_holds[peer] = bool(inv.pids)
         if inv.home and self.home_name is not None and peer != self.home_name:
             self.stats.home_claims_refused += 1  # what a peer claiming to be home holds is not delivered
         elif inv.home:
@@ -330,6 +344,20 @@ class Sharing:
         self.stats.inventories_sent += len(parts)
         solicit = not self._knows(peer, now)
         return [encode(Inventory(tuple(part), self.home, solicit)) for part in parts]
+
+    # An inventory serves a node that has pictures to send: it says what not to send us, and
+    # that we are here to send to. So the periodic refresh goes only to peers that hold
+    # pictures, and an unknown peer is asked for its inventory only by a node that has some
+    # to send; every contact still begins with one, and every change of our store is told at
+    # once. Between the radios that hold nothing (relays, most of a mission) nothing is
+    # refreshed: all of them to all of them, over every hop between, was most of a slow
+    # relay chain's airtime (Exp-4 at 64 kbit/s: 43 % of r4's).
+    def _sends(self) -> bool:
+        return bool(self.store) and not self.home
+
+    def _may_send(self, peer: str) -> bool:
+        """The peer holds pictures, as its last inventory said (a store never shrinks)."""
+        return self._peer_holds.get(peer, False)
 
     def _knows(self, peer: str, now: float) -> bool:
         known = self._peer_known.get(peer)
@@ -357,10 +385,15 @@ class Sharing:
                 and all(key in self._paused for key in self._senders)):
             return wanted  # a contact just began: home may be behind it (multi-hop routes come later)
         for peer in sorted(self._peers, key=self._priority):
+            if mine is not None and self._priority(peer)[0] != 0:
+                # With a route home of our own, pictures go home (ours, or a better-placed
+                # holder's) and nowhere else: a copy for a teammate or a relay crosses the
+                # same radios as the route home, and the capacity model counts one transfer.
+                break
             if not self._knows(peer, now):
                 # We do not know what it has yet. If it only just came in reach, wait a
                 # little for its inventory rather than serve peers farther from home first.
-                if now - self._contact_since.get(peer, now) < self.inventory_wait:
+                if now - max(self._contact_since.get(peer, now), self._sending_since) < self.inventory_wait:
                     return wanted
                 continue
             for p in pictures:
