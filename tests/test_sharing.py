@@ -318,3 +318,21 @@ def test_a_first_picture_waits_for_the_inventories_it_asks_for_before_picking_a_
     assert [m for _, m in u1.poll(10.1, peers) if isinstance(T.decode(m), T.Offer)] == []
     u1.on_message("base", T.encode(T.Inventory((), home=True)), 10.2)
     assert [p for p, m in u1.poll(10.25, peers) if isinstance(T.decode(m), T.Offer)] == ["base"]
+
+
+def test_with_a_route_home_a_holder_asks_only_home_and_empty_relays_leave_it_alone(pics):
+    # It sends pictures nowhere else, so it needs no one else's inventory; and an empty
+    # relay's inventory is of no use to a holder that will not store pictures with it.
+    u1 = Sharing("u1")
+    u1.add_picture(pics[0], 0.0)
+    peers = {"r1": PeerInfo(1, 1), "base": PeerInfo(2, 0)}
+    assert sorted(_inventories(u1.poll(0.0, peers))) == ["base", "r1"]  # the contact's first
+    assert [p for t in (0.3, 0.6, 0.9) for p in _inventories(u1.poll(t, peers))] == ["base"] * 3  # until it answers
+    r1 = Sharing("r1")
+    r1_peers = {"u1": PeerInfo(1, 2), "base": PeerInfo(1, 0)}
+    r1.poll(0.0, r1_peers)
+    r1.on_message("u1", T.encode(T.Inventory((T.pid_of(pics[0].sha256),))), 0.01)
+    assert [p for t in (2.0, 4.0, 6.0) for p in _inventories(r1.poll(t, r1_peers))] == []
+    # u1 loses its route home: now r1 may store u1's pictures, and keeps u1 up to date
+    r1_peers = {"u1": PeerInfo(1, None)}
+    assert _inventories(r1.poll(8.0, r1_peers)) == ["u1"]

@@ -216,7 +216,7 @@ class Sharing:
                 sent is None
                 or (now - sent[0] >= self.inventory_interval and self._may_send(peer))
                 or (sent[1] != self._version and now - sent[0] >= self.inventory_gap)
-                or (unknown and self._sends() and now - sent[0] >= self.inventory_retry)  # until we hear from it
+                or (unknown and self._sends_to(peer) and now - sent[0] >= self.inventory_retry)  # until we hear from it
             ):
                 out += [(peer, m) for m in self._inventory_messages(peer, now)]
         wanted = self._wanted(now)
@@ -255,7 +255,7 @@ class Sharing:
             sent = self._inv_sent.get(peer)
             if sent is None:
                 continue
-            if not self._knows(peer, sent[0]) and self._sends():
+            if not self._knows(peer, sent[0]) and self._sends_to(peer):
                 times.append(sent[0] + self.inventory_retry)
             elif self._may_send(peer):
                 times.append(sent[0] + self.inventory_interval)
@@ -346,18 +346,26 @@ class Sharing:
         return [encode(Inventory(tuple(part), self.home, solicit)) for part in parts]
 
     # An inventory serves a node that has pictures to send: it says what not to send us, and
-    # that we are here to send to. So the periodic refresh goes only to peers that hold
-    # pictures, and an unknown peer is asked for its inventory only by a node that has some
-    # to send; every contact still begins with one, and every change of our store is told at
-    # once. Between the radios that hold nothing (relays, most of a mission) nothing is
-    # refreshed: all of them to all of them, over every hop between, was most of a slow
-    # relay chain's airtime (Exp-4 at 64 kbit/s: 43 % of r4's).
-    def _sends(self) -> bool:
-        return bool(self.store) and not self.home
+    # that we are here to send to. So the periodic refresh goes only to a peer that holds
+    # pictures and may send them to us (we are home, or hold pictures it may leave to us, or
+    # it has no route home and may store them with us), and an unknown peer is asked for its
+    # inventory only by a node that may send it pictures; every contact still begins with
+    # one, and every change of our store is told at once. All radios to all radios, over
+    # every hop between, was most of a slow relay chain's airtime (Exp-4 at 64 kbit/s: 43 %
+    # of r4's).
+    def _sends_to(self, peer: str) -> bool:
+        """We hold pictures we may send ``peer``: to home always, to others without a route home."""
+        if not self.store or self.home:
+            return False
+        return self._priority(peer)[0] == 0 or not any(self._priority(p)[0] == 0 for p in self._peers)
 
     def _may_send(self, peer: str) -> bool:
-        """The peer holds pictures, as its last inventory said (a store never shrinks)."""
-        return self._peer_holds.get(peer, False)
+        """``peer`` holds pictures (its last inventory said so; a store never shrinks) that it
+        may send us."""
+        if not self._peer_holds.get(peer, False):
+            return False
+        info = self._peers.get(peer)
+        return self.home or bool(self.store) or info is None or info.home_hops is None
 
     def _knows(self, peer: str, now: float) -> bool:
         known = self._peer_known.get(peer)
