@@ -63,8 +63,9 @@ SECTIONS: dict[str, Section] = {
     ),
     "bandwidth": Section(
         "Planned against executed on slow and fast radios",
-        ("scripts/bandwidth_sweep.py", "--fault-free"),
-        "The paper's four experiments (events dropped) at 32, 64, 128, 512 and 2048 kbit/s, in the emulator "
+        ("scripts/bandwidth_sweep.py", "--fault-free", "--all"),
+        "Every shipped scenario, the paper's four experiments and the middleware's two (events dropped), at 32, "
+        "64, 128, 512 and 2048 kbit/s, in the emulator "
         "with agents, planned by the capacity network model (the default) and by the paper's instant one: "
         "planned and executed mission length / total staleness, and whether execution stayed within 1 step "
         "and 2 staleness of the plan (docs/capacity.md).",
