@@ -7,11 +7,11 @@ routing says who is reachable, at how many hops, and each peer's distance to hom
 
 1. exchanges INVENTORY messages (the pictures each holds): at once when contact begins or
    the store changes, in reply to a peer's first inventory (or when ours to it is stale),
-   every ``inventory_interval`` seconds to a peer that holds pictures, and, from a node
-   that holds some, every ``inventory_retry`` seconds to a peer not heard from yet (an
-   inventory sent to a peer not heard from asks for an answer). Inventories serve the
-   nodes that have pictures to send, so radios that hold nothing do not keep each other
-   up to date;
+   every ``inventory_interval`` seconds to a peer that holds pictures it may send us, and,
+   from a node that may send a peer pictures (with a route home: only home), every
+   ``inventory_retry`` seconds to that peer until it is heard from (an inventory sent to a
+   peer not heard from asks for an answer). Inventories serve the nodes that have pictures
+   to send, so radios that hold nothing do not keep each other up to date;
 2. sends each peer the pictures it lacks (:class:`testbed.net.transfer.Sender`), at most
    ``max_active`` transfers at a time, nearest-to-home peer first (home itself first of all),
    oldest picture first (waiting up to ``inventory_wait`` seconds for the inventory of a
@@ -303,7 +303,7 @@ class Sharing:
         self._version += 1
         if len(self.store) == 1:
             # The first picture: the peers did not keep us up to date while we had nothing
-            # to send (see _sends), so their inventories are only being asked for now.
+            # to send (see _may_send), so their inventories are only being asked for now.
             self._sending_since = now
         if peer:
             self._peer_has.setdefault(peer, {})[pid] = now  # the sender has it, of course
