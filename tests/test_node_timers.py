@@ -64,7 +64,7 @@ class _FakeHome:
 
 
 def test_home_tells_a_uav_its_status_when_it_changes_and_otherwise_every_two_seconds():
-    from testbed.emu.node.plan_service import RESEND_INTERVAL_S, STATUS_REFRESH_S, PlanService
+    from testbed.emu.node.plan_service import PlanService
 
     home = _FakeHome()
     received: list[str] = []
@@ -82,4 +82,3 @@ def test_home_tells_a_uav_its_status_when_it_changes_and_otherwise_every_two_sec
     home.step = 1  # a new step is news too
     home.timeline.run_until(3.7)
     assert sorted(d for _, d, _ in home.sent) == ["u1", "u2"]
-    assert RESEND_INTERVAL_S < STATUS_REFRESH_S

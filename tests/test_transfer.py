@@ -334,7 +334,7 @@ def test_a_timeout_on_a_slow_long_route_resends_one_chunk_not_the_window(pic48, 
     assert st.chunks_retransmitted == st.timeouts and st.fast_retransmits == 0
 
 
-def test_an_offer_of_a_target_already_held_is_answered_done_and_costs_no_chunk(pic48):
+def test_an_offer_of_a_target_already_held_is_answered_done_after_the_optimistic_start(pic48):
     # A second UAV over a target takes a picture of its own (another sha256); the mission
     # needs one per target, so a node holding one declines the other at its OFFER.
     net = Net(seed=0)

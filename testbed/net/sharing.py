@@ -146,6 +146,7 @@ class Sharing:
         self._senders: dict[tuple[str, bytes], Sender] = {}
         self._paused: set[tuple[str, bytes]] = set()
         self._peers: dict[str, PeerInfo] = {}
+        self._home_peers: list[str] = []  # the peers that are home (or say they are), as of the last poll
         self._contact_since: dict[str, float] = {}
         self._sending_since = float("-inf")  # when the store got its first picture
 
@@ -203,6 +204,7 @@ class Sharing:
         self._peers = {
             p: (i if isinstance(i, PeerInfo) else PeerInfo(*i)) for p, i in peers.items() if p != self.node
         }
+        self._home_peers = [p for p in self._peers if self._priority(p)[0] == 0]  # once per poll, not per peer
         for p in list(self._contact_since):
             if p not in self._peers:
                 del self._contact_since[p]
@@ -357,7 +359,7 @@ class Sharing:
         """We hold pictures we may send ``peer``: to home always, to others without a route home."""
         if not self.store or self.home:
             return False
-        return self._priority(peer)[0] == 0 or not any(self._priority(p)[0] == 0 for p in self._peers)
+        return not self._home_peers or peer in self._home_peers
 
     def _may_send(self, peer: str) -> bool:
         """``peer`` holds pictures (its last inventory said so; a store never shrinks) that it
@@ -386,7 +388,7 @@ class Sharing:
             return []
         pictures = sorted(self.store.values(), key=lambda p: (p.taken_step, p.target, p.sha256))
         wanted: list[tuple[str, bytes]] = []
-        home_peers = [p for p in self._peers if self._priority(p)[0] == 0]
+        home_peers = self._home_peers
         mine = min((self._peers[p].hops for p in home_peers), default=None)
         newest = max((self._contact_since.get(p, now) for p in self._peers), default=None)
         if (not home_peers and newest is not None and now - newest < self.route_wait
