@@ -15,13 +15,32 @@ from dataclasses import dataclass, field
 from agent.facts import loc, term
 from agent.senses import Observation, Pos
 from agent.teammates import HeardPlan
+from testbed.model import capacity
 from testbed.model.topology import Topology
 
-# Steps a picture may take to reach a node after the model says it is shared (see obs_atoms).
+# Steps a picture may take to reach a node after the model says it is shared (see obs_atoms),
+# where a picture crosses a link within a step.
 PICTURE_LAG = 2
 
 
-def obs_atoms(topo: Topology, me: str, o: Observation, home_known: frozenset[str] = frozenset()) -> list[str]:
+def picture_lag(topo: Topology) -> int:
+    """Steps home's list may lag behind the network model in ``topo``: PICTURE_LAG, plus one
+    per step beyond the first that the capacity model gives a picture on a link.
+
+    The model's one-hop rate is rounded to whole steps per picture, and a transfer over
+    several hops, or through a relay that also carries routing floods, runs slower than one
+    hop (docs/capacity.md, known limits): an error of a fraction of the rate is that fraction
+    of ``units`` steps, so a slow link's pictures run late by more steps than a fast one's.
+    A picture late because of the capacity it needs is expected there, not a fault.
+    """
+    if capacity.model(topo) != "capacity":
+        return PICTURE_LAG
+    return PICTURE_LAG + capacity.of(topo).units - 1
+
+
+def obs_atoms(
+    topo: Topology, me: str, o: Observation, home_known: frozenset[str] = frozenset(), lag: int = PICTURE_LAG,
+) -> list[str]:
     """The observations of one step as ``obs/3`` atoms, sorted.
 
     Partial on purpose: contact with every radio (true or false), which UAVs are heard
@@ -32,8 +51,9 @@ def obs_atoms(topo: Topology, me: str, o: Observation, home_known: frozenset[str
     carries pictures during the data phases at its own pace, which the network model
     (instant, or capacity's rounded rate) only approximates, and home's published list
     reaches the agent a little later still. So a
-    picture missing at home at step S is recorded as missing at S-PICTURE_LAG, which is
-    certain (a picture once held stays), and that much transfer lag contradicts nothing.
+    picture missing at home at step S is recorded as missing at S-``lag`` (PICTURE_LAG, more
+    on slow links: :func:`picture_lag`), which is certain (a picture once held stays), and
+    that much transfer lag contradicts nothing.
     A picture this UAV lacks is not recorded at all: nodes stop offering a picture home
     holds, and a teammate may know that home holds it while this UAV does not (Exp-4 in the
     emulator: u2 never passes t3 to u1, home has it), so lacking it says nothing certain.
@@ -61,8 +81,8 @@ def obs_atoms(topo: Topology, me: str, o: Observation, home_known: frozenset[str
         for t in targets:
             if t in o.home_received:
                 atoms.append(f"obs(has({home},{term(t)}),true,{s})")
-            elif s >= PICTURE_LAG:
-                atoms.append(f"obs(has({home},{term(t)}),false,{s - PICTURE_LAG})")
+            elif s >= lag:
+                atoms.append(f"obs(has({home},{term(t)}),false,{s - lag})")
     return sorted(atoms)
 
 
@@ -83,11 +103,15 @@ class History:
     positions: dict[int, Pos] = field(default_factory=dict)  # own observed positions
     home_known: set[str] = field(default_factory=set)  # pictures home was seen to hold
     heard: list[HeardPlan] = field(default_factory=list)  # plans heard from teammates, in order
+    lag: int = field(init=False)  # picture_lag(topo)
+
+    def __post_init__(self) -> None:
+        self.lag = picture_lag(self.topo)
 
     def record_observation(self, o: Observation) -> list[str]:
         if o.step <= self.step:
             raise ValueError(f"{self.me}: observation of step {o.step} after step {self.step}")
-        atoms = obs_atoms(self.topo, self.me, o, frozenset(self.home_known))
+        atoms = obs_atoms(self.topo, self.me, o, frozenset(self.home_known), self.lag)
         self.observations.extend(atoms)
         self.home_known |= o.home_received or frozenset()
         pos = (int(o.pos[0]), int(o.pos[1]))

@@ -9,7 +9,7 @@
 % then; the network may carry a picture sooner (the model rounds the rate down). A picture
 % cannot be there only where it could not be even if contact were delivery (may/3, the
 % paper's flooding over the same links), so one that arrives early is not a fault, and one
-% that arrives late is expected within history.PICTURE_LAG steps.
+% that arrives late is expected within history.picture_lag steps (more on slow links).
 %
 % Expects: obs/3 (agent.history), h/2 (asp/domain.lp), capacity/0 (asp/capacity.lp)
 % Defines: -h(linked(X,Y),S), -h(at(U,L),S), -h(has(N,T),S) for each observed linked/at/has

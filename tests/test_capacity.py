@@ -13,9 +13,10 @@ from msgspec.structs import replace
 from test_planner_bruteforce import INSTANCES
 from test_planner_model import replay as reference_replay
 
-from agent import facts
+from agent import facts, history
 from agent.diagnosis import monitor, plan_paths
 from agent.planner import plan_mission
+from agent.senses import Observation
 from agent.simulator import scripted_history
 from testbed.errors import TopologyError
 from testbed.model import capacity, geometry, topology, world
@@ -116,6 +117,20 @@ def test_a_picture_early_or_within_the_lag_is_no_fault():
     # ... and the slow world itself, of course, contradicts nothing either
     slow_history = scripted_history(topo, plan.paths, "u1", plan.mission_length)
     assert monitor(topo, "u1", plan_paths(plan), slow_history).unexpected == ()
+
+
+def test_home_s_list_may_lag_more_steps_on_a_link_that_needs_more_steps_per_picture():
+    topo = topology.load("topologies/exp2-data-mule.yaml")
+    # a picture crosses within the step (the paper's scenarios at their rate, or instant)
+    assert [history.picture_lag(t) for t in (topo, _slow(topo, 128), _slow(topo, 64, network="instant"))] == [2, 2, 2]
+    # two and four steps of contact per picture: one and three steps more
+    assert [history.picture_lag(_slow(topo, k)) for k in (64, 32)] == [3, 5]
+    seen = Observation(step=9, pos=(0, 0), reachable=frozenset({"base"}), home_received=frozenset({"t1"}))
+    missing = {t: [a for a in history.obs_atoms(t, "u1", seen, lag=history.picture_lag(t)) if "has(base" in a]
+               for t in (topo, _slow(topo, 64))}
+    assert missing[topo] == ["obs(has(base,t1),true,9)", "obs(has(base,t2),false,7)", "obs(has(base,t3),false,7)"]
+    assert missing[_slow(topo, 64)][1:] == ["obs(has(base,t2),false,6)", "obs(has(base,t3),false,6)"]
+    assert history.History(_slow(topo, 64), "u1").lag == 3
 
 
 def test_the_planners_first_plans_hover_until_slow_pictures_are_home():

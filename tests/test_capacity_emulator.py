@@ -41,6 +41,24 @@ def test_slow_radios_execute_the_capacity_plan(tmp_path, kbps, lag):
     assert 0 <= results["total_staleness"] - results["planned_total_staleness"] <= lag[1]
 
 
+def test_a_picture_late_on_a_slow_relay_chain_is_no_fault(tmp_path):
+    # Exp-4 fault-free at 64 kbit/s: ten relays flood routing traffic, and two pictures share
+    # the relays to home in one step, so they reach home a step or two after the one-hop
+    # model says (docs/capacity.md, known limits). That is capacity, not a fault: nobody
+    # diagnoses anything, and every UAV flies its plan. (With home's list lagging the model
+    # by the fast links' two steps, u1 took u2 for unpredictable and flew off to take t2
+    # again, and u2 took u1 for aborted: 24/21 against 18/15 now, planned 15/9.)
+    data = yaml.safe_load((ROOT / "topologies" / "exp4-relay-failure.yaml").read_text())
+    data["radio"]["bandwidth_kbps"], data["events"] = 64, []
+    path = tmp_path / "exp4-64.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    run = tmp_path / "run"
+    results = mission.run(path, "aware", "process", run)
+    assert not results["failed"], results["error"]
+    assert [d for d in deviations(run) if not d.startswith("executed ")] == []  # paths held, no diagnosis
+    assert results["mission_length"] > results["planned_mission_length"]  # late, as the known limits say
+
+
 def test_the_instant_plan_is_wrong_about_slow_radios(tmp_path):
     results = mission.run(_exp1(tmp_path, 64, "instant"), "aware", "process", tmp_path / "run")
     assert not results["failed"], results["error"]
