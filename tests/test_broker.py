@@ -308,3 +308,41 @@ def test_bundles_split_into_their_frames():
     assert frames.split(a + b2) == [a, b2]
     with pytest.raises(frames.FrameError):
         frames.split(a + b2[:-1])
+
+
+def test_an_error_inside_the_air_reaches_the_harness_at_once_in_one_line():
+    # asyncio's default handler only prints an exception that escapes a callback (the
+    # socket's reader, the coordinator) and goes on: a lockstep run then stalled until
+    # lockstep.STALL_S (300 s) and ended with "did not answer window". Now the harness hears
+    # of it at once, the traceback goes to stderr, and it is reported only once.
+    import asyncio
+    import threading
+
+    from testbed.emu import broker
+    from testbed.emu.control import AsyncControl
+
+    ours, theirs = socket.socketpair()
+
+    def fail() -> None:
+        raise ZeroDivisionError("the air divided by zero")
+
+    async def air() -> None:
+        control = await AsyncControl.from_fd(theirs.detach())
+        loop = asyncio.get_running_loop()
+        loop.call_soon(fail)
+        loop.call_soon(fail)
+        await broker.serve(control)
+
+    thread = threading.Thread(target=asyncio.run, args=(air(),), daemon=True)
+    thread.start()
+    harness = SyncControl(ours, "broker")
+    try:
+        reply = harness.recv(WAIT_S)
+        assert isinstance(reply, protocol.Error)
+        assert reply.message == "internal error in the air: ZeroDivisionError: the air divided by zero"
+        reply = harness.request(protocol.GetStats(), WAIT_S)  # no second report before the answer
+        assert isinstance(reply, protocol.Error) and "not configured" in reply.message
+    finally:
+        harness.close()  # the harness goes away: serve returns
+        thread.join(WAIT_S)
+    assert not thread.is_alive()

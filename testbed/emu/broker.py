@@ -231,6 +231,7 @@ async def serve(control: AsyncControl) -> None:
     """Answer control messages until :class:`Stop` or until the harness goes away."""
     broker = Broker(control)
     dec = protocol.decoder(protocol.ToBroker)
+    asyncio.get_running_loop().set_exception_handler(_report_to(control))
     try:
         while not broker.stopped.is_set():
             try:
@@ -249,6 +250,27 @@ async def serve(control: AsyncControl) -> None:
     finally:
         broker.close()
         control.close()
+
+
+def _report_to(control: AsyncControl) -> Callable[[asyncio.AbstractEventLoop, dict[str, Any]], None]:
+    """The loop's handler for an exception that escapes a callback (the socket's reader, a
+    timer, the coordinator): asyncio's default only prints it and goes on, and the air,
+    left half-way through a window, would then stall the run silently until
+    lockstep.STALL_S. The air's state is no longer to be trusted, so the harness hears of it
+    at once, in one line (and the traceback goes to the broker's stderr)."""
+    reported = False
+
+    def handler(loop: asyncio.AbstractEventLoop, context: dict[str, Any]) -> None:
+        nonlocal reported
+        loop.default_exception_handler(context)
+        if reported:
+            return
+        reported = True
+        err = context.get("exception")
+        what = f"{type(err).__name__}: {err}" if err is not None else str(context.get("message"))
+        loop.create_task(control.send(protocol.Error(f"internal error in the air: {what}")))
+
+    return handler
 
 
 def main(argv: list[str] | None = None) -> int:
