@@ -168,10 +168,11 @@ class Search:
         self.effort.charge_solve(int(out.stats.get("conflicts", 0)), atoms)
         self.ground_seconds += solver.ground_seconds
         self.solve_seconds += out.solve_seconds
-        # Only an optimum proves anything: the current plan is a model of this program, so an
-        # "unsat" would be a disagreement between the encodings and agent.validate.
+        # Only an optimum proves anything. At the current length the current plan is a model
+        # of this program, so an "unsat" would be a disagreement between the encodings and
+        # agent.validate; a shorter horizon may well have none.
         finished = out.status == "optimal"
-        if out.status == "unsat":
+        if out.status == "unsat" and horizon is None:
             logger.error("lns %s: the current plan's program is unsatisfiable", free)
         if not out.has_model:
             return None, finished

@@ -70,9 +70,11 @@ GROUND_MARGIN = 3.0  # auto: a reference grounding must be predicted to take a t
 REFUTE_SHARE = 0.45  # auto: of the budget (cumulative) by which refuting lengths on sub-missions stops
 LARGE_RULES = 40_000  # auto: above this many predicted rules at the bound (exp2-exp4: 16k-17k; 3x5: 24k), refute before the reference search
 ROUTE_EVALUATIONS = 20_000  # auto: local-search evaluations of the first plan
+BRIDGE_SHARE = 0.15  # auto: of the budget left, for bridged first plans (4 x 10 on 10 s: all 57 candidates)
 # Work seconds charged for the Python parts in deterministic mode (measured on this machine).
 _ROUTE_SECONDS_PER_EVALUATION = 3e-5
 _RELAX_SECONDS_PER_OP = 1.5e-8  # per subset x target^2 of Held-Karp
+_REPLAY_SECONDS = 1.5e-3  # per replay of a 4 x 10 plan (agent.validate)
 
 
 def plan_mission(
@@ -146,8 +148,11 @@ def _plan_auto(topo: Topology, strategy: str, limit: float, deterministic: bool)
     top = horizon if best is None else min(horizon, best.length)
     refuted = False
     if best is not None and predicted_rules(topo, k) > LARGE_RULES:
-        # Too large for the reference search to prove anything at the bound: first raise the
-        # bound on sub-missions (agent.refute), then the reference search starts there.
+        # Too large for the reference search to prove anything at the bound: first try plans
+        # with bridges (agent.bridges), then raise the bound on sub-missions (agent.refute)
+        # below the best plan's length, then the reference search starts there.
+        if strategy == "aware":
+            best = _bridged(topo, replayer, effort, best, stats, trace)
         best, bound = _refute(topo, strategy, replayer, effort, bound, best, stats, trace)
         k, refuted = max(k, bound.mission_length), True
     while k <= top and not effort.exhausted(EXACT_SHARE):
@@ -229,6 +234,23 @@ def _refute(
             best = found
             trace.append((round(effort.wall(), 4), list(found.replay.cost() or ())))
     return best, bound
+
+
+def _bridged(
+    topo: Topology, replayer: Replayer, effort: Effort, best: _Best, stats: dict[str, Any],
+    trace: list[tuple[float, list[int]]],
+) -> _Best:
+    """``best``, or the bridged first plan (agent.bridges) where it is better."""
+    from agent import bridges
+
+    cap = int(max(effort.left(), 0.0) * BRIDGE_SHARE / _ROUTE_SECONDS_PER_EVALUATION)
+    paths, replay, evaluations, replays = bridges.bridged_paths(topo, replayer, cap)
+    effort.charge(evaluations * _ROUTE_SECONDS_PER_EVALUATION + replays * _REPLAY_SECONDS)
+    stats["bridged_first_plan"] = list(replay.cost() or ()) if replay is not None else None
+    if paths is None or replay is None or not replay.cost() < best.replay.cost():  # type: ignore[operator]
+        return best
+    trace.append((round(effort.wall(), 4), list(replay.cost() or ())))
+    return _Best(equal_length(paths, replay.mission_length), replay)  # type: ignore[arg-type]
 
 
 def _first_plan(topo: Topology, strategy: str, replayer: Replayer, effort: Effort, horizon: int) -> _Best | None:

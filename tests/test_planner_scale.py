@@ -18,7 +18,7 @@ from test_planner_bruteforce import HORIZON, INSTANCES, _random_instance, _topo
 from test_planner_model import optimum
 from test_planner_model import replay as reference_replay
 
-from agent import planner, relaxation, validate
+from agent import bridges, planner, relaxation, validate
 from agent.bound import LowerBound, gap_pct, staleness_gap_pct
 from agent.errors import NoPlanError
 from agent.planner import plan_mission
@@ -197,6 +197,51 @@ def test_plan_at_the_largest_size_is_valid_with_a_proven_bound():
     assert plan.stats["work_seconds"] <= 2.0 + 0.5  # budget seconds, deterministic: one overrun at most
     again = plan_mission(topo, "aware", time_limit_s=2.0, deterministic=True)
     assert again.to_json() == plan.to_json()  # deterministic mode: the same plan
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 10**6), budget=st.sampled_from([0.01, 0.5]))
+def test_bridged_first_plans_are_valid_and_the_bound_stays_proven(monkeypatch, seed, budget):
+    # Bridges are tried only where the reference search cannot prove anything (LARGE_RULES):
+    # forced on the brute-force instances, a plan is still valid, as claimed, and never
+    # beside a bound above the true optimum.
+    monkeypatch.setattr(planner, "LARGE_RULES", 0)
+    topo = _with_horizon(_random_instance(seed))
+    expected = optimum(topo, "aware", HORIZON)
+    paths, replay, evaluations, _ = bridges.bridged_paths(topo, validate.Replayer(topo, "aware"), 5_000)
+    assert evaluations <= 5_000 + bridges.ROUTE_EVALUATIONS
+    if paths is not None:
+        assert validate.illegal_moves(topo, paths) == []
+        again = validate.replay(topo, "aware", paths)
+        assert again.complete and again.cost() == replay.cost() and tuple(again.cost()) >= expected
+    if expected is None:
+        with pytest.raises(NoPlanError):
+            plan_mission(topo, "aware", time_limit_s=budget, deterministic=True)
+        return
+    plan = plan_mission(topo, "aware", time_limit_s=budget, deterministic=True)
+    assert "bridged_first_plan" in plan.stats
+    _check_plan(topo, "aware", plan, expected)
+
+
+def test_a_bridged_first_plan_is_shorter_where_the_targets_are_far_from_the_relays():
+    # The planner-at-scale 4 x 10 instance (30 x 30, 121 waypoints, 6 relays in one corner):
+    # routed alone, every UAV flies back into the relays' reach and the plan takes 18 steps;
+    # with a UAV standing as a bridge at the edge of that reach, 16 (the proven optimum is
+    # 15: lengths up to 14 are unsatisfiable on the whole mission, 15 has a plan).
+    topo = _large(uavs=4, targets=10, relays=6, side=30)
+    replayer = validate.Replayer(topo, "aware")
+    router = Router(topo, "aware", replayer)
+    routed = replayer.replay(router.paths(plan_routes(router, 20_000)[0]))
+    paths, replay, evaluations, replays = bridges.bridged_paths(topo, replayer, 50_000)
+    assert validate.illegal_moves(topo, paths) == []
+    assert replay.complete and replay.mission_length < routed.mission_length
+    takers = {u for u, path in paths.items() for p in path if tuple(p) in set(map(tuple, topo.target_positions.values()))}
+    stationed = set(paths) - takers
+    assert stationed  # a UAV that photographs nothing ...
+    for u in stationed:  # ... and stands where fixed radios reach home, extending that reach
+        assert replayer.in_home_zone(tuple(paths[u][-1]))
+    again = bridges.bridged_paths(topo, replayer, 50_000)
+    assert again[0] == paths and (again[2], again[3]) == (evaluations, replays)  # deterministic
 
 
 def test_unsolvable_within_the_horizon_is_an_error():
