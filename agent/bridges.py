@@ -3,17 +3,18 @@ hover there, so that the others deliver from farther out (decomposition into sta
 then assignment and routing for the rest).
 
 agent.routes lets every UAV deliver only where fixed radios reach home, so it balances the
-targets over the whole team and each UAV flies back into that zone. The optima at scale
-often do otherwise: on a generated 4 UAV x 10 target map (scripts/bench_planner.py --scale)
-the proven optimum, 15 steps, has two UAVs photograph eight targets far from the relays
-while the other two stand in a chain between them and the relays. This module builds such
-plans: it chooses a chain of one or two station waypoints, the first within the zone where
+targets over the whole team and each UAV flies back into that zone. The best plans at
+scale do otherwise: on a generated 4 UAV x 10 target map (scripts/bench_planner.py --scale,
+optimum 15 steps) a 16-step plan of the whole program has two UAVs photograph the eight
+targets far from the relays while the other two stand in a chain between them and the
+relays, and the optimum ends with three UAVs in a chain. This module builds such plans: it
+chooses a chain of one or two station waypoints, the first within the zone where
 fixed radios reach home and each next one within radio range of the one before, gives the
 station UAVs no targets, routes the others with agent.routes as if the chain's cover were
 part of the zone from the start, and scores the whole plan by replaying it
 (agent.validate), which knows when each station UAV really arrives and what the network
-then carries. It is deterministic and bounded by a number of candidate plans, never by the
-clock.
+then carries. It is deterministic and bounded by a number of agent.routes evaluations,
+never by the clock.
 """
 
 from __future__ import annotations
