@@ -24,18 +24,20 @@ PICTURE_LAG = 2
 
 
 def picture_lag(topo: Topology) -> int:
-    """Steps home's list may lag behind the network model in ``topo``: PICTURE_LAG, plus one
-    per step beyond the first that the capacity model gives a picture on a link.
+    """Steps home's list may lag behind the network model in ``topo``: PICTURE_LAG, and one
+    more where the capacity model gives a picture more than one step of contact on a link.
 
-    The model's one-hop rate is rounded to whole steps per picture, and a transfer over
-    several hops, or through a relay that also carries routing floods, runs slower than one
-    hop (docs/capacity.md, known limits): an error of a fraction of the rate is that fraction
-    of ``units`` steps, so a slow link's pictures run late by more steps than a fast one's.
-    A picture late because of the capacity it needs is expected there, not a fault.
+    A transfer that spans steps is where the model's one-hop rate is furthest from the
+    network: over several hops, or through a relay that also carries routing floods, it
+    runs slower than over one (docs/capacity.md, known limits), and Exp-4 at 64 kbit/s
+    brings its pictures home a step or two after the model says. A picture late because of
+    the capacity it needs is expected there, not a fault. (One step per further unit was
+    tried too: the same at 64 kbit/s, and at 32, where a picture is a dozen steps late or
+    more, the agents then waited so long that fault-free Exp-4 no longer completed.)
     """
-    if capacity.model(topo) != "capacity":
+    if capacity.model(topo) != "capacity" or capacity.of(topo).units == 1:
         return PICTURE_LAG
-    return PICTURE_LAG + capacity.of(topo).units - 1
+    return PICTURE_LAG + 1
 
 
 def obs_atoms(

@@ -123,8 +123,8 @@ def test_home_s_list_may_lag_more_steps_on_a_link_that_needs_more_steps_per_pict
     topo = topology.load("topologies/exp2-data-mule.yaml")
     # a picture crosses within the step (the paper's scenarios at their rate, or instant)
     assert [history.picture_lag(t) for t in (topo, _slow(topo, 128), _slow(topo, 64, network="instant"))] == [2, 2, 2]
-    # two and four steps of contact per picture: one and three steps more
-    assert [history.picture_lag(_slow(topo, k)) for k in (64, 32)] == [3, 5]
+    # two and four steps of contact per picture: one step more
+    assert [history.picture_lag(_slow(topo, k)) for k in (64, 32)] == [3, 3]
     seen = Observation(step=9, pos=(0, 0), reachable=frozenset({"base"}), home_received=frozenset({"t1"}))
     missing = {t: [a for a in history.obs_atoms(t, "u1", seen, lag=history.picture_lag(t)) if "has(base" in a]
                for t in (topo, _slow(topo, 64))}
