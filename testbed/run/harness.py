@@ -87,8 +87,6 @@ class Child:
     def expect(self, kind: type, timeout: float | None) -> Any:
         """The next answer, which must be a ``kind``."""
         reply = self.recv(timeout, action=kind is protocol.Action)
-        if isinstance(reply, protocol.Error) and kind is not protocol.Error:
-            raise RunError(f"{self.name}: {reply.message}")  # what went wrong, in its words
         if not isinstance(reply, kind):
             raise RunError(f"{self.name}: expected {kind.__name__}, got {type(reply).__name__}")
         return reply
