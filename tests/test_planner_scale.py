@@ -213,7 +213,9 @@ def test_bridged_first_plans_are_valid_and_the_bound_stays_proven(monkeypatch, s
     if paths is not None:
         assert validate.illegal_moves(topo, paths) == []
         again = validate.replay(topo, "aware", paths)
-        assert again.complete and again.cost() == replay.cost() and tuple(again.cost()) >= expected
+        assert again.complete and again.cost() == replay.cost()
+        if expected is not None:  # (a bridged plan may be longer than the brute force's horizon)
+            assert tuple(again.cost()) >= expected
     if expected is None:
         with pytest.raises(NoPlanError):
             plan_mission(topo, "aware", time_limit_s=budget, deterministic=True)
@@ -235,7 +237,8 @@ def test_a_bridged_first_plan_is_shorter_where_the_targets_are_far_from_the_rela
     paths, replay, evaluations, replays = bridges.bridged_paths(topo, replayer, 50_000)
     assert validate.illegal_moves(topo, paths) == []
     assert replay.complete and replay.mission_length < routed.mission_length
-    takers = {u for u, path in paths.items() for p in path if tuple(p) in set(map(tuple, topo.target_positions.values()))}
+    targets = {tuple(p) for p in topo.target_positions.values()}
+    takers = {u for u, path in paths.items() for p in path if tuple(p) in targets}
     stationed = set(paths) - takers
     assert stationed  # a UAV that photographs nothing ...
     for u in stationed:  # ... and stands where fixed radios reach home, extending that reach

@@ -395,7 +395,7 @@ class Sharing:
                 and all(key in self._paused for key in self._senders)):
             return wanted  # a contact just began: home may be behind it (multi-hop routes come later)
         for peer in sorted(self._peers, key=self._priority):
-            if mine is not None and self._priority(peer)[0] != 0:
+            if mine is not None and peer not in home_peers:
                 # With a route home of our own, pictures go home (ours, or a better-placed
                 # holder's) and nowhere else: a copy for a teammate or a relay crosses the
                 # same radios as the route home, and the capacity model counts one transfer.
