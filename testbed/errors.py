@@ -5,6 +5,7 @@
      ├── InputError               any other bad input: a plan file, a run directory, an option
      ├── KernelError              a namespace / veth / address operation failed
      └── RunError                 a run could not go on (broker died, node failed to start, ...)
+          └── ReportedError       a child said what went wrong, on its control channel
 """
 
 from __future__ import annotations
@@ -38,6 +39,11 @@ class KernelError(TestbedError):
 
 class RunError(TestbedError):
     pass
+
+
+class ReportedError(RunError):
+    """A child process answered with an error (a message it could not carry out, or a bug it
+    hit): it is broken, not a radio that failed, even if it has stopped since."""
 
 
 def _short(value: object, limit: int = 60) -> str:

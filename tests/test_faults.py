@@ -188,10 +188,10 @@ def test_killed_uav_is_diagnosed_by_the_other_uav(tmp_path):
 
 
 # -- the broker ------------------------------------------------------------------------------
-def _up(tmp_path: Path, isolation: str, max_steps: int, state: Path) -> subprocess.Popen:
+def _up(tmp_path: Path, isolation: str, max_steps: int, state: Path, env: dict[str, str] | None = None) -> subprocess.Popen:
     topo = write_topology(tmp_path / "chain.yaml", targets=[{"name": "t1", "pos": [2, 2]}], clock={"max_steps": max_steps})
     paths = write_paths(tmp_path / "paths.json", {"u1": [[8, 0]]})
-    env = {**os.environ, registry.STATE_ENV: str(state), "PYTHONUNBUFFERED": "1"}
+    env = {**os.environ, registry.STATE_ENV: str(state), "PYTHONUNBUFFERED": "1", **(env or {})}
     return subprocess.Popen(
         [sys.executable, "-m", "testbed", "up", str(topo), "--isolation", isolation, "--out", str(tmp_path / "run"),
          "--paths", str(paths)],
@@ -249,3 +249,102 @@ def test_an_aborted_uav_is_no_longer_asked_and_its_teammate_fetches_its_picture(
     explanations = [a for e in events(out, "u2", "diagnosis") for a in e["explanation"] or []]
     assert any(a.startswith("hpd(aborted(u1),") for a in explanations), explanations
     assert_nothing_left(out)
+
+
+# -- a bug inside a node ----------------------------------------------------------------------
+BUGGY_SITE = '''
+import os
+if os.environ.get("TESTBED_TEST_BUGGY_NODE"):  # only in this test's processes
+    from testbed.emu.node import runtime
+    _watch = runtime.Node._watch_tick
+    def _buggy(self):
+        if self.name == os.environ["TESTBED_TEST_BUGGY_NODE"] and self.timeline.now > 7.0:
+            raise ZeroDivisionError("a bug in the node")
+        return _watch(self)
+    runtime.Node._watch_tick = _buggy
+'''
+
+
+@pytest.mark.parametrize("node", ["r1", "u1"])
+def test_a_bug_inside_a_node_ends_the_run_at_once_in_one_line_not_as_a_failed_radio(tmp_path, state, node):
+    # An exception escaping one of a node's callbacks (here its timer, in step 1) used to be
+    # printed by asyncio and ignored: the node never reported its lockstep window done and
+    # the run stalled for lockstep.STALL_S (300 s). A node that stops is otherwise a failed
+    # radio, so the node says why before it stops, and the run ends with that line.
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "sitecustomize.py").write_text(BUGGY_SITE)
+    proc = _up(tmp_path, "process", 30, state, env={"PYTHONPATH": f"{site}{os.pathsep}{REPO}",
+                                                  "TESTBED_TEST_BUGGY_NODE": node})
+    out = tmp_path / "run"
+    try:
+        _, stderr = proc.communicate(timeout=120)  # far less than the 300 s stall
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 1, stderr
+    errors = [line for line in stderr.splitlines() if line.startswith("testbed up:")]
+    want = f"{node}: internal error: ZeroDivisionError: a bug in the node"
+    assert len(errors) == 1 and want in errors[0] and "partial results" in errors[0], stderr
+    results = json.loads((out / "results.json").read_text())
+    assert results["failed"] is True and want in results["error"] and results["crashed"] == []
+    assert results["steps_run"] <= 3  # the step the bug hit in, not the 30 steps of the run
+    assert "a bug in the node" in (out / "nodes" / f"{node}.stderr").read_text()  # the traceback
+    assert_nothing_left(out)
+
+
+def test_a_node_callback_that_raises_reports_once_and_stops_the_node():
+    import asyncio
+    import socket
+
+    from testbed.emu.control import AsyncControl, SyncControl
+    from testbed.emu.node.__main__ import fail_loudly
+
+    ours, theirs = socket.socketpair()
+    outcome: dict[str, Any] = {}
+
+    def bug() -> None:
+        raise KeyError("t9")
+
+    async def node() -> None:
+        control = await AsyncControl.from_fd(theirs.detach())
+        loop = asyncio.get_running_loop()
+        failed = fail_loudly(loop, control, "u1")
+        outcome["before"] = failed()
+        loop.call_soon(bug)
+        loop.call_soon(bug)  # a second one is not reported again
+        try:
+            await asyncio.sleep(30)  # the node's serve loop
+        except asyncio.CancelledError:
+            outcome["cancelled"] = True
+        outcome["after"] = failed()
+        control.close()
+
+    asyncio.run(asyncio.wait_for(node(), 10))
+    harness = SyncControl(ours, "u1")
+    reply = harness.recv(5)
+    assert isinstance(reply, protocol.Error) and reply.message == "internal error: KeyError: 't9'"
+    with pytest.raises(Exception, match="closed"):
+        harness.recv(5)  # nothing more, and the channel closed
+    assert outcome == {"before": False, "cancelled": True, "after": True}
+
+
+def test_last_words_are_the_error_a_stopped_child_left_and_nothing_for_a_silent_one(tmp_path):
+    import socket
+
+    from testbed.emu.control import SyncControl
+    from testbed.run.harness import Child
+
+    def child(lines: list[bytes]) -> Child:
+        ours, theirs = socket.socketpair()
+        for line in lines:
+            theirs.sendall(line)
+        theirs.close()  # it stopped
+        return Child("r1", None, SyncControl(ours, "r1"), tmp_path / "r1.stderr")  # type: ignore[arg-type]
+
+    error = protocol.encode(protocol.Error("internal error: ValueError: x"))
+    stats = protocol.encode(protocol.Stats({}))
+    assert child([stats, error]).last_words() == "internal error: ValueError: x"
+    assert child([stats]).last_words() is None  # killed: it said nothing of why
+    assert child([]).last_words() is None

@@ -28,7 +28,7 @@ from testbed import constants
 from testbed.emu import confine, kernel, protocol
 from testbed.emu.control import ControlClosed, SyncControl
 from testbed.emu.zygote import ForkedProcess, Zygote
-from testbed.errors import InputError, RunError
+from testbed.errors import InputError, ReportedError, RunError
 from testbed.model.topology import Topology
 from testbed.net import origin
 from testbed.run import registry, rundir
@@ -38,6 +38,7 @@ logger = logging.getLogger(__name__)
 BROKER_PORT, NODE_PORT = 4700, 4701
 START_TIMEOUT_S = 30.0
 STOP_TIMEOUT_S = 2.0
+LAST_WORDS_S = 0.2  # a stopped child's channel: what is in it is there already
 _closing = 0  # harnesses of this process that are tearing their runs down (see closing())
 
 
@@ -67,7 +68,7 @@ class Child:
             raise RunError(f"{self.name}: {err}{self.stderr_tail()}") from None
 
     def recv(self, timeout: float | None, action: bool = False) -> Any:
-        """The next answer; an :class:`~testbed.emu.protocol.Error` is a RunError. Unless an
+        """The next answer; an :class:`~testbed.emu.protocol.Error` is a ReportedError. Unless an
         ``action`` is awaited, an Action is a realtime agent's late answer: skipped."""
         try:
             reply = self.control.recv(timeout)
@@ -76,8 +77,20 @@ class Child:
         except (ControlClosed, TimeoutError) as err:
             raise RunError(f"{self.name}: {err}{self.stderr_tail()}") from None
         if isinstance(reply, protocol.Error):
-            raise RunError(f"{self.name}: {reply.message}")
+            raise ReportedError(f"{self.name}: {reply.message}")
         return reply
+
+    def last_words(self) -> str | None:
+        """What a child that has stopped said last, if that was an error (a node that hit a bug
+        says so before it stops, testbed.emu.node.__main__.fail_loudly); None if it said nothing."""
+        words = None
+        try:
+            while True:  # its messages to the end of the channel: it writes nothing more
+                reply = self.control.recv(LAST_WORDS_S)
+                if isinstance(reply, protocol.Error):
+                    words = reply.message
+        except (ControlClosed, TimeoutError):
+            return words
 
     def ask(self, message: protocol.Message, kind: type, timeout: float | None = 60.0) -> Any:
         """Send ``message`` and return the answer, which must be a ``kind``."""

@@ -26,7 +26,7 @@ from agent.budget import WALL_SAFETY
 from testbed import constants
 from testbed.emu import protocol
 from testbed.emu.eventlog import EventLog
-from testbed.errors import RunError
+from testbed.errors import ReportedError, RunError
 from testbed.model.topology import Pos
 from testbed.model.world import Faults
 from testbed.run.harness import Child, Harness
@@ -82,8 +82,8 @@ def run_mission(
     """Run the mission to completion or ``max_steps``; never raises for a mere mission failure.
 
     A node process that dies at any moment is that radio failing (``crashed``), and the
-    mission goes on; only the broker dying, or a child that is alive but broken, raises
-    :class:`RunError`. ``outcome``, when given, is filled in place, so that a caller still
+    mission goes on; only the broker dying, a child that is alive but broken, or one that
+    said why it stopped (:class:`ReportedError`), raises :class:`RunError`. ``outcome``, when given, is filled in place, so that a caller still
     has the steps run so far after a RunError (partial results).
     """
     topo = h.topo
@@ -199,6 +199,8 @@ def _restart(h: Harness, uav: str, step: int, t: float, pos: Pos, plan: dict[str
     out.restarts.append(record)
     try:
         h.restart(uav, step, t)
+    except ReportedError:
+        raise  # it said why it could not start: a bug, not a crash
     except RunError as err:  # it could not be started again: a UAV that crashed
         logger.warning("%s: restart at step %d failed: %s", uav, step, err)
         record["error"] = str(err)
@@ -226,6 +228,7 @@ def _run_lockstep(h: Harness, step: int, t0: float, t1: float, out: MissionOutco
             if not broker.alive():
                 raise BrokerDied(step) from None
             dead = [n for n, c in h.nodes.items() if not c.alive() and n not in out.crashed]
+            _unless_reported(h, dead)
             if dead:
                 out.crashed.extend(dead)
                 logger.warning("%s died during step %d; failed radios from now on", ", ".join(dead), step)
@@ -240,7 +243,7 @@ def _run_lockstep(h: Harness, step: int, t0: float, t1: float, out: MissionOutco
         if isinstance(reply, protocol.Ran):
             return
         if isinstance(reply, protocol.Error):
-            raise RunError(f"{broker.name}: {reply.message}")
+            raise ReportedError(f"{broker.name}: {reply.message}")
         raise RunError(f"{broker.name}: expected Ran, got {type(reply).__name__}")
 
 
@@ -269,16 +272,28 @@ def _tolerant(h: Harness, name: str, out: MissionOutcome, call: Callable[[], Any
     """
     try:
         return call()
+    except ReportedError:
+        raise  # it answered, with an error: broken, not dead
     except RunError:
         child = h.nodes.get(name)
         if child is None:
             raise
         if not _died(child.proc):
             raise
+        _unless_reported(h, [name])
         if name not in out.crashed:
             out.crashed.append(name)
         logger.warning("%s died during step; it is a failed radio from now on", name)
         return None
+
+
+def _unless_reported(h: Harness, stopped: list[str]) -> None:
+    """Nodes whose process has stopped are failed radios, unless one said why it stopped (a
+    bug it hit, testbed.emu.node.__main__.fail_loudly): then the run ends with that line."""
+    for name in stopped:
+        words = h.nodes[name].last_words()
+        if words is not None:
+            raise ReportedError(f"{name}: {words}")
 
 
 def _live(h: Harness) -> list[str]:
@@ -289,6 +304,7 @@ def _live(h: Harness) -> list[str]:
 def _effective_up(h: Harness, up: dict[str, bool], out: MissionOutcome) -> dict[str, bool]:
     """A node whose process died is a radio that failed (kill -9 of a relay is a relay failure)."""
     effective = dict(up)
+    _unless_reported(h, [n for n in up if not h.nodes[n].alive() and n not in out.crashed])
     for name in up:
         if not h.nodes[name].alive():
             effective[name] = False
@@ -390,7 +406,7 @@ def _action(child: Child, step: int, timeout: float) -> protocol.Action:
         except Exception as err:  # noqa: BLE001 - a closed channel or a malformed answer
             raise RunError(f"{child.name}: {err}{child.stderr_tail()}") from None
         if isinstance(reply, protocol.Error):
-            raise RunError(f"{child.name}: {reply.message}")
+            raise ReportedError(f"{child.name}: {reply.message}")
         if not isinstance(reply, protocol.Action):
             raise RunError(f"{child.name}: expected Action, got {type(reply).__name__}")
         if reply.step == step:
