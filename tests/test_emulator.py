@@ -6,6 +6,8 @@ network namespace. Assertions are on emulated time and on what the nodes logged.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 from emulator_helpers import events, namespaces_left, netns_or_skip, write_paths, write_topology
 
@@ -13,6 +15,8 @@ from testbed.errors import InputError
 from testbed.run import mission
 
 pytestmark = pytest.mark.slow
+
+REPO = Path(__file__).resolve().parent.parent
 
 
 def _run(tmp_path, isolation, topo_overrides=None, paths=None):
@@ -100,3 +104,32 @@ def test_a_uav_that_moves_sends_one_hello_per_instant(tmp_path):
     assert [e["step"] for e in events(out, "u1", "position")] == [0, 1, 2, 3, 4]
     sent = {n: results["nodes"][n]["node_counters"]["hello_sent"] for n in ("u1", "r1")}
     assert sent["u1"] == sent["r1"] > 0, sent
+
+
+def test_airtime_says_where_each_radio_s_bytes_went(tmp_path, capsys):
+    # A relay's airtime is its own floods and HELLOs plus what it forwards: the accounting
+    # covers every byte its radio sent, and scripts/airtime.py reads it back per node.
+    import importlib.util
+    import json
+
+    results, out = _run(tmp_path, "process")
+    for node, report in results["nodes"].items():
+        table = report["airtime"]
+        assert sum(v["bytes"] for v in table.values()) == report["radio"]["bytes_sent"], node
+        assert sum(v["frames"] for v in table.values()) == report["radio"]["frames_sent"], node
+        assert table["hello"]["frames"] > 0
+    relay, uav, home = (results["nodes"][n]["airtime"] for n in ("r1", "u1", "base"))
+    assert relay["sharing_chunk_relayed"]["bytes"] >= 16_000  # the 16 kB picture crossed r1
+    assert "sharing_chunk" not in relay and uav["sharing_chunk"]["bytes"] >= 16_000
+    assert "sharing_chunk" not in home and home["sharing_ack"]["frames"] > 0  # home only answers
+    assert relay["tc"]["frames"] > 0  # r1 is the MPR of both ends: it floods TCs
+
+    spec = importlib.util.spec_from_file_location("airtime", REPO / "scripts" / "airtime.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    assert script.main([str(out), "r1", "--json"]) == 0
+    shown = json.loads(capsys.readouterr().out)["nodes"]
+    assert list(shown) == ["r1"] and shown["r1"]["bytes"] == results["nodes"]["r1"]["radio"]["bytes_sent"]
+    assert abs(sum(r["share"] for r in shown["r1"]["traffic"].values()) - 1.0) < 1e-9
+    assert script.main([str(out), "nobody"]) == 2
+    assert "no airtime figures for nobody" in capsys.readouterr().err

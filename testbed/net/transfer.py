@@ -209,6 +209,17 @@ def encode(msg: Message) -> bytes:
     return out
 
 
+KIND_NAMES = {INVENTORY: "inventory", OFFER: "offer", CHUNK: "chunk", ACK: "ack", DONE: "done"}
+
+
+def kind_name(data: bytes) -> str:
+    """What kind of message ``data`` is, from its header alone (for airtime accounting: no
+    check of the rest); ``"unknown"`` if it is not one of ours."""
+    if len(data) < 2 or data[0] != MAGIC:
+        return "unknown"
+    return KIND_NAMES.get(data[1] & 0x0F, "unknown")
+
+
 def decode(data: bytes) -> Message:
     """Parse one message; raise :class:`MessageError` (only) on anything malformed."""
     data = bytes(data)

@@ -102,10 +102,16 @@ class Attacker(Service):
             receive(data)
 
         radio._receive = spy  # type: ignore[method-assign]
-        self._send = send = radio.send  # the attacker's own frames: not forwards
+        send = radio.send
 
-        def spy_forward(kind: frames.Kind, dst: int, payload: bytes, tclass: TrafficClass, flow: str | None = None) -> bool:
-            ok = send(kind, dst, payload, tclass, flow=flow)
+        def own(kind: frames.Kind, dst: int, payload: bytes, tclass: TrafficClass) -> bool:
+            return send(kind, dst, payload, tclass, what="attack")
+
+        self._send = own  # the attacker's own frames: not forwards
+
+        def spy_forward(kind: frames.Kind, dst: int, payload: bytes, tclass: TrafficClass, flow: str | None = None,
+                        what: str = "other") -> bool:
+            ok = send(kind, dst, payload, tclass, flow=flow, what=what)
             if ok and kind == frames.Kind.DATA:
                 self._forwarded(dst, payload)
             return ok

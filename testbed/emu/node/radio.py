@@ -82,6 +82,9 @@ class Radio:
         self.pump = pump  # None: lockstep
         self.follower = None if pump is not None else lockstep.Follower(self._run_window, self._done_frame, self._transmit)
         self.counters: Counter[str] = Counter()
+        # What the radio's airtime went to: traffic name -> [frames, wire bytes] accepted for
+        # transmission (a relay's floods and forwarding next to its own; Node.report).
+        self.airtime: dict[str, list[int]] = {}
         self.transport: asyncio.DatagramTransport | None = None
         self.enabled = True
         self._seq = 0
@@ -94,8 +97,10 @@ class Radio:
         return self.transport.get_extra_info("sockname")[:2]
 
     # -- sending ----------------------------------------------------------------------
-    def send(self, kind: frames.Kind, dst: int, payload: bytes, tclass: TrafficClass, flow: str | None = None) -> bool:
-        """Queue a frame for transmission; False when the scheduler dropped it (queue full)."""
+    def send(self, kind: frames.Kind, dst: int, payload: bytes, tclass: TrafficClass, flow: str | None = None,
+             what: str = "other") -> bool:
+        """Queue a frame for transmission; False when the scheduler dropped it (queue full).
+        ``what`` names the traffic in :attr:`airtime` (``hello``, ``tc_relayed``, ...)."""
         if not self.enabled:
             return False
         # Queued with sequence number 0 and time 0, so the scheduler paces the exact wire
@@ -103,6 +108,12 @@ class Radio:
         # order and the stamp is its departure.
         draft = frames.encode(frames.Frame(kind, self.node_id, dst, 0, payload), self.key)
         accepted = self.scheduler.enqueue(draft, tclass, flow=flow, now=self.timeline.now)
+        if accepted:
+            figures = self.airtime.get(what)
+            if figures is None:
+                figures = self.airtime[what] = [0, 0]
+            figures[0] += 1
+            figures[1] += len(draft)
         self.reschedule()
         return accepted
 

@@ -29,7 +29,7 @@ from testbed.emu.node.radio import Radio, RealtimePump
 from testbed.emu.timeline import Timeline
 from testbed.emu.wallclock import WallClock
 from testbed.model import topology
-from testbed.net import frames, origin
+from testbed.net import frames, origin, transfer
 from testbed.net.middleware import Scheduler
 from testbed.net.packets import DEFAULT_TTL, Packet, PacketError, Proto, TrafficClass, context, decode
 from testbed.net.routing import OlsrState
@@ -206,7 +206,8 @@ class Node:
         dst_id = self.ids[dst]
         sealed = self.sealer.seal_to(dst_id, context(self.id, dst_id, tclass, proto), body, dst_id, self.timeline.now)
         packet = Packet(self.id, dst_id, DEFAULT_TTL, tclass, proto, sealed)
-        return self.radio.send(frames.Kind.DATA, self.ids[nxt], packet.encode(), tclass, flow=flow)
+        return self.radio.send(frames.Kind.DATA, self.ids[nxt], packet.encode(), tclass, flow=flow,
+                               what=_traffic(proto, body))
 
     def seal_tc(self, payload: bytes) -> bytes:
         """A TC payload of this node's, sealed for every node it floods to."""
@@ -235,7 +236,8 @@ class Node:
                 self.counters["bad_tc"] += 1
                 return
             if forward:  # sealed by its originator: passed on as it came
-                self.radio.send(frames.Kind.TC, frames.BROADCAST, frame.payload, TrafficClass.CONTROL)
+                self.radio.send(frames.Kind.TC, frames.BROADCAST, frame.payload, TrafficClass.CONTROL,
+                                what="tc_relayed")
         elif frame.kind == frames.Kind.DATA:
             if frame.dst != self.id:  # every hop addresses its next one: a broadcast packet would multiply
                 self.counters["data_not_addressed"] += 1
@@ -288,14 +290,15 @@ class Node:
             self.counters["forward_no_route"] += 1
             return
         self.counters["forwarded"] += 1
-        self.radio.send(frames.Kind.DATA, self.ids[nxt], packet.hop().encode(), packet.tclass)
+        self.radio.send(frames.Kind.DATA, self.ids[nxt], packet.hop().encode(), packet.tclass,
+                        what=_traffic(packet.proto, packet.body) + "_relayed")
 
     # -- periodic work -------------------------------------------------------------------
     def _send_hello(self) -> None:
         self._hello_at = now = self.timeline.now
         self.counters["hello_sent"] += 1
         payload = self.routing.make_hello(now, self.pos)
-        self.radio.send(frames.Kind.HELLO, frames.BROADCAST, payload, TrafficClass.CONTROL)
+        self.radio.send(frames.Kind.HELLO, frames.BROADCAST, payload, TrafficClass.CONTROL, what="hello")
 
     def _hello_tick(self) -> None:
         # A UAV that moved sent its HELLO as the step began (_set_state); when that instant
@@ -313,7 +316,8 @@ class Node:
                 self._hello_tick()
             payload = self.routing.make_tc(now)
             if payload is not None:
-                self.radio.send(frames.Kind.TC, frames.BROADCAST, self.seal_tc(payload), TrafficClass.CONTROL)
+                self.radio.send(frames.Kind.TC, frames.BROADCAST, self.seal_tc(payload), TrafficClass.CONTROL,
+                                what="tc")
 
     def _watch_tick(self) -> None:
         """Log link, MPR and route changes; a changed neighbourhood triggers a TC at once.
@@ -435,6 +439,7 @@ class Node:
             "origin_auth": self.sealer.figures(),
             "isolation": self.isolation,
             "scheduler": self.scheduler.stats.as_dict(),
+            "airtime": {what: {"frames": f, "bytes": b} for what, (f, b) in sorted(self.radio.airtime.items())},
         }
         report.update(self.services.report())
         return protocol.Report(report)
@@ -458,3 +463,10 @@ class Node:
                 self._drop_queue()
             self.up = up
             self.radio.enabled = up
+
+
+def _traffic(proto: Proto, body: bytes) -> str:
+    """A packet's name in the radio's airtime figures: its protocol, and for picture sharing
+    the kind of transfer message (``sharing_chunk``, ``sharing_ack``, ...)."""
+    name = proto.name.lower()
+    return f"{name}_{transfer.kind_name(body)}" if proto is Proto.SHARING else name
