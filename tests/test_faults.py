@@ -315,13 +315,13 @@ def test_a_node_callback_that_raises_reports_once_and_stops_the_node():
         loop.call_soon(bug)
         loop.call_soon(bug)  # a second one is not reported again
         try:
-            await asyncio.sleep(30)  # the node's serve loop
+            await asyncio.sleep(30)  # the node's serve loop (the test fails after 30 s if never cancelled)
         except asyncio.CancelledError:
             outcome["cancelled"] = True
         outcome["after"] = failed()
         control.close()
 
-    asyncio.run(asyncio.wait_for(node(), 10))
+    asyncio.run(node())  # node() is the main task, as the node's serve is: fail_loudly cancels it
     harness = SyncControl(ours, "u1")
     reply = harness.recv(5)
     assert isinstance(reply, protocol.Error) and reply.message == "internal error: KeyError: 't9'"

@@ -17,7 +17,7 @@ def _relay(tmp_path: Path) -> tuple[Node, list[tuple[float, str]]]:
                      strategy="aware", agents=False)
     node = Node(cfg, None)  # type: ignore[arg-type]  # no control channel: only its timers run
     sent: list[tuple[float, str]] = []
-    node.radio.send = lambda kind, dst, payload, tclass: sent.append((round(node.timeline.now, 6), kind.name))  # type: ignore[method-assign]
+    node.radio.send = lambda kind, dst, payload, tclass, what="other": sent.append((round(node.timeline.now, 6), kind.name))  # type: ignore[method-assign]
     # r1 is base's MPR, so it originates TCs (testbed.net.routing, RFC 3626 §9.3)
     node.routing._sym = frozenset({"base"})
     node.routing._selectors["base"] = float("inf")
