@@ -310,7 +310,7 @@ def test_a_node_callback_that_raises_reports_once_and_stops_the_node():
     async def node() -> None:
         control = await AsyncControl.from_fd(theirs.detach())
         loop = asyncio.get_running_loop()
-        failed = fail_loudly(loop, control, "u1")
+        failed = fail_loudly(loop, control)
         outcome["before"] = failed()
         loop.call_soon(bug)
         loop.call_soon(bug)  # a second one is not reported again

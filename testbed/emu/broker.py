@@ -22,7 +22,7 @@ from typing import Any, Callable
 
 from testbed.emu import lockstep, protocol, udp
 from testbed.emu.air import Air, AirParams, AirRadio
-from testbed.emu.control import AsyncControl, ControlClosed
+from testbed.emu.control import AsyncControl, ControlClosed, report_loop_errors
 from testbed.emu.wallclock import WallClock
 from testbed.net import frames
 
@@ -231,7 +231,8 @@ async def serve(control: AsyncControl) -> None:
     """Answer control messages until :class:`Stop` or until the harness goes away."""
     broker = Broker(control)
     dec = protocol.decoder(protocol.ToBroker)
-    asyncio.get_running_loop().set_exception_handler(_report_to(control))
+    # The air's state is no longer to be trusted after such an error: the harness ends the run.
+    report_loop_errors(asyncio.get_running_loop(), control, "internal error in the air", stop=False)
     try:
         while not broker.stopped.is_set():
             try:
@@ -250,27 +251,6 @@ async def serve(control: AsyncControl) -> None:
     finally:
         broker.close()
         control.close()
-
-
-def _report_to(control: AsyncControl) -> Callable[[asyncio.AbstractEventLoop, dict[str, Any]], None]:
-    """The loop's handler for an exception that escapes a callback (the socket's reader, a
-    timer, the coordinator): asyncio's default only prints it and goes on, and the air,
-    left half-way through a window, would then stall the run silently until
-    lockstep.STALL_S. The air's state is no longer to be trusted, so the harness hears of it
-    at once, in one line (and the traceback goes to the broker's stderr)."""
-    reported = False
-
-    def handler(loop: asyncio.AbstractEventLoop, context: dict[str, Any]) -> None:
-        nonlocal reported
-        loop.default_exception_handler(context)
-        if reported:
-            return
-        reported = True
-        err = context.get("exception")
-        what = f"{type(err).__name__}: {err}" if err is not None else str(context.get("message"))
-        loop.create_task(control.send(protocol.Error(f"internal error in the air: {what}")))
-
-    return handler
 
 
 def main(argv: list[str] | None = None) -> int:

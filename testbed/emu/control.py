@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import socket
-from typing import Any
+from typing import Any, Callable
 
 import msgspec
 
@@ -21,6 +21,44 @@ MAX_LINE = 16 * 1024 * 1024  # a plan or a statistics report fits easily
 
 class ControlClosed(Exception):
     """The other end went away."""
+
+
+def report_loop_errors(loop: asyncio.AbstractEventLoop, control: "AsyncControl", prefix: str,
+                       stop: bool) -> Callable[[], bool]:
+    """Tell the harness, in one line (``<prefix>: <error>``), of the first exception that
+    escapes one of the loop's callbacks (a socket's reader, a timer); the traceback goes to
+    stderr as before. With ``stop``, every other task is then cancelled, which ends the
+    process. Returns whether it happened.
+
+    asyncio's default handler only prints such an exception and goes on: a child left
+    half-way through a lockstep window never reports the window done, and the run stalled
+    silently until lockstep.STALL_S."""
+    happened = False
+
+    def handler(loop: asyncio.AbstractEventLoop, context: dict[str, Any]) -> None:
+        nonlocal happened
+        loop.default_exception_handler(context)
+        if happened:
+            return
+        happened = True
+        err = context.get("exception")
+        what = f"{type(err).__name__}: {err}" if err is not None else str(context.get("message"))
+        loop.create_task(_report(loop, control, f"{prefix}: {what}", stop))
+
+    loop.set_exception_handler(handler)
+    return lambda: happened
+
+
+async def _report(loop: asyncio.AbstractEventLoop, control: "AsyncControl", line: str, stop: bool) -> None:
+    try:
+        await control.send(protocol.Error(line))
+    except (ConnectionError, OSError):
+        pass  # the harness is gone: nobody to tell
+    if stop:
+        me = asyncio.current_task()
+        for task in asyncio.all_tasks(loop):
+            if task is not me:
+                task.cancel()
 
 
 class AsyncControl:

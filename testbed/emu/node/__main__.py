@@ -11,7 +11,7 @@ import sys
 from typing import Any, Callable
 
 from testbed.emu import protocol
-from testbed.emu.control import AsyncControl, ControlClosed
+from testbed.emu.control import AsyncControl, ControlClosed, report_loop_errors
 from testbed.emu.procutil import die_with_parent
 
 
@@ -41,7 +41,7 @@ async def _main(fd: int, preloaded: tuple[str, Any] | None = None, confinement: 
         raise
     loop = asyncio.get_running_loop()
     loop.add_signal_handler(signal.SIGTERM, lambda: [t.cancel() for t in asyncio.all_tasks(loop)])
-    failed = fail_loudly(loop, control, config.name)
+    failed = fail_loudly(loop, control)
     try:
         await node.serve()
     except asyncio.CancelledError:
@@ -49,42 +49,13 @@ async def _main(fd: int, preloaded: tuple[str, Any] | None = None, confinement: 
     return 1 if failed() else 0
 
 
-def fail_loudly(loop: asyncio.AbstractEventLoop, control: AsyncControl, name: str) -> Callable[[], bool]:
+def fail_loudly(loop: asyncio.AbstractEventLoop, control: AsyncControl) -> Callable[[], bool]:
     """Make an exception that escapes one of the node's callbacks (the radio's reader, a
     timer, a service) end the node at once, with one line to the harness; returns whether
-    that happened.
-
-    asyncio's default handler only prints it and goes on: in lockstep the node, left half-way
-    through a window, never reports the window done, and the run stalled silently until
-    lockstep.STALL_S. Its state is no longer to be trusted either, so the node says why
-    (``<node>: internal error: ...``; the traceback goes to its stderr) and stops: the
-    harness then ends the run with that line instead of taking the node for a failed radio.
-    """
-    failed = False
-
-    def handler(loop: asyncio.AbstractEventLoop, context: dict[str, Any]) -> None:
-        nonlocal failed
-        loop.default_exception_handler(context)
-        if failed:
-            return
-        failed = True
-        err = context.get("exception")
-        what = f"{type(err).__name__}: {err}" if err is not None else str(context.get("message"))
-        loop.create_task(_last_words(loop, control, f"internal error: {what}"))
-
-    loop.set_exception_handler(handler)
-    return lambda: failed
-
-
-async def _last_words(loop: asyncio.AbstractEventLoop, control: AsyncControl, line: str) -> None:
-    try:
-        await control.send(protocol.Error(line))
-    except (ConnectionError, OSError):
-        pass  # the harness is gone: nobody to tell
-    me = asyncio.current_task()
-    for task in asyncio.all_tasks(loop):
-        if task is not me:
-            task.cancel()
+    that happened. The node's state is no longer to be trusted, so it says why (the harness
+    shows ``<node>: internal error: ...``; the traceback goes to its stderr) and stops: the
+    run then ends with that line instead of taking the node for a failed radio."""
+    return report_loop_errors(loop, control, "internal error", stop=True)
 
 
 _PROFILE_NAME = ["node"]  # the node's name, once known (its pid is 1 in a PID namespace of its own)
