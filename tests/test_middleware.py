@@ -124,6 +124,17 @@ def test_mission_aware_pushes_out_background_when_full_never_the_reverse():
     assert [f[:1] for _, f in drain_times(s, 1.0)] == [b"c", b"m"]
 
 
+def test_a_frame_s_tag_comes_back_when_it_leaves_and_never_for_one_pushed_out():
+    # The radio's airtime accounting names each frame by its tag: only frames that leave count.
+    s = Scheduler(1000.0, 3000, True)
+    for i in range(3):
+        assert s.enqueue(b"b" * 1000, B, tag=f"bg{i}")
+    assert s.enqueue(b"m" * 1500, M, tag="chunk")  # pushes out bg1 and bg2
+    tags = [out[1] for t in (10.0, 11.0, 12.0) if (out := s.dequeue_tagged(t)) is not None]  # paced: 1 s apart
+    assert tags == ["chunk", "bg0"]
+    assert s.enqueue(b"c" * 10, C) and s.dequeue_tagged(20.0) == (b"c" * 10, None)
+
+
 def test_background_is_throttled_to_its_share_during_a_mission_window():
     s = Scheduler(1000.0, 1_000_000, True, background_share=0.1)
     for _ in range(200):

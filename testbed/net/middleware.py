@@ -69,6 +69,7 @@ class _Frame:
     tclass: TrafficClass
     flow: Hashable | None
     enqueued_at: float | None
+    tag: Hashable = None  # the caller's, handed back when the frame leaves (dequeue_tagged)
 
 
 @dataclass
@@ -126,11 +127,12 @@ class Scheduler:
         return 8.0 * nbytes / (1000.0 * self.rate_kbps)
 
     def enqueue(
-        self, frame_bytes: bytes, tclass: TrafficClass | str | int, flow: Hashable | None = None, now: float | None = None
+        self, frame_bytes: bytes, tclass: TrafficClass | str | int, flow: Hashable | None = None, now: float | None = None,
+        tag: Hashable = None,
     ) -> bool:
         """Queue a frame; False (and counted as dropped) when there is no room for it."""
         tc = TrafficClass.of(tclass)
-        frame = _Frame(bytes(frame_bytes), tc, flow, now)
+        frame = _Frame(bytes(frame_bytes), tc, flow, now, tag)
         size = len(frame.data)
         self._count(tc, flow, "enqueued", size)
         if size > self.queue_bytes:
@@ -146,6 +148,11 @@ class Scheduler:
 
     def dequeue(self, now: float) -> bytes | None:
         """The next frame to transmit now, or None (nothing queued, or the radio is busy)."""
+        out = self.dequeue_tagged(now)
+        return None if out is None else out[0]
+
+    def dequeue_tagged(self, now: float) -> tuple[bytes, Hashable] | None:
+        """:meth:`dequeue`, with the tag the frame was enqueued with."""
         if now < self._free_at - self.burst_s:
             return None
         frame = self._pick(now)
@@ -163,7 +170,7 @@ class Scheduler:
             base = self._background_at if self._background_at > now - bg_tx else now
             self._background_at = base + bg_tx
         self._count(frame.tclass, frame.flow, "sent", size)
-        return frame.data
+        return frame.data, frame.tag
 
     def next_departure(self, now: float) -> float | None:
         """When ``dequeue`` will next return a frame (>= now), or None if nothing is queued

@@ -82,8 +82,8 @@ class Radio:
         self.pump = pump  # None: lockstep
         self.follower = None if pump is not None else lockstep.Follower(self._run_window, self._done_frame, self._transmit)
         self.counters: Counter[str] = Counter()
-        # What the radio's airtime went to: traffic name -> [frames, wire bytes] accepted for
-        # transmission (a relay's floods and forwarding next to its own; Node.report).
+        # What the radio's airtime went to: traffic name -> [frames, wire bytes] sent (a
+        # relay's floods and forwarding next to its own; Node.report).
         self.airtime: dict[str, list[int]] = {}
         self.transport: asyncio.DatagramTransport | None = None
         self.enabled = True
@@ -107,13 +107,7 @@ class Radio:
         # size; sealed again when it leaves, so that sequence numbers follow transmission
         # order and the stamp is its departure.
         draft = frames.encode(frames.Frame(kind, self.node_id, dst, 0, payload), self.key)
-        accepted = self.scheduler.enqueue(draft, tclass, flow=flow, now=self.timeline.now)
-        if accepted:
-            figures = self.airtime.get(what)
-            if figures is None:
-                figures = self.airtime[what] = [0, 0]
-            figures[0] += 1
-            figures[1] += len(draft)
+        accepted = self.scheduler.enqueue(draft, tclass, flow=flow, now=self.timeline.now, tag=what)
         self.reschedule()
         return accepted
 
@@ -131,7 +125,14 @@ class Radio:
     def _depart(self) -> None:
         self._departure = None
         now = self.timeline.now
-        while (draft := self.scheduler.dequeue(now)) is not None:
+        while (out := self.scheduler.dequeue_tagged(now)) is not None:
+            draft, what = out
+            if self.transport is not None and self.enabled:  # as _emit counts what leaves
+                figures = self.airtime.get(what)
+                if figures is None:
+                    figures = self.airtime[what] = [0, 0]
+                figures[0] += 1
+                figures[1] += len(draft)
             f = frames.decode(draft, None)
             self._emit(frames.Frame(f.kind, f.src, f.dst, self._next_seq(), f.payload, now))
         self.reschedule()
