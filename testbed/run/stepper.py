@@ -83,8 +83,9 @@ def run_mission(
 
     A node process that dies at any moment is that radio failing (``crashed``), and the
     mission goes on; only the broker dying, a child that is alive but broken, or one that
-    said why it stopped (:class:`ReportedError`), raises :class:`RunError`. ``outcome``, when given, is filled in place, so that a caller still
-    has the steps run so far after a RunError (partial results).
+    said why it stopped (:class:`ReportedError`), raises :class:`RunError`. ``outcome``,
+    when given, is filled in place, so that a caller still has the steps run so far after a
+    RunError (partial results).
     """
     topo = h.topo
     out = outcome if outcome is not None else MissionOutcome()
