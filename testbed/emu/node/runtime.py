@@ -291,7 +291,7 @@ class Node:
             return
         self.counters["forwarded"] += 1
         self.radio.send(frames.Kind.DATA, self.ids[nxt], packet.hop().encode(), packet.tclass,
-                        what=_traffic(packet.proto, packet.body) + "_relayed")
+                        what=_traffic(packet.proto, packet.body, relayed=True))
 
     # -- periodic work -------------------------------------------------------------------
     def _send_hello(self) -> None:
@@ -465,8 +465,15 @@ class Node:
             self.radio.enabled = up
 
 
-def _traffic(proto: Proto, body: bytes) -> str:
-    """A packet's name in the radio's airtime figures: its protocol, and for picture sharing
-    the kind of transfer message (``sharing_chunk``, ``sharing_ack``, ...)."""
-    name = proto.name.lower()
-    return f"{name}_{transfer.kind_name(body)}" if proto is Proto.SHARING else name
+def _traffic(proto: Proto, body: bytes, relayed: bool = False) -> str:
+    """A packet's name in the radio's airtime figures: its protocol, for picture sharing the
+    kind of transfer message (``sharing_chunk``, ``sharing_ack``, ...), and ``_relayed`` if
+    we forward it. Every packet passes here: the names are made once, then looked up."""
+    key = (proto, transfer.kind_name(body) if proto is Proto.SHARING else "", relayed)
+    name = _TRAFFIC_NAMES.get(key)
+    if name is None:
+        name = _TRAFFIC_NAMES[key] = "_".join(x for x in (proto.name.lower(), key[1], "relayed" if relayed else "") if x)
+    return name
+
+
+_TRAFFIC_NAMES: dict[tuple[Proto, str, bool], str] = {}
