@@ -18,12 +18,13 @@ DT = 0.05  # one tick; HELLO every 4 ticks, TC every 8, each node with its own p
 class Sim:
     """Delivers HELLO and TC between OlsrState objects along the edges of a true graph."""
 
-    def __init__(self, graph: nx.Graph, use_ids: bool = False) -> None:
+    def __init__(self, graph: nx.Graph, use_ids: bool = False, tc: float = TC) -> None:
         self.graph = graph
         self.names = sorted(graph)
         ids = {n: i for i, n in enumerate(self.names)} if use_ids else None
         self.ids = ids
-        self.states = {n: OlsrState(n, HELLO, TC, HOLD, ids=ids) for n in self.names}
+        self.tc = tc
+        self.states = {n: OlsrState(n, HELLO, tc, HOLD, ids=ids) for n in self.names}
         self.alive = set(self.names)
         self.tick = 0
         self.last_sent: dict[str, float] = {}  # any frame
@@ -46,7 +47,7 @@ class Sim:
                 self.last_sent[n] = self.last_hello[n] = now
                 for m in self.neighbours(n):
                     self.states[m].on_hello(n, payload, now)
-            if (self.tick + i) % round(TC / DT) == 0:
+            if (self.tick + i) % round(self.tc / DT) == 0:
                 tc = self.states[n].make_tc(now)
                 if tc is not None:
                     self.last_sent[n] = now
@@ -158,6 +159,26 @@ def test_routes_through_a_dead_node_vanish_within_the_hold_time_not_before(graph
     events = [c for n in others for c in sim.states[n].pop_changes(sim.now)]
     downs = {c.t for c in events if c.event == "link_down" and c.fields["neighbour"] == victim}
     assert downs and all(last_hello + hold_hello - 1e-9 <= t <= last_hello + hold_hello + HELLO for t in downs)
+
+
+def test_a_silent_radio_leaves_the_table_when_its_neighbours_withdraw_it_not_when_its_tc_expires() -> None:
+    # TCs five times rarer than HELLOs: the victim (an MPR, so it originates TCs) has its
+    # last TC held 3 s; its neighbours notice its silence after 0.6 s and withdraw it in
+    # their next TCs. Only what a radio still reachable says counts, so the victim's own TC
+    # cannot keep its links alive.
+    graph = nx.path_graph(["a", "b", "c", "d", "e"])
+    sim = Sim(graph, tc=1.0)
+    sim.run(3 * CONVERGE)
+    assert "c" in sim.states["a"].routes(sim.now) and "c" in sim.states["b"].mprs(sim.now)
+    sim.kill("c")
+    last, hold_tc = sim.last_sent["c"], sim.states["a"].hold_tc
+    while sim.now <= sim.last_hello["c"] + sim.states["a"].hold_hello + HELLO + sim.tc + DT:
+        sim.step()
+    assert sim.now < last + hold_tc  # the victim's last TC is still held everywhere
+    rest = graph.subgraph(["a", "b", "d", "e"])  # two halves now
+    for n in rest:
+        assert sim.states[n].routes(sim.now) == expected_routes(rest, n), n
+        assert "c" not in sim.states[n].hop_counts(sim.now)
 
 
 def test_a_recovered_node_is_routed_again() -> None:

@@ -42,12 +42,17 @@ What it implements, and how it departs from the RFC
   willingness or link quality.
 - Routes (§10): breadth-first shortest paths with networkx over the node's own link-state
   graph (own symmetric links, 2-hop links, TC links; only its own link set defines the
-  edges at this node). Among equal-length paths, the next hop is the smallest neighbour
-  name, so routes are a deterministic function of the graph. Cached until the graph changes.
+  edges at this node). A link learnt from a HELLO or a TC counts only if its advertiser is
+  reachable from this node over links so counted, as the RFC's topology tuples are
+  directed from their advertiser: a silent radio's last TC, still held, lists links its
+  neighbours have withdrawn, and must not keep it routable. Among equal-length paths, the
+  next hop is the smallest neighbour name, so routes are a deterministic function of the
+  graph. Cached until the graph changes.
 
 After a radio fails, every route through it disappears no earlier than its neighbours' hold
 time and no later than :attr:`OlsrState.route_hold` after its last transmission (if no TC is
-lost), which is ``max(hold_tc, hold_hello + hello_interval + tc_interval)``.
+lost), which is ``max(hold_tc, hold_hello + hello_interval + tc_interval)``; where it was an
+MPR, its neighbours' next TCs after their hold time withdraw it, before its own TC expires.
 
 Wire encoding (big-endian; always fits :data:`MAX_PAYLOAD`)
 ----------------------------------------------------------
@@ -595,9 +600,21 @@ class OlsrState:
         g = nx.Graph()
         g.add_node(self.me)
         g.add_edges_from((self.me, n) for n in self._sym)
-        others = [(via, x) for via, (two, _) in self._two_hop.items() for x in two]
-        others += [(o, a) for o, e in self._topology.items() for a in e.advertised]
-        g.add_edges_from((a, b) for a, b in others if self.me not in (a, b) and a != b)
+        said: dict[str, set[str]] = {}  # advertiser -> the neighbours it lists
+        for via, (two, _) in self._two_hop.items():
+            said.setdefault(via, set()).update(two)
+        for origin, entry in self._topology.items():
+            said.setdefault(origin, set()).update(entry.advertised)
+        # Only what a radio we can reach says counts (RFC 3626's topology tuples are
+        # directed from their advertiser): a silent radio's last TC lists links that its
+        # neighbours have already withdrawn, and must not keep it in the table.
+        reached, todo = {self.me} | set(self._sym), list(self._sym)
+        while todo:
+            for b in said.get(todo.pop(), ()):
+                if b not in reached:
+                    reached.add(b)
+                    todo.append(b)
+        g.add_edges_from((a, b) for a in reached for b in said.get(a, ()) if self.me not in (a, b) and a != b)
         return g
 
     def _compute_routes(self) -> dict[str, str]:
