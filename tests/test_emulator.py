@@ -118,6 +118,9 @@ def test_airtime_says_where_each_radio_s_bytes_went(tmp_path, capsys):
         assert sum(v["bytes"] for v in table.values()) == report["radio"]["bytes_sent"], node
         assert sum(v["frames"] for v in table.values()) == report["radio"]["frames_sent"], node
         assert table["hello"]["frames"] > 0
+        by_step = report["airtime_steps"]  # the same bytes, by the step they left in
+        assert {what: sum(row) for what, row in by_step.items()} == {w: v["bytes"] for w, v in table.items()}, node
+        assert max(len(row) for row in by_step.values()) <= results["steps_run"]
     relay, uav, home = (results["nodes"][n]["airtime"] for n in ("r1", "u1", "base"))
     assert relay["sharing_chunk_relayed"]["bytes"] >= 16_000  # the 16 kB picture crossed r1
     assert "sharing_chunk" not in relay and uav["sharing_chunk"]["bytes"] >= 16_000
@@ -133,3 +136,15 @@ def test_airtime_says_where_each_radio_s_bytes_went(tmp_path, capsys):
     assert abs(sum(r["share"] for r in shown["r1"]["traffic"].values()) - 1.0) < 1e-9
     assert script.main([str(out), "nobody"]) == 2
     assert "no airtime figures for nobody" in capsys.readouterr().err
+    chunks = results["nodes"]["r1"]["airtime_steps"]["sharing_chunk_relayed"]
+    busy = max(range(len(chunks)), key=chunks.__getitem__)  # the step r1 forwarded most of the picture in
+    assert script.main([str(out), "r1", "--steps", f"{busy}-{busy}", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["over_steps"] == [busy, busy]
+    assert doc["nodes"]["r1"]["traffic"]["sharing_chunk_relayed"]["bytes"] == chunks[busy]
+    assert doc["nodes"]["r1"]["traffic"]["sharing_chunk_relayed"]["kbps"] == 8 * chunks[busy] / 1000 / doc["step_seconds"]
+    assert script.main([str(out), "r1", "--by-step", "--json"]) == 0
+    per_step = json.loads(capsys.readouterr().out)["steps"]
+    assert sum(t["r1"]["bytes"] for t in per_step.values() if "r1" in t) == shown["r1"]["bytes"]
+    assert script.main([str(out), "--steps", "3-1"]) == 2
+    assert "--steps wants A-B" in capsys.readouterr().err

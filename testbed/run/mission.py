@@ -184,5 +184,6 @@ def _tracks(outcome: MissionOutcome) -> dict[str, list[list[int]]]:
 
 
 def _node_summary(report: dict[str, Any]) -> dict[str, Any]:
-    keep = ("radio", "airtime", "node_counters", "origin_auth", "scheduler", "traffic", "transfer", "pictures", "attack")
+    keep = ("radio", "airtime", "airtime_steps", "node_counters", "origin_auth", "scheduler", "traffic", "transfer",
+            "pictures", "attack")
     return {k: report[k] for k in keep if k in report}

@@ -76,6 +76,7 @@ class Radio:
         scheduler: Scheduler,
         on_frame: Receiver,
         pump: RealtimePump | None = None,
+        step_seconds: float = 5.0,
     ) -> None:
         self.node_id, self.key, self.broker = node_id, key, (broker[0], int(broker[1]))
         self.timeline, self.scheduler, self.on_frame = timeline, scheduler, on_frame
@@ -85,6 +86,10 @@ class Radio:
         # What the radio's airtime went to: traffic name -> [frames, wire bytes] sent (a
         # relay's floods and forwarding next to its own; Node.report).
         self.airtime: dict[str, list[int]] = {}
+        # The same wire bytes by mission step (index: the step of the emulated time they left
+        # at), to see what a relay carried while a picture crossed it.
+        self.airtime_steps: dict[str, list[int]] = {}
+        self.step_seconds = step_seconds
         self.transport: asyncio.DatagramTransport | None = None
         self.enabled = True
         self._seq = 0
@@ -133,6 +138,13 @@ class Radio:
                     figures = self.airtime[what] = [0, 0]
                 figures[0] += 1
                 figures[1] += len(draft)
+                by_step = self.airtime_steps.get(what)
+                if by_step is None:
+                    by_step = self.airtime_steps[what] = []
+                step = max(int(now // self.step_seconds), 0)
+                if len(by_step) <= step:
+                    by_step.extend([0] * (step + 1 - len(by_step)))
+                by_step[step] += len(draft)
             f = frames.decode(draft, None)
             self._emit(frames.Frame(f.kind, f.src, f.dst, self._next_seq(), f.payload, now))
         self.reschedule()

@@ -115,7 +115,8 @@ class Node:
         self.pos: tuple[int, int] = self.topo.fixed_positions.get(self.name) or self.topo.uav_starts[self.name]
         self.log = EventLog(config.run_dir / "nodes" / f"{self.name}.jsonl", self.name)
         self.scheduler = self._new_scheduler()
-        self.radio = Radio(self.id, config.key, config.broker, self.timeline, self.scheduler, self._on_frame, self.pump)
+        self.radio = Radio(self.id, config.key, config.broker, self.timeline, self.scheduler, self._on_frame, self.pump,
+                           step_seconds=self.topo.clock.step_seconds)
         self.routing = self._new_routing()
         self.counters: Counter[str] = Counter()
         self.sealer = self._new_sealer()
@@ -440,6 +441,7 @@ class Node:
             "isolation": self.isolation,
             "scheduler": self.scheduler.stats.as_dict(),
             "airtime": {what: {"frames": f, "bytes": b} for what, (f, b) in sorted(self.radio.airtime.items())},
+            "airtime_steps": {what: list(row) for what, row in sorted(self.radio.airtime_steps.items())},
         }
         report.update(self.services.report())
         return protocol.Report(report)
