@@ -277,12 +277,15 @@ def wait_until(predicate, timeout: float = 5.0) -> bool:
     return predicate()
 
 
-def test_follow_command_until_ctrl_c(run):
-    """The real command in its own process: prints what is appended, ends cleanly on SIGINT."""
+@pytest.mark.parametrize("ignored", [False, True])
+def test_follow_command_until_ctrl_c(run, ignored):
+    """The real command in its own process: prints what is appended, ends cleanly on SIGINT,
+    also when started with SIGINT ignored (as a shell starts a background job)."""
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
     proc = subprocess.Popen(
         [sys.executable, "-m", "testbed", "logs", str(run), "u1", "base", "--follow", "--json"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
+        preexec_fn=(lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)) if ignored else None,
     )
     lines: list[bytes] = []
     reader = threading.Thread(target=lambda: lines.extend(iter(proc.stdout.readline, b"")), daemon=True)

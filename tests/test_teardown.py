@@ -143,13 +143,19 @@ def _batch_scenario(tmp_path: Path) -> Path:
                           events=[{"step": 1, "fail": ["base"]}, {"step": 25, "recover": ["base"]}])
 
 
-@pytest.mark.parametrize("how, isolation", [("sigterm", "netns"), ("ctrl-c", "process")])
-def test_signal_to_batch_tears_the_running_mission_down_within_5s(tmp_path, how, isolation):
+def _sigint_ignored() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # as a shell starts a background job
+
+
+@pytest.mark.parametrize("how, isolation, ignored", [("sigterm", "netns", False), ("ctrl-c", "process", False),
+                                                     ("ctrl-c", "process", True)])
+def test_signal_to_batch_tears_the_running_mission_down_within_5s(tmp_path, how, isolation, ignored):
+    # `ignored`: started with SIGINT ignored, Ctrl-C still stops the batch, as it stops `up`.
     isolation = _isolation(isolation)
     state = tmp_path / "state"
     out = tmp_path / "batch"
     proc = _testbed(["batch", str(_batch_scenario(tmp_path)), "--strategies", "aware", "--isolation", isolation,
-                     "--out", str(out)], state)
+                     "--out", str(out)], state, preexec_fn=_sigint_ignored if ignored else None)
     try:
         deadline = time.monotonic() + 60
         record: dict[str, Any] = {}

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 
 from testbed.emu.eventlog import EVENTS
@@ -53,6 +54,9 @@ def run(args: argparse.Namespace) -> int:
                 raise InputError(f"{args.run_dir}: empty run (no events in its node logs)")
             show(records)
             return 0
+        # Ctrl-C ends it, also when started with SIGINT ignored (a shell's background job),
+        # as it ends `testbed up` and `testbed batch`.
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         show(logs.read_available())
         for batch in logs.follow():
             show(batch)

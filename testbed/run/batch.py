@@ -216,14 +216,14 @@ def _run_all(specs: list[RunSpec], out: Path, runner: Runner | None, workers: in
             on_result(row, len(rows), len(specs))
 
     try:
-        if remote is not None:
-            with _sigterm_interrupts():
+        with _stop_signals_interrupt():
+            if remote is not None:
                 remote.run(specs, runner, out, done, on_state)
-        elif workers == 0:
-            for i, spec in enumerate(specs):
-                done(i, execute(spec, runner))
-        else:
-            _run_pool(specs, runner, workers, done)
+            elif workers == 0:
+                for i, spec in enumerate(specs):
+                    done(i, execute(spec, runner))
+            else:
+                _run_pool(specs, runner, workers, done)
     except KeyboardInterrupt:
         result = BatchResult(out, [rows.get(i) or _interrupted_row(s) for i, s in enumerate(specs)], interrupted=True)
         write_results(result)
@@ -245,24 +245,24 @@ def _run_all(specs: list[RunSpec], out: Path, runner: Runner | None, workers: in
 
 
 @contextlib.contextmanager
-def _sigterm_interrupts() -> Any:
-    """SIGTERM unwinds the batch as Ctrl-C does (in the main thread, where handlers live)."""
+def _stop_signals_interrupt() -> Any:
+    """SIGTERM and SIGINT unwind the batch (in the main thread, where handlers live), as
+    they do ``testbed up``: also when the batch was started with SIGINT ignored, as a
+    shell starts a background job, so that Ctrl-C or ``kill -INT`` still tears it down."""
     if not _main_thread():
         yield
         return
-    previous = signal.signal(signal.SIGTERM, _parent_sigterm)
+    previous = {sig: signal.signal(sig, _parent_stop) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def _run_pool(specs: list[RunSpec], runner: Runner, workers: int, done: Callable[[int, dict], None]) -> None:
     ctx = multiprocessing.get_context("spawn")
     pool = ProcessPoolExecutor(max_workers=min(workers, len(specs)), mp_context=ctx, initializer=_worker_init)
-    previous = signal.getsignal(signal.SIGTERM)
-    if _main_thread():
-        signal.signal(signal.SIGTERM, _parent_sigterm)
     try:
         futures: dict[Future, int] = {pool.submit(execute, spec, runner): i for i, spec in enumerate(specs)}
         pending = set(futures)
@@ -279,12 +279,9 @@ def _run_pool(specs: list[RunSpec], runner: Runner, workers: int, done: Callable
     except BaseException:
         _stop_pool(pool)
         raise
-    finally:
-        if _main_thread():
-            signal.signal(signal.SIGTERM, previous)
 
 
-def _parent_sigterm(signum: int, frame: Any) -> None:
+def _parent_stop(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt  # unwinds run_batch: the workers are stopped, finished runs recorded
 
 
