@@ -76,6 +76,12 @@ def test_failed_relay_routes_vanish_within_hold_time_and_return_after_recover(tm
     assert back and back[0] <= recover_t + step_s, "the route did not come back after recover"
     faults = events(out, "r1", "fault")
     assert [f["kind"] for f in faults] == ["fail", "recover"]
+    # The step clock's own records of them name the radio, and the whole run's logs read back.
+    from testbed.report import logreader
+
+    merged = logreader.open_run(out).read_all()
+    clock = [(r["node"], r["radio"], r["kind"]) for r in merged if r["event"] == "fault" and r["node"] == "@clock"]
+    assert clock == [("@clock", "r1", "fail"), ("@clock", "r1", "recover")]
 
 
 def test_paths_file_errors_are_input_errors(tmp_path):

@@ -34,6 +34,16 @@ def test_undocumented_event_is_refused(tmp_path):
     assert (tmp_path / "a.jsonl").read_bytes() == b""
 
 
+def test_a_field_cannot_pose_as_the_record_s_own_keys(tmp_path):
+    # The step clock once logged a relay's failure with node="r5" as a field: the record then
+    # said it was r5's, and `testbed logs` refused the clock's log of every run with faults.
+    with EventLog(tmp_path / "@clock.jsonl", "@clock") as log:
+        with pytest.raises(ValueError, match=r"fields \['node'\] are the record's own"):
+            log.emit("fault", t=0, step=0, kind="fail", node="r5")
+        log.emit("fault", t=0, step=0, kind="fail", radio="r5")
+    assert [json.loads(line)["node"] for line in (tmp_path / "@clock.jsonl").read_text().splitlines()] == ["@clock"]
+
+
 def test_events_are_documented():
     assert {"link_up", "link_down", "route_change", "picture_taken", "chunk_sent", "picture_received", "obs",
             "unexpected", "diagnosis", "plan", "action", "fault"} <= EVENTS.keys()

@@ -215,6 +215,19 @@ def line(node: str, t: float, step: int, event: str = "goal") -> bytes:
     return json.dumps({"t": t, "step": step, "node": node, "event": event}).encode() + b"\n"
 
 
+def test_the_clock_s_fault_records_name_the_radio_also_in_runs_recorded_before_the_radio_field(tmp_path):
+    nodes = tmp_path / "old" / "nodes"
+    nodes.mkdir(parents=True)
+    old = {"t": 30.0, "step": 6, "node": "r5", "event": "fault", "kind": "fail"}  # as the clock wrote it then
+    new = {"t": 45.0, "step": 9, "node": "@clock", "event": "fault", "radio": "r5", "kind": "recover"}
+    (nodes / "@clock.jsonl").write_text(json.dumps(old) + "\n" + json.dumps(new) + "\n")
+    got = logreader.open_run(tmp_path / "old").read_all()
+    assert [(r["node"], r["radio"], r["kind"]) for r in got] == [("@clock", "r5", "fail"), ("@clock", "r5", "recover")]
+    (nodes / "u1.jsonl").write_text(json.dumps({**old, "node": "r5"}) + "\n")  # elsewhere it is still refused
+    with pytest.raises(InputError, match="not a testbed event of u1"):
+        logreader.open_run(tmp_path / "old").read_all()
+
+
 def test_follow_yields_appended_lines_and_waits_for_partial_ones(run):
     logs = logreader.open_run(run, follow=True)
     assert [(r["t"], r["step"], r["node"], r["event"]) for r in logs.read_available()] == MERGED

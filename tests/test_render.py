@@ -51,7 +51,7 @@ def make_run(path: Path, track=TRACK, events=True) -> Path:
     (path / "results.json").write_text(json.dumps(results))
     if events:
         with EventLog(path / "nodes" / "@clock.jsonl", "@clock") as log:
-            log.emit("fault", t=10.0, step=2, kind="fail", node="r2")
+            log.emit("fault", t=10.0, step=2, kind="fail", radio="r2")
         with EventLog(path / "nodes" / "u1.jsonl", "u1") as log:
             for s, p in enumerate(track):
                 log.emit("position", t=5.0 * s, step=s, pos=p)
@@ -201,7 +201,7 @@ def _set_results(d: Path, **changes) -> None:
 
 def _bad_event(d: Path) -> None:
     with open(d / "nodes" / "@clock.jsonl", "a") as fh:
-        fh.write(json.dumps({"t": 1, "step": 3, "node": "@clock", "event": "fault", "kind": "fail", "node2": 1}) + "\n")
+        fh.write(json.dumps({"t": 1, "step": 3, "node": "@clock", "event": "fault", "kind": "fail", "radio": "r9"}) + "\n")
 
 
 BAD = {
@@ -215,7 +215,7 @@ BAD = {
     "binary-results": (lambda d: (make_run(d / "run") / "results.json").write_bytes(b"\x89PNG\r\n\x1a\n\xff"),
                        ["run"], "results.json: not UTF-8"),
     "corrupt-log-line": (lambda d: _corrupt_log(make_run(d / "run")), ["run"], "u1.jsonl:2: not a JSON object"),
-    "bad-event-field": (lambda d: _bad_event(make_run(d / "run")), ["run"], "clock.jsonl:2: fault: node"),
+    "bad-event-field": (lambda d: _bad_event(make_run(d / "run")), ["run"], "clock.jsonl:2: fault: radio 'r9' is not a radio"),
     "other-programs-results": (lambda d: (make_run(d / "run") / "results.json").write_text('{"name": "left-pad", "version": "1.0"}'),
                                ["run"], "not testbed results (no 'scenario')"),
     "results-a-list": (lambda d: (make_run(d / "run") / "results.json").write_text("[1, 2]"), ["run"], "a JSON list"),

@@ -26,7 +26,7 @@ EVENTS: dict[str, str] = {
     "picture_rejected": "a reassembled picture failed its SHA-256 check (fields: target, peer)",
     "picture_received": "home holds a verified picture (fields: target, received_step)",
     "traffic": "background flow counters for the step (fields: flow, sent, received)",
-    "fault": "a fault was applied to this node (field: kind: fail|recover|abort|divert|restart)",
+    "fault": "a fault was applied to this node, or in @clock's log to the radio named by field radio (fields: kind: fail|recover|abort|divert|restart; to, for divert)",
     "position": "this UAV's position for the step (field: pos)",
     "plan_received": "this node holds the mission plan (fields: steps, via: briefing | air; a UAV briefed after a restart also: boot, pos, pictures: those its storage still held)",
     "resumed": "a restarted UAV's agent starts at this step with an empty history (fields: pos, past: mission plan | shortest path, the own past it assumes, moves)",
@@ -70,6 +70,8 @@ class EventLog:
     def emit(self, event: str, *, t: float, step: int, **fields: Any) -> None:
         if event not in EVENTS:
             raise ValueError(f"undocumented log event {event!r}")
+        if "node" in fields:  # (t, step and event are parameters) it would say the record is another node's
+            raise ValueError(f"log event {event!r}: fields ['node'] are the record's own")
         record = {"t": round(t, 4), "step": step, "node": self.node, "event": event, **fields}
         os.write(self._fd, (json.dumps(record, separators=(",", ":"), default=str) + "\n").encode())
 

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from testbed.constants import STEPPER
 from testbed.emu.eventlog import EVENTS
 from testbed.errors import InputError
 
@@ -115,7 +116,11 @@ class LogReader:
             raise InputError(f"{where}: not a testbed event (t is {t!r}, not a number of seconds)")
         if isinstance(step, bool) or not isinstance(step, int):
             raise InputError(f"{where}: not a testbed event (step is {step!r}, not an integer)")
-        if node != self.node:
+        if node != self.node and self.node == STEPPER and event == "fault":
+            # Runs recorded before the clock named the radio in its own field wrote it as node.
+            record = {"t": t, "step": step, "node": STEPPER, "event": event, "radio": node,
+                      **{k: v for k, v in record.items() if k not in REQUIRED}}
+        elif node != self.node:
             raise InputError(f"{where}: not a testbed event of {self.node} (node is {node!r})")
         if event not in EVENTS:
             raise InputError(f"{where}: not a testbed event (unknown event name {event!r})")

@@ -162,8 +162,9 @@ def _check_event(rec: dict[str, Any], topo: topology.Topology) -> str | None:
     if event == "fault":
         if rec.get("kind") not in ("fail", "recover", "abort", "divert", "restart"):
             return f"fault: kind {rec.get('kind')!r}, expected fail, recover, abort, divert or restart"
-        if rec.get("node") not in topo.radios:
-            return f"fault: node {rec.get('node')!r} is not a radio of scenario {topo.name}"
+        radio = rec.get("radio") if rec.get("node") == constants.STEPPER else rec.get("node")
+        if radio not in topo.radios:
+            return f"fault: radio {radio!r} is not a radio of scenario {topo.name}"
     elif event in PICTURE_EVENTS:
         if not isinstance(rec.get("target"), str):
             return f"{event}: target {rec.get('target')!r}, expected a target name"
@@ -209,7 +210,7 @@ def scene(run: Run, step: int) -> Scene:
     for rec in run.events.get(constants.STEPPER, []):
         if rec["event"] != "fault" or rec["step"] > step:
             continue
-        kind, node = rec["kind"], rec["node"]
+        kind, node = rec["kind"], rec.get("radio", rec["node"])  # runs before the radio field: node
         if kind in ("fail", "recover"):
             up[node] = kind == "recover"
         elif node in uav_state:

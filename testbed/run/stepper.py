@@ -116,7 +116,8 @@ def run_mission(
         for step in range(topo.clock.max_steps + 1):
             applied = faults.apply(step)
             for f in applied:
-                log.emit("fault", t=t, step=step, **f)
+                # The clock's record names the radio the fault hit: its own name is the log's.
+                log.emit("fault", t=t, step=step, radio=f["node"], **{k: v for k, v in f.items() if k != "node"})
             for f in applied:
                 if f["kind"] == "restart":
                     _restart(h, f["node"], step, t, positions[f["node"]], briefing, out)
