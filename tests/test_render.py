@@ -251,3 +251,13 @@ def test_bad_run_dirs_exit_2_with_one_line(case, tmp_path, monkeypatch, capsys):
     assert "Traceback" not in err
     assert sorted(p.name for p in tmp_path.rglob("*")) == before  # nothing written
 
+
+
+def test_a_uav_over_a_relay_has_its_label_above_the_relay_s_not_on_it(tmp_path):
+    run = render.load_run(make_run(tmp_path / "run", track=[[0, 0], [2, 0], [2, 0], [2, 0], [2, 0]]))
+    sc = render.scene(run, 1)  # u1 hovers at r1's point
+    fig = render._step_figure(run, sc)
+    labels = {t.get_text(): t for t in fig.axes[0].texts}
+    (relay_x, relay_y), (uav_x, uav_y) = (labels[n].xyann for n in ("r1", "u1"))
+    assert labels["r1"].xy == labels["u1"].xy == (2, 0)
+    assert relay_x == uav_x and uav_y > relay_y  # stacked: one line higher

@@ -296,6 +296,7 @@ def _draw(ax: Any, sc: Scene, run: Run, compact: bool) -> None:
     fs = 6 if compact else 9
     colour = {u: UAV_COLOURS[i % len(UAV_COLOURS)] for i, u in enumerate(topo.uav_names)}
     pos_of: dict[str, list[int]] = {}
+    above: dict[tuple[int, int], int] = {}  # labels already above a point: a UAV over a relay stacks, not overlaps
     for e in sc.elements:
         kind = e["kind"]
         if kind == "lattice" and e["points"]:
@@ -324,7 +325,7 @@ def _draw(ax: Any, sc: Scene, run: Run, compact: bool) -> None:
             ax.scatter([e["pos"][0]], [e["pos"][1]], s=size, marker=marker, c=face, edgecolors="black", linewidths=0.6, zorder=6)
             if not e["up"]:  # failed: a red cross over the radio
                 ax.scatter([e["pos"][0]], [e["pos"][1]], s=size * 1.3, marker="x", c="red", linewidths=2, zorder=7)
-            _label(ax, e["pos"], e["name"], fs, dy=1)
+            _label(ax, e["pos"], e["name"], fs, dy=1 + _stack(above, e["pos"]))
             pos_of[e["name"]] = e["pos"]
         elif kind == "uav":
             ax.scatter([e["pos"][0]], [e["pos"][1]], s=50 if compact else 170, marker="o", c=colour[e["name"]],
@@ -332,7 +333,7 @@ def _draw(ax: Any, sc: Scene, run: Run, compact: bool) -> None:
             if not e["up"] or e["state"] != "ok":
                 ax.scatter([e["pos"][0]], [e["pos"][1]], s=70 if compact else 240, marker="x", c="red", linewidths=1.5, zorder=9)
             label = e["name"] if e["state"] == "ok" else f"{e['name']} ({e['state']})"
-            _label(ax, e["pos"], label, fs, dy=1, colour=colour[e["name"]])
+            _label(ax, e["pos"], label, fs, dy=1 + _stack(above, e["pos"]), colour=colour[e["name"]])
             pos_of[e["name"]] = e["pos"]
         elif kind == "holding":
             p = pos_of.get(e["node"])
@@ -353,6 +354,14 @@ def _draw(ax: Any, sc: Scene, run: Run, compact: bool) -> None:
     else:
         strategy = run.results.get("strategy", "?")
         ax.set_title(f"{topo.name} ({strategy}) step {sc.step}: {home_got}/{total} pictures home", fontsize=11)
+
+
+def _stack(above: dict[tuple[int, int], int], pos: list[int]) -> int:
+    """How many labels are above ``pos`` already (then one more)."""
+    key = (int(pos[0]), int(pos[1]))
+    n = above.get(key, 0)
+    above[key] = n + 1
+    return n
 
 
 def _label(ax: Any, pos: list[int], text: str, fs: int, dy: int, colour: str = "black") -> None:
