@@ -147,6 +147,9 @@ def test_good_files_validate(results):
     assert proc.stderr == ""
     lines = proc.stdout.splitlines()
     assert [line.split(": ok: ")[0] for line in lines] == GOOD_FILES
+    for line in lines:  # counted in words: "1 relay", "2 UAVs"
+        counts = line.split(": ok: ")[1].split(": ", 1)[1].split(", ")
+        assert all((n == "1") != noun.endswith("s") for n, noun in (c.split(" ") for c in counts)), line
     forked = results[tuple(ALL_GOOD)]
     assert (forked.returncode, forked.stderr, forked.stdout.count(": ok: ")) == (0, "", len(GOOD_FILES))
 

@@ -22,9 +22,12 @@ def run(args: argparse.Namespace) -> int:
             print(f"testbed validate: {err}", file=sys.stderr)
             status = 2
             continue
-        print(
-            f"{path}: ok: {topo.name}: {len(geometry.waypoints(topo.map))} waypoints, "
-            f"{len(topo.relays)} relays, {len(topo.uavs)} UAVs, {len(topo.targets)} targets, "
-            f"{len(topo.events)} events, {len(topo.traffic)} flows"
-        )
+        counts = [(len(geometry.waypoints(topo.map)), "waypoint"), (len(topo.relays), "relay"),
+                  (len(topo.uavs), "UAV"), (len(topo.targets), "target"), (len(topo.events), "event"),
+                  (len(topo.traffic), "flow")]
+        print(f"{path}: ok: {topo.name}: " + ", ".join(_count(n, noun) for n, noun in counts))
     return status
+
+
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
