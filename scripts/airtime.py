@@ -113,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(doc, indent=1))
         return 0
     print(f"{'node':>8} {'step' if args.by_step else '':>5} {'kbit/s':>7}  traffic: share of the node's bytes (kbit/s)")
-    nodes = sorted(known, key=lambda n: list(tables.values())[0].get(n, {}).get("bytes", 0), reverse=True)
+    nodes = sorted(known, key=lambda n: (-sum(t.get(n, {}).get("bytes", 0) for t in tables.values()), n))
     for node in nodes:
         for s, table in tables.items():
             row = table.get(node)
@@ -131,4 +131,10 @@ def _step_seconds(run_dir: Path) -> float:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except BrokenPipeError:  # piped into `head` and the reader left: not an error
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit
+        sys.exit(0)

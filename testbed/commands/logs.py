@@ -56,10 +56,13 @@ def run(args: argparse.Namespace) -> int:
             return 0
         # Ctrl-C ends it, also when started with SIGINT ignored (a shell's background job),
         # as it ends `testbed up` and `testbed batch`.
-        signal.signal(signal.SIGINT, signal.default_int_handler)
-        show(logs.read_available())
-        for batch in logs.follow():
-            show(batch)
+        previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+        try:
+            show(logs.read_available())
+            for batch in logs.follow():
+                show(batch)
+        finally:
+            signal.signal(signal.SIGINT, previous)
     except KeyboardInterrupt:  # the normal end of --follow
         pass
     except BrokenPipeError:  # piped into `head` and the reader left: not an error
