@@ -9,6 +9,8 @@ same step). The figures behind the capacity model's route and sharing rules
 
 * ``hops<k>``: one UAV takes a picture where a chain of k-1 relays reaches home (k hops);
 * ``four<k>``: one UAV takes four pictures out of range, then meets the chain (k hops);
+* ``crowd<n>``: ``hops3`` with n idle relays beside the chain (1-30): the same route, more
+  radios flooding routing traffic through its relays;
 * ``shared``: two UAVs, one picture each, both behind relay r1;
 * ``apart``: two UAVs, one picture each, each next to home over its own radio.
 
@@ -45,6 +47,12 @@ def scenario(case: str) -> tuple[list, list, dict, int, int] | None:
         path = [(x, 1) for x in range(9, k - 1, -1)] + [(k, 0)]
         targets = [(f"t{i + 1}", (9 - i, 1)) for i in range(4)]
         return [(f"r{i}", (i, 0)) for i in range(1, k)], targets, {"u1": path}, len(path) + 4, 2
+    if case.startswith("crowd") and case[5:].isdigit() and 1 <= int(case[5:]) <= 30:
+        # hops3 with n idle relays beside the chain (rows above home, r1 and r2, in range of
+        # the chain and of each other): the route is the same, the routing floods grow with n.
+        n = int(case[5:])
+        side = [(f"s{i + 1}", (i % 3, 1 + i // 3)) for i in range(n)]
+        return [("r1", (1, 0)), ("r2", (2, 0)), *side], [("t1", (3, 0))], {"u1": [(3, 1), (3, 0)]}, 8, 2 + (n - 1) // 3
     if case == "shared":
         return [("r1", (1, 0))], [("t1", (2, 0)), ("t2", (1, 1))], {"u1": [(3, 0), (2, 0)], "u2": [(2, 1), (1, 1)]}, 8, 2
     if case == "apart":
@@ -95,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
         rates = []
     if bad or not cases or not rates or any(r <= 0 for r in rates):
         what = f"unknown case {bad[0]!r}" if bad else "--rates wants positive numbers"
-        print(f"bench_routes: {what} (cases: hops<k>, four<1-5>, shared, apart)", file=sys.stderr)
+        print(f"bench_routes: {what} (cases: hops<k>, four<1-5>, crowd<1-30>, shared, apart)", file=sys.stderr)
         return 2
     rows = []
     with tempfile.TemporaryDirectory(prefix="tb-routes-") as tmp:
