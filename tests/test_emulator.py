@@ -84,6 +84,25 @@ def test_failed_relay_routes_vanish_within_hold_time_and_return_after_recover(tm
     assert clock == [("@clock", "r1", "fail"), ("@clock", "r1", "recover")]
 
 
+def test_a_run_started_inside_another_checkout_runs_this_code_in_every_node(tmp_path):
+    # `python -m` puts the current directory first on sys.path: a folder holding another
+    # `testbed` (an older checkout, say) must not be what the nodes import.
+    import subprocess
+    import sys
+
+    other = tmp_path / "other-checkout"
+    (other / "testbed" / "emu").mkdir(parents=True)
+    (other / "testbed" / "__init__.py").write_text("raise ImportError('the other checkout was imported')\n")
+    (other / "testbed" / "emu" / "__init__.py").write_text("")
+    topo = write_topology(tmp_path / "chain.yaml")
+    paths = write_paths(tmp_path / "paths.json", {"u1": [[8, 0]]})
+    proc = subprocess.run([sys.executable, "-P", "-m", "testbed", "up", "-q", str(topo), "--isolation", "process",
+                           "--paths", str(paths), "--out", str(tmp_path / "run")],
+                          cwd=other, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "other checkout" not in (tmp_path / "run" / "nodes" / "@zygote.stderr").read_text()
+
+
 def test_paths_file_errors_are_input_errors(tmp_path):
     topo = write_topology(tmp_path / "chain.yaml")
     bad = tmp_path / "bad.json"

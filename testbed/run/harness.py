@@ -191,12 +191,12 @@ class Harness:
     def _start_zygote(self) -> None:
         """The process that preloads the node code once and forks every child of the run."""
         parent_sock, child_sock = socket.socketpair()
-        argv = [sys.executable, "-m", "testbed.emu.zygote", "--control-fd", str(child_sock.fileno()),
+        argv = [sys.executable, "-P", "-m", "testbed.emu.zygote", "--control-fd", str(child_sock.fileno()),
                 "--topology", str(self.out / "topology.yaml")]
         with open(self.out / "nodes" / f"{constants.ZYGOTE}.stderr", "wb") as err:
             try:
                 proc = subprocess.Popen(argv, pass_fds=(child_sock.fileno(),), stdin=subprocess.PIPE,
-                                        stdout=subprocess.DEVNULL, stderr=err)
+                                        stdout=subprocess.DEVNULL, stderr=err, env=same_code_env())
             finally:
                 child_sock.close()
         # The model this harness validated, so that the zygote (and every node) needs no YAML
@@ -402,3 +402,23 @@ class Harness:
             child.control.close()
             self.registry.remove_pid(child.proc.pid)
         self.nodes, self.broker = {}, None
+
+
+def same_code_env() -> dict[str, str]:
+    """The environment of the zygote, so that every node runs the very code this harness runs.
+
+    ``python -m`` puts the current directory first on ``sys.path``: started from inside
+    another checkout, the nodes would import its ``testbed``, ``agent`` and ``asp`` beside
+    this harness's own. The zygote is started with ``-P`` (no such entry), and the folder
+    this ``testbed`` was imported from goes first on its ``PYTHONPATH`` unless it is a
+    site directory anyway."""
+    import site
+
+    import testbed
+
+    root = str(Path(testbed.__file__).resolve().parents[1])
+    env = dict(os.environ)
+    sites = {str(Path(p).resolve()) for p in (*site.getsitepackages(), site.getusersitepackages())}
+    if root not in sites:
+        env["PYTHONPATH"] = os.pathsep.join([root, *filter(None, [env.get("PYTHONPATH")])])
+    return env
