@@ -162,7 +162,7 @@ def _check_event(rec: dict[str, Any], topo: topology.Topology) -> str | None:
     if event == "fault":
         if rec.get("kind") not in ("fail", "recover", "abort", "divert", "restart"):
             return f"fault: kind {rec.get('kind')!r}, expected fail, recover, abort, divert or restart"
-        radio = rec.get("radio") if rec.get("node") == constants.STEPPER else rec.get("node")
+        radio = _fault_radio(rec)
         if radio not in topo.radios:
             return f"fault: radio {radio!r} is not a radio of scenario {topo.name}"
     elif event in PICTURE_EVENTS:
@@ -174,6 +174,12 @@ def _check_event(rec: dict[str, Any], topo: topology.Topology) -> str | None:
         if not _is_pos(rec.get("pos")):
             return f"position: pos {rec.get('pos')!r}, expected [x, y] integers"
     return None
+
+
+def _fault_radio(rec: dict[str, Any]) -> Any:
+    """The radio a fault record is about: the step clock's names it in ``radio`` (in runs
+    recorded before that field, in ``node``); a node's own record is about the node."""
+    return rec.get("radio", rec.get("node"))
 
 
 def _is_int(v: object) -> bool:
@@ -210,7 +216,7 @@ def scene(run: Run, step: int) -> Scene:
     for rec in run.events.get(constants.STEPPER, []):
         if rec["event"] != "fault" or rec["step"] > step:
             continue
-        kind, node = rec["kind"], rec.get("radio", rec["node"])  # runs before the radio field: node
+        kind, node = rec["kind"], _fault_radio(rec)
         if kind in ("fail", "recover"):
             up[node] = kind == "recover"
         elif node in uav_state:

@@ -130,6 +130,7 @@ class Radio:
     def _depart(self) -> None:
         self._departure = None
         now = self.timeline.now
+        step = max(int(now // self.step_seconds), 0)  # of every frame that leaves now
         while (out := self.scheduler.dequeue_tagged(now)) is not None:
             draft, what = out
             if self.transport is not None and self.enabled:  # as _emit counts what leaves
@@ -141,7 +142,6 @@ class Radio:
                 by_step = self.airtime_steps.get(what)
                 if by_step is None:
                     by_step = self.airtime_steps[what] = []
-                step = max(int(now // self.step_seconds), 0)
                 if len(by_step) <= step:
                     by_step.extend([0] * (step + 1 - len(by_step)))
                 by_step[step] += len(draft)
