@@ -38,7 +38,10 @@ def compare(results: dict[str, Any], topo: Any, network: str | None = None) -> d
     tracks = results.get("tracks")
     if not isinstance(tracks, dict) or not tracks:
         raise InputError("results.json has no tracks (the run failed before its UAVs flew?)")
-    model = world.replay(topo, {u: [tuple(p) for p in t] for u, t in tracks.items()}, "network", network=network)
+    try:
+        model = world.replay(topo, {u: [tuple(p) for p in t] for u, t in tracks.items()}, "network", network=network)
+    except (ValueError, TypeError, KeyError) as err:
+        raise InputError(f"results.json's tracks do not fit topology.yaml: {err}") from None
     pictures: dict[str, dict[str, Any]] = {}
     for name, row in sorted((results.get("targets") or {}).items()):
         executed, modelled = row.get("received_step"), model.targets.get(name, {}).get("received_step")

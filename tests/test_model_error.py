@@ -91,3 +91,10 @@ def test_bad_run_directories_get_one_line_and_status_2(tmp_path, capsys):
     assert script.main([str(run)]) == 2
     err = capsys.readouterr().err
     assert str(run) in err and "no tracks" in err and err.count("\n") == 1
+    foreign = tmp_path / "foreign-tracks"  # tracks of another scenario: they start elsewhere
+    foreign.mkdir()
+    (foreign / "topology.yaml").write_text(yaml.safe_dump(data))
+    (foreign / "results.json").write_text(json.dumps({"tracks": {"u1": [[99, 99]]}, "targets": {}}))
+    assert script.main([str(foreign)]) == 2
+    err = capsys.readouterr().err
+    assert str(foreign) in err and "do not fit topology.yaml" in err and err.count("\n") == 1
