@@ -25,10 +25,9 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from scripts.bandwidth_sweep import within  # the capacity goal's tolerance, one definition
 from testbed.errors import InputError, TestbedError
 from testbed.files import read_json
-
-STEPS, STALENESS = 1, 2  # the capacity goal's tolerance (scripts/bandwidth_sweep.py's ``within``)
 
 
 def compare(results: dict[str, Any], topo: Any, network: str | None = None) -> dict[str, Any]:
@@ -49,8 +48,8 @@ def compare(results: dict[str, Any], topo: Any, network: str | None = None) -> d
         pictures[name] = {"executed": executed, "model": modelled, "late": late}
     executed = (results.get("mission_length"), results.get("total_staleness"))
     modelled = (model.mission_length, model.total_staleness)
-    agree = None not in executed + modelled and abs(executed[0] - modelled[0]) <= STEPS and \
-        abs(executed[1] - modelled[1]) <= STALENESS
+    # None when the model delivers no whole mission on these tracks (nothing to compare).
+    agree = within({"planned": list(modelled), "executed": None if None in executed else list(executed)})
     return {"executed": list(executed), "model": list(modelled), "agree": agree, "pictures": pictures}
 
 
@@ -91,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
         late = " ".join(f"{t}:{p['late']:+d}" if p["late"] is not None else f"{t}:?" for t, p in r["pictures"].items())
         print(f"{run}  executed {_pair(r['executed'])}  model {_pair(r['model'])}  "
               f"{'agree' if r['agree'] else 'DIFFER'}  late {late}")
-    print(f"{total['agree']} of {total['runs']} runs agree within {STEPS} step and {STALENESS} staleness; "
+    print(f"{total['agree']} of {total['runs']} runs agree within 1 step and 2 staleness; "
           f"per picture (executed - model, steps): mean {total['mean_late']}, mean absolute {total['mean_abs_late']}"
           f" over {total['pictures']}" + (f", {total['unmatched']} unmatched" if total["unmatched"] else ""))
     return 0
