@@ -94,11 +94,16 @@ def static_facts(topo: Topology, network: str = "geometry", model: str | None = 
 
 
 def capacity_facts(topo: Topology, model: str | None = None) -> list[str]:
-    """units/1 and slots/1 for asp/capacity.lp; none for the instant model, nor where the
-    capacity never binds (:func:`testbed.model.capacity.model`)."""
+    """asp/capacity.lp's numbers: units/1 and slots/1 where a step carries whole pictures,
+    quanta/1, need/1, need_relayed/1 and setup_quanta/1 where a picture spans steps; none
+    for the instant model, nor where the capacity never binds
+    (:func:`testbed.model.capacity.model`)."""
     if model == "instant" or capacity.model(topo) == "instant":
         return []
     cap = capacity.of(topo)
+    if cap.quanta:
+        return [f"quanta({cap.quanta})", f"need({cap.need})", f"need_relayed({cap.need_relayed})",
+                f"setup_quanta({cap.setup_quanta})"]
     return [f"units({cap.units})", f"slots({cap.slots})"]
 
 

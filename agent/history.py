@@ -25,15 +25,14 @@ PICTURE_LAG = 2
 
 def picture_lag(topo: Topology) -> int:
     """Steps home's list may lag behind the network model in ``topo``: PICTURE_LAG, and one
-    more where the capacity model gives a picture more than one step of contact on a link.
+    more where a picture spans steps (the capacity model's airtime rule).
 
-    A transfer that spans steps is where the model's one-hop rate is furthest from the
-    network: over several hops, or through a relay that also carries routing floods, it
-    runs slower than over one (docs/capacity.md, known limits), and Exp-4 at 64 kbit/s
-    brings its pictures home a step or two after the model says. A picture late because of
-    the capacity it needs is expected there, not a fault. (One step per further unit was
-    tried too: the same at 64 kbit/s, and at 32, where a picture is a dozen steps late or
-    more, the agents then waited so long that fault-free Exp-4 no longer completed.)
+    A transfer that spans steps is where the model's estimate is furthest from the
+    network: its relays' floods depend on where the radios stand, and a UAV moving along a
+    row of relays changes its next hop every step (docs/capacity.md, known limits). A
+    picture late because of the capacity it needs is expected there, not a fault. (One
+    step per further step of contact was tried too: the same at 64 kbit/s, and at 32 the
+    agents then waited so long that fault-free Exp-4 no longer completed.)
     """
     if capacity.model(topo) != "capacity" or capacity.of(topo).units == 1:
         return PICTURE_LAG

@@ -462,11 +462,16 @@ def bounds(topo: Topology, strategy: str = "aware") -> tuple[int, int]:
     paths = greedy_paths(topo)
     upper = len(next(iter(paths.values()))) - 1 if paths else topo.horizon
     if capacity.model(topo) == "capacity":
-        # a picture needs units-1 more steps after it is taken; home takes every picture
-        # from one UAV at slots a step
         cap = capacity.of(topo)
-        lower += cap.units - 1
-        upper += -(-len(topo.targets) // cap.slots) * cap.units
+        if cap.quanta:
+            # a picture needs need quanta, a step gives at most quanta: ceil(need/quanta)-1
+            # more steps after it is taken; one after another, each over several hops from
+            # a new contact, they take at most ceil((need_relayed+setup)/quanta) each
+            lower += -(-cap.need // cap.quanta) - 1
+            upper += len(topo.targets) * -(-(cap.need_relayed + cap.setup_quanta) // cap.quanta)
+        else:
+            # home takes every picture from one UAV at slots a step
+            upper += -(-len(topo.targets) // cap.slots)
     return lower, max(lower, upper)
 
 

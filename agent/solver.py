@@ -65,6 +65,12 @@ class Solver:
     ) -> None:
         n = 1 if deterministic else (threads or DEFAULT_THREADS)
         self.control = clingo.Control([f"-t{n}", *args], logger=_clingo_log)
+        facts = list(facts)
+        if any(f.startswith("quanta(") for f in facts):
+            # The capacity model where a picture spans steps is a file of its own, loaded
+            # only where its facts are: the other regime's ground program (and so clingo's
+            # search on it) stays exactly what it was.
+            encodings = ["airtime.lp" if e == "capacity.lp" else e for e in encodings]
         for enc in encodings:
             self.control.load(str(enc if isinstance(enc, Path) else asp.path(enc)))
         self.control.add("base", [], program(facts))

@@ -1,29 +1,28 @@
 % ==========================================================================================
-% capacity.lp -- the capacity network model (planner.network: capacity): a picture takes
-% time on a link.
+% capacity.lp -- the capacity network model (planner.network: capacity) where a step
+% carries whole pictures: a picture takes time on a link. (Where a picture spans steps the
+% solver loads asp/airtime.lp instead, docs/capacity.md.)
 %
 % A sender works on at most slots(M) pictures in a step, oldest first (taken earlier; ties
 % by name), as the sharing service sends them one after another (testbed/net/sharing.py),
-% and a picture needs units(Q) steps of that work before a receiver holds it. One of M, Q
-% is 1; testbed/model/capacity.py computes both from radio.bandwidth_kbps, images.size_kb,
-% clock.step_seconds and the transfer protocol's measured efficiency (its EFFICIENCY,
-% CONTROL_KBPS and SETUP_SECONDS, calibrated with scripts/bench_transfer.py --emulator).
-% The work done stays with the receiver, as the protocol keeps the chunks of a cut transfer
-% and resumes from whichever sender offers the picture next. A transfer runs end to end
-% over the step's links: relays forward it frame by frame, so a path takes the time of one
-% hop, and every node on the way that lacks the picture receives it too. Once home holds a
-% picture nobody sends it any more. testbed/model/world.py applies the same rule.
+% and each crosses within the step; testbed/model/capacity.py computes M (with units(1))
+% from radio.bandwidth_kbps, images.size_kb, clock.step_seconds and the transfer protocol's
+% measured efficiency (its EFFICIENCY, CONTROL_KBPS and SETUP_SECONDS, calibrated with
+% scripts/bench_transfer.py --emulator). A transfer runs end to end over the step's links:
+% relays forward it frame by frame, so a path takes the time of one hop, and every node on
+% the way that lacks the picture receives it too. Once home holds a picture nobody sends
+% it any more. testbed/model/world.py applies the same rule.
 %
-% Expects: units(Q), slots(M) (agent.facts.capacity_facts; without them this file derives
-%   nothing, and they are left out where the capacity never binds: Q = 1 and M at least the
-%   number of targets is the instant model); domain.lp's h/2, shot/3; home/1, step/1.
+% Expects: units(1), slots(M) (agent.facts.capacity_facts; without them this file derives
+%   nothing, and they are left out where the capacity never binds: M at least the number
+%   of targets is the instant model); domain.lp's h/2, shot/3; home/1, step/1.
 % Defines: capacity (so that domain.lp does not flood), and for picture T at step S:
 %   live(T,S)     taken, and home lacked it at S-1
 %   avail(N,T,S)  N holds a whole copy it can send in S (held at S-1, or taken at S)
 %   flows(T,N,S)  a path of links joins N to a node that can send T;  lacks(N,T,S): and N
 %                 has no whole copy;  needy(T,S): some node lacks it
-%   sel(A,T,S)    A works on T in S (one of its M oldest);  gain(N,T,S): N gets that work
-%   got(N,T,K,S)  N holds K of T's Q units at S (Q > 1);  h(has(N,T),S) once K = Q
+%   sel(A,T,S)    A works on T in S (one of its M oldest);  gain(N,T,S): N gets that work,
+%                 and h(has(N,T),S)
 % ==========================================================================================
 
 #defined units/1.
@@ -50,10 +49,4 @@ sent(T,N,S) :- sel(N,T,S).
 sent(T,N2,S) :- sent(T,N1,S), h(linked(N1,N2),S).
 gain(N,T,S) :- sent(T,N,S), lacks(N,T,S).
 
-% Progress: a step's work on T is one unit; the receiver keeps what it got.
 h(has(N,T),S) :- gain(N,T,S), units(1).
-got(N,T,1,S) :- gain(N,T,S), not part(N,T,S-1), units(Q), Q > 1.
-got(N,T,K+1,S) :- gain(N,T,S), got(N,T,K,S-1), units(Q), K < Q.
-got(N,T,K,S) :- got(N,T,K,S-1), not gain(N,T,S), step(S).
-part(N,T,S) :- got(N,T,_,S).
-h(has(N,T),S) :- got(N,T,Q,S), units(Q), Q > 1.

@@ -5,8 +5,9 @@ A run's plan and its execution differ for two reasons: the network is slower (or
 than the model says, and the agents then fly differently (they replan, diagnose, wait).
 This separates the first from the second. For each run directory it replays the UAVs'
 executed tracks (results.json ``tracks``) through the world model (testbed/model/world.py,
-the rule asp/capacity.lp applies; the scenario's events included) and sets the step each
-picture reached home in the model beside the step it reached home in the emulator:
+the rules asp/capacity.lp and asp/airtime.lp apply; the scenario's events included) and
+sets the step each picture reached home in the model beside the step it reached home in
+the emulator:
 ``late`` is executed minus model, in steps (positive: the network was slower than the
 model). Per run: both missions' length and staleness, and whether they agree within the
 capacity goal's tolerance (1 step, 2 staleness); over all runs: the mean absolute and the

@@ -26,16 +26,23 @@ sizes = st.floats(min_value=4.0, max_value=500.0, allow_nan=False)
 steps = st.floats(min_value=2.0, max_value=60.0, allow_nan=False)
 
 
-@given(rates, sizes, steps)
-def test_one_of_slots_and_units_is_one_and_neither_promises_too_much(kbps, size_kb, step_s):
-    cap = capacity.of_rate(kbps, size_kb, step_s)
+@given(rates, sizes, steps, st.integers(2, 40))
+def test_a_step_carries_whole_pictures_or_quanta_and_neither_promises_too_much(kbps, size_kb, step_s, radios):
+    cap = capacity.of_rate(kbps, size_kb, step_s, radios)
     assert cap.slots >= 1 and cap.units >= 1 and 1 in (cap.slots, cap.units)
     usable = max(step_s - capacity.SETUP_SECONDS, 0.1 * step_s)
     if cap.units == 1:
+        assert cap.quanta == 0
         assert cap.slots * cap.picture_seconds <= usable + 1e-6  # the step carries them all
-    else:
-        assert cap.units * usable >= cap.picture_seconds - 1e-6  # enough steps of work
-        assert (cap.units - 1) * usable < cap.picture_seconds  # and not one more than needed
+        return
+    assert cap.picture_seconds > usable  # a picture spans steps: counted in quanta
+    q = step_s / cap.quanta
+    assert cap.quanta == capacity.QUANTA_PER_STEP and cap.slots == 1
+    assert cap.need * q >= cap.picture_seconds - 1e-6 > (cap.need - 1) * q  # enough, not one more
+    relayed = capacity.relayed_seconds(kbps, size_kb, radios)
+    assert relayed > cap.picture_seconds and cap.need_relayed >= cap.need and cap.need_relayed * q >= relayed - 1e-6
+    assert cap.setup_quanta * q >= capacity.SETUP_SECONDS - 1e-6
+    assert cap.units == -(-(cap.need + cap.setup_quanta) // cap.quanta)  # a lone picture, one hop, fresh
 
 
 @given(rates, rates, sizes, steps)
@@ -51,6 +58,20 @@ def test_the_calibration_reproduces_the_measured_transfers():
         assert capacity.picture_seconds(kbps, 48) == pytest.approx(seconds, rel=0.02)
     assert [(capacity.of_rate(k, 48, 5.0).slots, capacity.of_rate(k, 48, 5.0).units) for k in (32, 64, 128, 512)] == [
         (1, 4), (1, 2), (1, 1), (5, 1)]
+
+
+def test_the_relayed_rate_reproduces_the_measured_routes():
+    # scripts/bench_routes.py, lockstep, 48 kB: four pictures in a row over three hops (four
+    # radios), seconds each; one picture over three hops with 3 to 12 idle relays beside the
+    # chain, seconds from the contact's start less the setup
+    assert capacity.relayed_seconds(64, 48, 4) == pytest.approx(8.4, rel=0.03)
+    assert capacity.relayed_seconds(128, 48, 4) == pytest.approx(3.82, rel=0.03)
+    for idle, seconds in {3: 10.43, 6: 12.18, 9: 14.36}.items():
+        relayed = capacity.relayed_seconds(64, 48, 4 + idle) + capacity.SETUP_SECONDS
+        assert relayed == pytest.approx(seconds, rel=0.04)
+    # with 12 the floods would pass half the rate: the cap (a relay forwards only the TCs of
+    # the radios that chose it) leaves that crowd beside a chain optimistic (17.99 s)
+    assert capacity.relayed_seconds(64, 48, 16) + capacity.SETUP_SECONDS < 17.99
 
 
 def _slow(topo, kbps, size_kb=48.0, network="capacity"):
@@ -86,7 +107,8 @@ def test_instant_is_the_papers_model_and_capacity_the_default(tmp_path):
     assert topo.planner.network == "capacity"
     # 5 pictures a step, 3 targets: the capacity never binds, which is the instant model
     assert capacity.model(topo) == "instant" and facts.capacity_facts(topo) == []
-    assert facts.capacity_facts(_slow(topo, 64)) == ["units(2)", "slots(1)"]
+    # 64 kbit/s, 6 radios: a picture spans steps, 7 fifths of one over one hop, 10 over several
+    assert facts.capacity_facts(_slow(topo, 64)) == ["quanta(5)", "need(7)", "need_relayed(10)", "setup_quanta(1)"]
     assert facts.capacity_facts(_slow(topo, 256)) == ["units(1)", "slots(2)"]  # 2 a step, 3 targets
     assert facts.capacity_facts(_slow(topo, 64), "instant") == []
     bad = tmp_path / "bad.yaml"
@@ -147,3 +169,19 @@ def test_the_planners_first_plans_hover_until_slow_pictures_are_home():
     assert len(set(map(len, best.paths.values()))) == 1 and len(next(iter(best.paths.values()))) == best.length + 1
     unpadded = {u: p[: max(i for i, q in enumerate(p) if i == 0 or q != p[i - 1]) + 1] for u, p in best.paths.items()}
     assert _replayed(replayer, unpadded) is None  # flown as planned, home lacks a picture at the end
+
+
+def test_pictures_behind_one_relay_share_its_airtime_and_apart_they_do_not():
+    # 64 kbit/s: 7 fifths of a step over one hop, 9 over two, one fifth lost to a new contact
+    funnel, apart = _slow(INSTANCES["funnel"], 64), _slow(INSTANCES["apart"], 64)
+    assert (capacity.of(funnel).need, capacity.of(funnel).need_relayed) == (7, 9)
+    # both UAVs take their picture at step 1 and reach r1's range at steps 3 and 4
+    behind = {"u1": [(3, 0), (4, 0), (3, 0)] + [(2, 0)] * 9, "u2": [(3, 1), (4, 1), (3, 1), (2, 1)] + [(1, 1)] * 8}
+    got = world.replay(funnel, behind, events=False)
+    # t1 has r1 for 4 + 5 fifths (steps 3, 4); t2, behind it, gets r1 from step 5: 4 + 5 fifths
+    assert {t: r["received_step"] for t, r in got.targets.items()} == {"t1": 4, "t2": 6}
+    alone = world.replay(funnel, {"u1": behind["u1"], "u2": [(3, 1)] * 12}, events=False)
+    assert alone.targets["t1"]["received_step"] == 4
+    # next to home, each over its own radio: 4 + 3 fifths, both at step 4
+    side = {"u1": [(2, 0), (3, 0), (2, 0)] + [(1, 0)] * 9, "u2": [(0, 2), (0, 3), (0, 2)] + [(0, 1)] * 9}
+    assert {t: r["received_step"] for t, r in world.replay(apart, side, events=False).targets.items()} == {"t1": 4, "t2": 4}

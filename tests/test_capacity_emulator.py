@@ -4,9 +4,9 @@ Exp-1 (a bridge and a photographer, three radio hops to home) with agents, fault
 128 kbit/s (one picture per sender and step) the executed metrics equal the plan's, every
 UAV flies its planned path and no agent diagnoses anything (testbed.report.compare.deviations);
 at 64 kbit/s, where a picture needs two steps of contact, the same except that execution may
-lag by the issue's tolerance, one step and 2 staleness (three hops cost more than the one-hop
-calibration: docs/capacity.md, known limits). The instant model's plan at 64 kbit/s is wrong
-about the same network (its pictures arrive later than it says).
+lag by the issue's tolerance, one step and 2 staleness. Exp-4 at 64 kbit/s, thirteen radios
+whose relays flood routing traffic, holds its plan too. The instant model's plan at 64
+kbit/s is wrong about the same network (its pictures arrive later than it says).
 """
 
 from __future__ import annotations
@@ -41,13 +41,11 @@ def test_slow_radios_execute_the_capacity_plan(tmp_path, kbps, lag):
     assert 0 <= results["total_staleness"] - results["planned_total_staleness"] <= lag[1]
 
 
-def test_a_picture_late_on_a_slow_relay_chain_is_no_fault(tmp_path):
-    # Exp-4 fault-free at 64 kbit/s: ten relays flood routing traffic, and two pictures share
-    # the relays to home in one step, so they reach home a step or two after the one-hop
-    # model says (docs/capacity.md, known limits). That is capacity, not a fault: nobody
-    # diagnoses anything, and every UAV flies its plan. (With home's list lagging the model
-    # by the fast links' two steps, u1 took u2 for unpredictable and flew off to take t2
-    # again, and u2 took u1 for aborted: 24/21 against 18/15 now, planned 15/9.)
+def test_a_slow_relay_chain_executes_its_airtime_plan(tmp_path):
+    # Exp-4 fault-free at 64 kbit/s: ten relays flood routing traffic, and pictures share the
+    # relays to home. The airtime rule (relays pay for the floods and for what they forward)
+    # plans for it: the run holds its plan within one step and 2 staleness, nobody diagnoses
+    # anything, and every UAV flies its plan. (The one-hop rule planned 15/9 for 18/15.)
     data = yaml.safe_load((ROOT / "topologies" / "exp4-relay-failure.yaml").read_text())
     data["radio"]["bandwidth_kbps"], data["events"] = 64, []
     path = tmp_path / "exp4-64.yaml"
@@ -56,7 +54,8 @@ def test_a_picture_late_on_a_slow_relay_chain_is_no_fault(tmp_path):
     results = mission.run(path, "aware", "process", run)
     assert not results["failed"], results["error"]
     assert [d for d in deviations(run) if not d.startswith("executed ")] == []  # paths held, no diagnosis
-    assert results["mission_length"] > results["planned_mission_length"]  # late, as the known limits say
+    assert abs(results["mission_length"] - results["planned_mission_length"]) <= 1
+    assert abs(results["total_staleness"] - results["planned_total_staleness"]) <= 2
 
 
 def test_the_instant_plan_is_wrong_about_slow_radios(tmp_path):

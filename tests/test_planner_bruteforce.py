@@ -127,11 +127,11 @@ def test_capacity_planner_equals_brute_force(name, rate, strategy):
 
 def test_capacity_costs_time_where_instant_does_not():
     """On slow radios a picture that a bridge carries home in the step it is taken needs two
-    steps of contact (bridge: 8/5 against 6/3); on the corridor no plan fits the horizon."""
+    steps of contact (bridge: 8/6 against 6/3); on the corridor no plan fits the horizon."""
     topo = _slow(INSTANCES["bridge"], 64)
     instant = plan_mission(replace(topo, planner=replace(topo.planner, network="instant")), "aware", deterministic=True)
     slow = plan_mission(topo, "aware", deterministic=True)
     assert (instant.mission_length, instant.total_staleness) == optimum(topo, "aware", HORIZON) == (6, 3)
-    assert (slow.mission_length, slow.total_staleness) == (8, 5)
+    assert (slow.mission_length, slow.total_staleness) == optimum(topo, "aware", HORIZON, network="capacity") == (8, 6)
     with pytest.raises(NoPlanError):
         plan_mission(_slow(INSTANCES["corridor"], 64), "aware", deterministic=True)

@@ -3,10 +3,12 @@
 Written without ASP, for the planner tests: ``replay`` computes the metrics of given paths,
 ``optimum`` searches every joint move sequence (level by level, merging equal states) for
 the lexicographic optimum (mission length, then total staleness). Both network models: the
-paper's ``instant`` and ``capacity`` (docs/capacity.md: a sender works on at most ``slots``
-pictures a step, oldest first, a picture needs ``units`` steps of work, end to end over the
-step's links, the receiver keeps what it got, nothing is sent once home holds it), written
-here from that description, not from asp/capacity.lp or testbed/model/world.py.
+paper's ``instant`` and ``capacity`` (docs/capacity.md: where a step carries whole pictures,
+a sender works on at most ``slots`` pictures a step, oldest first, end to end over the
+step's links; where a picture spans steps, radios spend airtime quanta along each picture's
+route home, oldest picture first, or over one hop where no holder is in home's component;
+the receiver keeps what it got, nothing is sent once home holds it), written here from that
+description, not from asp/capacity.lp, asp/airtime.lp or testbed/model/world.py.
 """
 
 from __future__ import annotations
@@ -54,11 +56,110 @@ def _capacity_of(topo: Topology) -> tuple[int, int]:
     return cap.slots, cap.units
 
 
+def _links(topo: Topology, pos: dict[str, Pos], strategy: str) -> dict[str, set[str]]:
+    """Each radio's neighbours in this step, per the strategy's links."""
+    r2 = topo.radio.range**2
+    where = {**topo.fixed_positions, **pos}
+    home = topo.home.name
+    out: dict[str, set[str]] = {n: set() for n in topo.radios}
+    for a, b in itertools.combinations(list(topo.radios), 2):
+        if strategy == "aware":
+            linked = geometry.dist2(where[a], where[b]) <= r2
+        elif strategy == "optimistic":
+            linked = True
+        else:
+            linked = home in (a, b) and where[a] == where[b]
+        if linked:
+            out[a].add(b)
+            out[b].add(a)
+    return out
+
+
+def _name_key(n: str) -> tuple:
+    return ("-" in n, n)  # clingo: constants before strings
+
+
+def airtime_step(topo: Topology, strategy: str, step: int, pos: dict[str, Pos], state: tuple) -> tuple:
+    """The capacity model where a picture spans steps: (held, progress, taken, last step's
+    links) after the UAVs are at ``pos`` at ``step``; progress: frozenset of (node, target,
+    quanta)."""
+    from testbed.model import capacity
+
+    cap = capacity.of(topo)
+    held, progress, taken = set(state[0]), dict(((n, t), k) for n, t, k in state[1]), dict(state[2])
+    last = {n: set(v) for n, v in state[3]} if state[3] else {n: set() for n in topo.radios}
+    home = topo.home.name
+    old = set(held)
+    shot = {(u, t) for u, p in pos.items() for t, tp in topo.target_positions.items() if tp == p}
+    held |= shot
+    for _, t in shot:
+        taken.setdefault(t, step)
+    nbrs = _links(topo, pos, strategy)
+
+    def hops_from_home(links: dict[str, set[str]]) -> dict[str, int]:
+        hops, frontier, level = {home: 0}, {home}, 0
+        while frontier:
+            level += 1
+            frontier = {m for n in frontier for m in links[n] if m not in hops}
+            hops.update(dict.fromkeys(frontier, level))
+        return hops
+
+    hops = hops_from_home(nbrs)
+    was_home = set(hops_from_home(last))
+    pictures = sorted((t for t in taken if (home, t) not in old), key=lambda t: (taken[t], _name_key(t)))
+    routes, hop_out = {}, {}
+    for t in pictures:
+        holders = {n for n, x in old | shot if x == t}
+        near = [h for h in holders if h in hops]
+        if near:
+            route = [min(near, key=lambda h: (hops[h], _name_key(h)))]
+            while hops[route[-1]] > 1:
+                route.append(min((m for m in nbrs[route[-1]] if hops.get(m) == hops[route[-1]] - 1), key=_name_key))
+            routes[t] = route
+        else:
+            hop_out[t] = {a: sorted(nbrs[a] - holders) for a in holders if nbrs[a] - holders}
+    budget = {n: cap.quanta for n in topo.radios}
+    for a in {r[0] for r in routes.values()} | {a for by in hop_out.values() for a in by}:
+        kept = a in was_home if a in hops else bool(nbrs[a] & last[a])
+        if not kept:
+            budget[a] -= cap.setup_quanta
+    for t in pictures:
+        if t in routes:
+            route = routes[t]
+            need = cap.need_relayed if hops[route[0]] > 1 else cap.need
+            got = progress.get((home, t), 0)
+            work = min([need - got] + [budget[r] for r in route])
+            if work > 0:
+                for r in route:
+                    budget[r] -= work
+                got = progress[(home, t)] = got + work
+            if got >= need:
+                held.add((home, t))
+        elif t in hop_out:
+            given: dict[str, int] = {}
+            for a in sorted(hop_out[t], key=_name_key):
+                work = min(max(cap.need - progress.get((n, t), 0) for n in hop_out[t][a]), budget[a])
+                if work > 0:
+                    budget[a] -= work
+                    for n in hop_out[t][a]:
+                        given[n] = max(given.get(n, 0), work)
+            for n, work in given.items():
+                progress[(n, t)] = min(progress.get((n, t), 0) + work, cap.need)
+                if progress[(n, t)] >= cap.need:
+                    held.add((n, t))
+    links = frozenset((n, frozenset(v)) for n, v in nbrs.items())
+    return frozenset(held), frozenset((n, t, k) for (n, t), k in progress.items()), frozenset(taken.items()), links
+
+
 def capacity_step(topo: Topology, strategy: str, step: int, pos: dict[str, Pos], state: tuple) -> tuple:
     """The capacity model: (held, progress, taken) after the UAVs are at ``pos`` at ``step``.
 
     held: frozenset of (node, target) whole copies; progress: frozenset of (node, target,
     units); taken: frozenset of (target, step taken)."""
+    from testbed.model import capacity
+
+    if capacity.of(topo).quanta:
+        return airtime_step(topo, strategy, step, pos, state)
     held, progress, taken = set(state[0]), dict(((n, t), k) for n, t, k in state[1]), dict(state[2])
     slots, units = _capacity_of(topo)
     home = topo.home.name
@@ -91,7 +192,7 @@ def capacity_step(topo: Topology, strategy: str, step: int, pos: dict[str, Pos],
             progress[(n, t)] = progress.get((n, t), 0) + 1
             if progress[(n, t)] >= units:
                 held.add((n, t))
-    return frozenset(held), frozenset((n, t, k) for (n, t), k in progress.items()), frozenset(taken.items())
+    return frozenset(held), frozenset((n, t, k) for (n, t), k in progress.items()), frozenset(taken.items()), None
 
 
 def step_state(topo: Topology, strategy: str, pos: dict[str, Pos], has: frozenset) -> frozenset:
@@ -137,7 +238,7 @@ def _advance(topo: Topology, strategy: str, network: str, step: int, pos: dict[s
 
 
 def _empty(network: str):
-    return frozenset() if network == "instant" else (frozenset(), frozenset(), frozenset())
+    return frozenset() if network == "instant" else (frozenset(), frozenset(), frozenset(), None)
 
 
 def replay(topo: Topology, strategy: str, paths: dict[str, list[Pos]], network: str = "instant") -> dict:

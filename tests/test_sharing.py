@@ -336,3 +336,48 @@ def test_with_a_route_home_a_holder_asks_only_home_and_empty_relays_leave_it_alo
     # u1 loses its route home: now r1 may store u1's pictures, and keeps u1 up to date
     r1_peers = {"u1": PeerInfo(1, None)}
     assert _inventories(r1.poll(8.0, r1_peers)) == ["u1"]
+
+
+def test_a_teammate_nearer_home_with_its_own_picture_of_the_target_sends_it_and_we_do_not():
+    # Two UAVs over t2 each took their own picture of it (two SHA-256). u3, nearer home,
+    # once offered its copy to u1, so u1 knows that picture id is t2's; u3's inventory lists
+    # it: u1 leaves t2 to u3 rather than send a second copy across the route home.
+    mine, theirs = take_picture("t2", 4, "u1", 20, seed=1), take_picture("t2", 4, "u3", 20, seed=2)
+    assert mine.sha256 != theirs.sha256
+    peers = {"u3": PeerInfo(1, 1), "base": PeerInfo(2, 0)}
+
+    def offers_home(u1: Sharing) -> list[str]:
+        u1.on_message("u3", T.encode(T.Inventory((T.pid_of(theirs.sha256),))), 0.01)
+        u1.on_message("base", T.encode(T.Inventory((), home=True)), 0.01)
+        return [p for t in (0.1, 0.5, 1.5, 3.0) for p, m in u1.poll(t, peers) if isinstance(T.decode(m), T.Offer)]
+
+    told = Sharing("u1")
+    told.add_picture(mine, 0.0)
+    told.poll(0.0, peers)
+    replies = told.on_message("u3", T.encode(T.offer_of(theirs)), 0.005)
+    assert [type(T.decode(m)) for _, m in replies] == [T.Done]  # a picture of t2 is here already
+    assert offers_home(told) == []
+    # not knowing which target u3's picture is of, u1 sends its own
+    unaware = Sharing("u1")
+    unaware.add_picture(mine, 0.0)
+    unaware.poll(0.0, peers)
+    assert set(offers_home(unaware)) == {"base"}
+
+
+def test_homes_done_for_a_picture_of_the_same_target_is_final(pics):
+    # Home holds another UAV's picture of t1 and answers our OFFER with DONE: we never offer
+    # ours to home again, also once that answer is older than an inventory's hold.
+    ours = pics[0]
+    peers = {"base": PeerInfo(1, 0)}
+    u1 = Sharing("u1")
+    u1.add_picture(ours, 0.0)
+    u1.poll(0.0, peers)
+    u1.on_message("base", T.encode(T.Inventory((), home=True)), 0.01)
+    first = [m for _, m in u1.poll(0.1, peers) if isinstance(T.decode(m), T.Offer)]
+    assert first
+    u1.on_message("base", T.encode(T.Done(ours.sha256)), 0.2)
+    later = []
+    for t in (1.0, 5.0, 10.0, 20.0, 40.0):
+        u1.on_message("base", T.encode(T.Inventory((), home=True)), t - 0.05)  # still not our copy
+        later += [T.decode(m) for _, m in u1.poll(t, peers)]
+    assert not any(isinstance(m, (T.Offer, T.Chunk)) for m in later)

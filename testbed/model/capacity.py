@@ -1,10 +1,16 @@
-"""How many pictures a radio can send in one step: the capacity model's two numbers.
+"""How much a radio can send in one step: the capacity model's numbers.
 
 Pure. The planner's ``capacity`` network model (``planner.network``, asp/capacity.lp) and the
-world model (:mod:`testbed.model.world`) both read :func:`of`: a sender works on at most
-``slots`` pictures in a step, and a picture needs ``units`` steps of that work before the
-receiver holds it (1: it crosses within the step). One of the two is always 1: a step
-carries whole pictures (``slots`` of them) or a picture spans steps (``units`` of them).
+world model (:mod:`testbed.model.world`) both read :func:`of`. Two regimes:
+
+* a step carries whole pictures (``units == 1``): a sender works on at most ``slots``
+  pictures in a step, each crossing within it;
+* a picture spans steps (``units > 1``, ``slots == 1``): the step is cut into ``quanta``
+  (fifths) of airtime per radio; a picture needs ``need`` of them over one hop and
+  ``need_relayed`` over a route of several (whose relays also forward the routing floods and
+  the acknowledgements), every radio on its route spends them, and a sender whose contact
+  with the receiver is new first loses ``setup_quanta``. ``units`` is then how many steps a
+  lone picture takes from a fresh contact over one hop.
 
 The figures come from the transfer protocol as measured over one hop of the emulator
 (``scripts/bench_transfer.py --emulator``, lockstep, no loss, 48 kB): 14.13 s at 32 kbit/s,
@@ -27,6 +33,17 @@ EFFICIENCY = 0.947  # share of (rate - routing) that carries picture bytes (benc
 CONTROL_KBPS = 3.3  # routing traffic on a link (HELLO/TC), kbit/s (bench_transfer, fitted)
 SETUP_SECONDS = 1.0  # routes, inventories and the offer before the first chunk of a contact
 # (the sharing service waits up to its route_wait, 1 s, for a route home after a contact begins)
+QUANTA_PER_STEP = 5  # a picture that spans steps is counted in fifths of a step
+# A relay forwards the chunks, the acknowledgements and the routing floods; over a route of
+# several hops a picture takes RELAY_FACTOR times as long, on a rate less RELAY_KBPS and
+# TC_KBPS_PER_RADIO for every radio beyond two (scripts/bench_routes.py at 64 and 128 kbit/s:
+# four pictures over 3 hops, 8.4 and 3.82 s each against 6.8 and 3.33 over one; one picture
+# over 3 hops beside 0-12 idle relays, fitted 2.07 kbit/s a radio). The floods take at most
+# MAX_FLOOD_SHARE of the rate: a relay forwards the TCs of the radios that chose it, not of all.
+RELAY_FACTOR = 1.07
+RELAY_KBPS = 5.9
+TC_KBPS_PER_RADIO = 2.07
+MAX_FLOOD_SHARE = 0.5
 
 
 @dataclass(frozen=True)
@@ -34,6 +51,10 @@ class Capacity:
     slots: int  # pictures one sender advances in a step
     units: int  # steps of contact one picture needs (slots == 1 when units > 1)
     picture_seconds: float  # one picture over one hop, at the measured efficiency
+    quanta: int = 0  # airtime quanta of a radio per step (0: whole pictures, units == 1)
+    need: int = 0  # quanta one picture needs over one hop
+    need_relayed: int = 0  # ... over a route of several hops
+    setup_quanta: int = 0  # quanta a sender loses when its contact is new
 
     @property
     def pictures_per_step(self) -> float:
@@ -44,6 +65,13 @@ def picture_seconds(bandwidth_kbps: float, size_kb: float) -> float:
     """Seconds to carry one picture of ``size_kb`` kB (1000 bytes) over one hop."""
     rate = EFFICIENCY * max(bandwidth_kbps - CONTROL_KBPS, 0.05 * bandwidth_kbps)
     return 8.0 * size_kb / rate
+
+
+def relayed_seconds(bandwidth_kbps: float, size_kb: float, radios: int) -> float:
+    """Seconds to carry one picture over a route of several hops in a network of ``radios``."""
+    flood = min(RELAY_KBPS + TC_KBPS_PER_RADIO * max(radios - 2, 0), MAX_FLOOD_SHARE * bandwidth_kbps)
+    rate = EFFICIENCY * max(bandwidth_kbps - CONTROL_KBPS - flood, 0.05 * bandwidth_kbps)
+    return RELAY_FACTOR * 8.0 * size_kb / rate
 
 
 def model(topo: Topology) -> str:
@@ -59,13 +87,18 @@ def model(topo: Topology) -> str:
 
 def of(topo: Topology) -> Capacity:
     """The capacity of every radio of ``topo`` per step (they all share one rate)."""
-    return of_rate(topo.radio.bandwidth_kbps, topo.images.size_kb, topo.clock.step_seconds)
+    return of_rate(topo.radio.bandwidth_kbps, topo.images.size_kb, topo.clock.step_seconds, len(topo.radios))
 
 
-def of_rate(bandwidth_kbps: float, size_kb: float, step_seconds: float) -> Capacity:
+def of_rate(bandwidth_kbps: float, size_kb: float, step_seconds: float, radios: int = 2) -> Capacity:
     t = picture_seconds(bandwidth_kbps, size_kb)
     usable = max(step_seconds - SETUP_SECONDS, 0.1 * step_seconds)
     per_step = usable / t
     if per_step >= 1.0:
         return Capacity(min(int(per_step + 1e-9), 10_000), 1, t)
-    return Capacity(1, math.ceil(1.0 / per_step - 1e-9), t)
+    quantum = step_seconds / QUANTA_PER_STEP
+    need = math.ceil(t / quantum - 1e-9)
+    relayed = max(need, math.ceil(relayed_seconds(bandwidth_kbps, size_kb, radios) / quantum - 1e-9))
+    setup = math.ceil(SETUP_SECONDS / quantum - 1e-9)
+    units = math.ceil((need + setup) / QUANTA_PER_STEP)
+    return Capacity(1, units, t, QUANTA_PER_STEP, need, relayed, setup)

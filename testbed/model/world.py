@@ -10,10 +10,13 @@ The semantics are ``topology-format.md``'s. A step's links join two working radi
 ``radio.range`` (:func:`testbed.model.links.link_graph`); a UAV at a target's position
 takes its picture in that step. How pictures cross the links is the network model
 (``planner.network``): ``instant`` (the paper's) shares them at once among radio nodes in
-contact (relays store and forward); ``capacity`` (asp/capacity.lp, the same rule) lets a
-sender work on at most ``slots`` pictures a step, oldest first, a picture needing ``units``
-steps of that work (:mod:`testbed.model.capacity`), end to end over the step's links, the
-receiver keeping what it got, and nothing sent once home holds it. The baselines' links:
+contact (relays store and forward); ``capacity`` (:mod:`testbed.model.capacity`) lets a
+sender work on at most ``slots`` pictures a step, oldest first, end to end over the step's
+links, where a step carries whole pictures (asp/capacity.lp, the same rule), and where a
+picture spans steps spends every radio's airtime quanta along each picture's route home,
+oldest picture first, or over one hop where no holder is in home's component
+(asp/airtime.lp, the same rule); the receiver keeps what it got, and nothing is sent once
+home holds it. The baselines' links:
 ``sharing="home"`` (unaware: only a UAV at home's waypoint is linked, with home) and
 ``sharing="everywhere"`` (optimistic: every working radio is linked with every other).
 Events apply at the start of their step: ``fail``/``recover`` switch radios off and on,
@@ -194,6 +197,8 @@ class World:
         self.paths: dict[str, list[Pos]] = {u: [self.pos[u]] for u in topo.uav_names}
         self.progress: dict[str, dict[str, int]] = {r: {} for r in topo.radios}  # units held (capacity)
         self.into_home: dict[str, set[str]] = {}  # this step: picture -> who sent home work on it
+        self._prev_home_comp: frozenset[str] = frozenset()  # quanta rule: last step's contacts
+        self._prev_links: set[frozenset[str]] = set()
         self._graph: nx.Graph | None = None
         self.faults.apply(0)
         self._settle()
@@ -317,6 +322,8 @@ class World:
 
     def _share_capacity(self, before: Mapping[str, set[str]], shot: Mapping[str, set[str]]) -> None:
         """asp/capacity.lp's rule, step by step (the two must agree; tests hold them together)."""
+        if self.capacity.quanta:
+            return self._share_quanta(before, shot)
         home, cap = self.topo.home.name, self.capacity
         g = self.share_graph()
         comps: dict[str, set[str]] = {}
@@ -353,6 +360,73 @@ class World:
                 self.progress[n][t] = got
                 if got >= cap.units:
                     self.has[n].add(t)
+
+
+    def _share_quanta(self, before: Mapping[str, set[str]], shot: Mapping[str, set[str]]) -> None:
+        """The rule where a picture spans steps (asp/capacity.lp, regime 2): airtime quanta
+        per radio, spent oldest picture first along each picture's route home, or over one
+        hop where no holder is in home's component."""
+        home, cap = self.topo.home.name, self.capacity
+        g = self.share_graph()
+        dist = nx.single_source_shortest_path_length(g, home) if home in g else {}
+        prev_home, prev_links = self._prev_home_comp, self._prev_links
+        self._prev_home_comp = frozenset(dist)
+        self._prev_links = {frozenset(e) for e in g.edges}
+        live = []
+        for t in self.taken:
+            if t in before[home]:
+                continue  # home holds it: nobody sends it any more
+            holders = {n for n, h in before.items() if t in h} | set(shot.get(t, ()))
+            if holders:
+                live.append((self.taken[t][0], asp_order(t), t, holders))
+        live.sort(key=lambda x: x[:2])
+        # Who sends what: a route home from the holder nearest home, or one hop.
+        routes: dict[str, list[str]] = {}
+        hops: dict[str, dict[str, list[str]]] = {}
+        for *_, t, holders in live:
+            near = [h for h in holders if h in dist]
+            if near:
+                route = [min(near, key=lambda h: (dist[h], asp_order(h)))]
+                while dist[route[-1]] > 1:
+                    here = route[-1]
+                    route.append(min((m for m in g[here] if dist.get(m) == dist[here] - 1), key=asp_order))
+                routes[t] = route
+            else:
+                hops[t] = {a: sorted(m for m in g[a] if m not in holders) for a in holders if a in g}
+                hops[t] = {a: to for a, to in hops[t].items() if to}
+        senders = {r[0] for r in routes.values()} | {a for by in hops.values() for a in by}
+        budget = {n: cap.quanta for n in g}
+        for a in senders:
+            kept = a in prev_home if a in dist else any(frozenset((a, m)) in prev_links for m in g[a])
+            if not kept:
+                budget[a] -= cap.setup_quanta
+        for *_, t, _holders in live:
+            if t in routes:
+                route = routes[t]
+                need = cap.need_relayed if dist[route[0]] > 1 else cap.need
+                got = self.progress[home].get(t, 0)
+                work = min([need - got] + [budget[r] for r in route])
+                if work > 0:
+                    for r in route:
+                        budget[r] -= work
+                    got = self.progress[home][t] = got + work
+                    self._into_home(home, {t}, {route[0]})
+                if got >= need:  # (a route of one hop needs less than the one before)
+                    self.has[home].add(t)
+            elif t in hops:
+                given: dict[str, int] = {}
+                for a in sorted(hops[t], key=asp_order):
+                    want = max(cap.need - self.progress[n].get(t, 0) for n in hops[t][a])
+                    work = min(want, budget[a])
+                    if work <= 0:
+                        continue
+                    budget[a] -= work
+                    for n in hops[t][a]:
+                        given[n] = max(given.get(n, 0), work)
+                for n, work in given.items():
+                    self.progress[n][t] = min(self.progress[n].get(t, 0) + work, cap.need)
+                    if self.progress[n][t] >= cap.need:
+                        self.has[n].add(t)
 
 
 def replay(topo: Topology, tracks: Mapping[str, Sequence[Pos]], sharing: str = "network",

@@ -136,6 +136,7 @@ class Sharing:
         self.events: list[SharingEvent] = []
         self.stats = SharingStats()
         self._by_pid: dict[bytes, str] = {}
+        self._target_of: dict[bytes, str] = {}  # pid -> target, of every picture stored or offered to us
         self._peer_has: dict[str, dict[bytes, float]] = {}  # peer -> pid -> last time known
         self._peer_known: dict[str, float] = {}  # peer -> last inventory time
         self._peer_holds: dict[str, bool] = {}  # peer -> its last inventory listed pictures
@@ -179,6 +180,7 @@ class Sharing:
                     self._emit("picture_rejected", now, target=ev.offer.target, peer=peer, sha256=ev.offer.sha256)
             if isinstance(m, Offer):
                 self._by_pid.setdefault(m.pid, m.sha256)
+                self._target_of.setdefault(m.pid, m.target)
             return [(peer, r) for r in replies]
         if isinstance(m, Ack):
             sender = self._senders.get((peer, m.pid))
@@ -302,6 +304,7 @@ class Sharing:
     def _stored(self, picture: Picture, peer: str, now: float, seconds: float | None = None) -> None:
         pid = pid_of(picture.sha256)
         self._by_pid[pid] = picture.sha256
+        self._target_of[pid] = picture.target
         self._version += 1
         if len(self.store) == 1:
             # The first picture: the peers did not keep us up to date while we had nothing
@@ -408,8 +411,8 @@ class Sharing:
                 continue
             for p in pictures:
                 pid = pid_of(p.sha256)
-                if self.skip_delivered and pid in self._delivered and peer not in self._homes:
-                    continue
+                if self.skip_delivered and pid in self._delivered:
+                    continue  # home confirmed it (or a picture of its target): not even home again
                 if self._priority(peer)[0] == 0 and self._better_placed_holder(pid, now, mine):
                     continue  # a holder nearer home sends it there; do not double the load
                 if self._lacks(peer, pid, now):
@@ -419,16 +422,23 @@ class Sharing:
         return wanted
 
     def _better_placed_holder(self, pid: bytes, now: float, mine: int | None) -> bool:
-        """Another reachable peer holds this picture and is nearer home than we are (ties:
-        the smaller name), so it, not we, should send it home."""
+        """Another reachable peer holds this picture, or one of its target (two UAVs over a
+        target each take their own, and home needs one), and is nearer home than we are
+        (ties: the smaller name), so it, not we, should send it home."""
         if mine is None:
             return False
+        target = self._target_of.get(pid)
         for other, info in self._peers.items():
-            if info.home_hops is None or info.home_hops == 0 or self._lacks(other, pid, now):
+            if info.home_hops is None or info.home_hops == 0 or (info.home_hops, other) >= (mine, self.node):
                 continue
-            if (info.home_hops, other) < (mine, self.node):
+            if not self._lacks(other, pid, now) or (target is not None and self._holds_target(other, target, now)):
                 return True
         return False
+
+    def _holds_target(self, peer: str, target: str, now: float) -> bool:
+        """``peer``'s last inventory (still fresh) lists a picture we know to be of ``target``."""
+        return any(self._target_of.get(q) == target and now - t <= self.inventory_hold
+                   for q, t in self._peer_has.get(peer, {}).items())
 
     def _new_sender(self, peer: str, pid: bytes) -> Sender:
         picture = self.store[self._by_pid[pid]]
