@@ -94,10 +94,10 @@ def static_facts(topo: Topology, network: str = "geometry", model: str | None = 
 
 
 def capacity_facts(topo: Topology, model: str | None = None) -> list[str]:
-    """asp/capacity.lp's numbers: units/1 and slots/1 where a step carries whole pictures,
-    quanta/1, need/1, need_relayed/1 and setup_quanta/1 where a picture spans steps; none
-    for the instant model, nor where the capacity never binds
-    (:func:`testbed.model.capacity.model`)."""
+    """The capacity model's numbers: units/1 and slots/1 (asp/capacity.lp) where a step
+    carries whole pictures, quanta/1, need/1, need_relayed/1 and setup_quanta/1
+    (asp/airtime.lp) where a picture spans steps; none for the instant model, nor where the
+    capacity never binds (:func:`testbed.model.capacity.model`)."""
     if model == "instant" or capacity.model(topo) == "instant":
         return []
     cap = capacity.of(topo)

@@ -195,7 +195,7 @@ class World:
         self.taken: dict[str, tuple[int, str]] = {}  # target -> (step, by)
         self.received: dict[str, int] = {}  # target -> step home first held it
         self.paths: dict[str, list[Pos]] = {u: [self.pos[u]] for u in topo.uav_names}
-        self.progress: dict[str, dict[str, int]] = {r: {} for r in topo.radios}  # units held (capacity)
+        self.progress: dict[str, dict[str, int]] = {r: {} for r in topo.radios}  # steps or quanta held (capacity)
         self.into_home: dict[str, set[str]] = {}  # this step: picture -> who sent home work on it
         self._prev_home_comp: frozenset[str] = frozenset()  # quanta rule: last step's contacts
         self._prev_links: set[frozenset[str]] = set()
@@ -361,11 +361,10 @@ class World:
                 if got >= cap.units:
                     self.has[n].add(t)
 
-
     def _share_quanta(self, before: Mapping[str, set[str]], shot: Mapping[str, set[str]]) -> None:
-        """The rule where a picture spans steps (asp/capacity.lp, regime 2): airtime quanta
-        per radio, spent oldest picture first along each picture's route home, or over one
-        hop where no holder is in home's component."""
+        """asp/airtime.lp's rule, where a picture spans steps: airtime quanta per radio,
+        spent oldest picture first along each picture's route home, or over one hop where no
+        holder is in home's component (the two must agree; tests hold them together)."""
         home, cap = self.topo.home.name, self.capacity
         g = self.share_graph()
         dist = nx.single_source_shortest_path_length(g, home) if home in g else {}
