@@ -75,6 +75,18 @@ def _links(topo: Topology, pos: dict[str, Pos], strategy: str) -> dict[str, set[
     return out
 
 
+def _take(topo: Topology, step: int, pos: dict[str, Pos], state: tuple) -> tuple:
+    """The capacity state unpacked, with this step's pictures taken: (held, progress,
+    taken, held at the previous step, this step's (uav, target) shots)."""
+    held, progress, taken = set(state[0]), dict(((n, t), k) for n, t, k in state[1]), dict(state[2])
+    old = set(held)
+    shot = {(u, t) for u, p in pos.items() for t, tp in topo.target_positions.items() if tp == p}
+    held |= shot
+    for _, t in shot:
+        taken.setdefault(t, step)
+    return held, progress, taken, old, shot
+
+
 def _name_key(n: str) -> tuple:
     return ("-" in n, n)  # clingo: constants before strings
 
@@ -86,14 +98,9 @@ def airtime_step(topo: Topology, strategy: str, step: int, pos: dict[str, Pos], 
     from testbed.model import capacity
 
     cap = capacity.of(topo)
-    held, progress, taken = set(state[0]), dict(((n, t), k) for n, t, k in state[1]), dict(state[2])
+    held, progress, taken, old, shot = _take(topo, step, pos, state)
     last = {n: set(v) for n, v in state[3]} if state[3] else {n: set() for n in topo.radios}
     home = topo.home.name
-    old = set(held)
-    shot = {(u, t) for u, p in pos.items() for t, tp in topo.target_positions.items() if tp == p}
-    held |= shot
-    for _, t in shot:
-        taken.setdefault(t, step)
     nbrs = _links(topo, pos, strategy)
 
     def hops_from_home(links: dict[str, set[str]]) -> dict[str, int]:
@@ -160,14 +167,9 @@ def capacity_step(topo: Topology, strategy: str, step: int, pos: dict[str, Pos],
 
     if capacity.of(topo).quanta:
         return airtime_step(topo, strategy, step, pos, state)
-    held, progress, taken = set(state[0]), dict(((n, t), k) for n, t, k in state[1]), dict(state[2])
+    held, progress, taken, old, shot = _take(topo, step, pos, state)
     slots, units = _capacity_of(topo)
     home = topo.home.name
-    old = set(held)
-    shot = {(u, t) for u, p in pos.items() for t, tp in topo.target_positions.items() if tp == p}
-    held |= shot
-    for _, t in shot:
-        taken.setdefault(t, step)
     group_of = {n: frozenset(g) for g in _components(topo, pos, strategy) for n in g}
     senders = {}  # target -> nodes with a whole copy to send
     for t in taken:
