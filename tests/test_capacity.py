@@ -178,7 +178,8 @@ def test_pictures_behind_one_relay_share_its_airtime_and_apart_they_do_not():
     # both UAVs take their picture at step 1 and reach r1's range at steps 3 and 4
     behind = {"u1": [(3, 0), (4, 0), (3, 0)] + [(2, 0)] * 9, "u2": [(3, 1), (4, 1), (3, 1), (2, 1)] + [(1, 1)] * 8}
     got = world.replay(funnel, behind, events=False)
-    # t1 has r1 for 4 + 5 fifths (steps 3, 4); t2, behind it, gets r1 from step 5: 4 + 5 fifths
+    # t1 has r1 for 4 + 5 fifths (steps 3, 4); t2, behind it, spends its new contact's fifth
+    # at step 4, while r1 is busy, and gets r1 from step 5: 5 + 4 fifths
     assert {t: r["received_step"] for t, r in got.targets.items()} == {"t1": 4, "t2": 6}
     alone = world.replay(funnel, {"u1": behind["u1"], "u2": [(3, 1)] * 12}, events=False)
     assert alone.targets["t1"]["received_step"] == 4
