@@ -391,8 +391,8 @@ class World:
                     route.append(min((m for m in g[here] if dist.get(m) == dist[here] - 1), key=asp_order))
                 routes[t] = route
             else:
-                hops[t] = {a: sorted(m for m in g[a] if m not in holders) for a in holders if a in g}
-                hops[t] = {a: to for a, to in hops[t].items() if to}
+                lacking = {a: sorted(m for m in g[a] if m not in holders) for a in holders if a in g}
+                hops[t] = {a: to for a, to in lacking.items() if to}
         senders = {r[0] for r in routes.values()} | {a for by in hops.values() for a in by}
         budget = {n: cap.quanta for n in g}
         for a in senders:

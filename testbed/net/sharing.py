@@ -148,6 +148,7 @@ class Sharing:
         self._paused: set[tuple[str, bytes]] = set()
         self._peers: dict[str, PeerInfo] = {}
         self._home_peers: list[str] = []  # the peers that are home (or say they are), as of the last poll
+        self._held_targets: dict[str, set[str]] = {}  # peer -> targets its fresh inventory lists, this poll
         self._contact_since: dict[str, float] = {}
         self._sending_since = float("-inf")  # when the store got its first picture
 
@@ -207,6 +208,7 @@ class Sharing:
             p: (i if isinstance(i, PeerInfo) else PeerInfo(*i)) for p, i in peers.items() if p != self.node
         }
         self._home_peers = [p for p in self._peers if self._priority(p)[0] == 0]  # once per poll, not per peer
+        self._held_targets = {}  # computed once per poll, as needed
         for p in list(self._contact_since):
             if p not in self._peers:
                 del self._contact_since[p]
@@ -437,8 +439,11 @@ class Sharing:
 
     def _holds_target(self, peer: str, target: str, now: float) -> bool:
         """``peer``'s last inventory (still fresh) lists a picture we know to be of ``target``."""
-        return any(self._target_of.get(q) == target and now - t <= self.inventory_hold
-                   for q, t in self._peer_has.get(peer, {}).items())
+        held = self._held_targets.get(peer)
+        if held is None:
+            held = self._held_targets[peer] = {self._target_of[q] for q, t in self._peer_has.get(peer, {}).items()
+                                               if q in self._target_of and now - t <= self.inventory_hold}
+        return target in held
 
     def _new_sender(self, peer: str, pid: bytes) -> Sender:
         picture = self.store[self._by_pid[pid]]
